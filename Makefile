@@ -1,0 +1,29 @@
+# Two commands on a fresh machine: `make test` and `make demo` (each sets up .venv first).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+PKG_FILES := $(wildcard src/*/setup.py src/*/setup.cfg)
+export RERUN_TELEMETRY_ENABLED := false
+
+.PHONY: setup test demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.lock $(PKG_FILES)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps -e src/gyre_agent -e src/gyre_sim -e src/gyre_trainer
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+demo: $(STAMP)
+	$(BIN)/gyre demo
+
+bench: $(STAMP)
+	$(BIN)/gyre bench env
+
+clean:
+	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log

@@ -1,0 +1,157 @@
+"""TD3 actor checkpoints (DESIGN.md, Checkpoint format) and the public loader Policy.load.
+
+A checkpoint is a plain dict read with torch.load(path, weights_only=True):
+  format            'gyre.policy/1'
+  spec              ObservationSpec as a dict (kind, memory, with_params, varied)
+  action_limit      0.2 (m/s); the actor's tanh output is scaled by it
+  architecture      {'hidden': [256, 256], 'activation': 'relu', 'output': 'tanh'}
+  obs_loc, obs_scale  float32 (dim,) tensors: the actor sees (obs - loc) / scale
+  actor_state_dict  state_dict of ActorMLP
+  metadata          JSON-like dict: config, seed, env_steps, command, evaluation, ...
+"""
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from gyre_agent.observations import ObservationSpec
+
+FORMAT = 'gyre.policy/1'
+U_MAX = 0.2
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be used, with the file and the reason."""
+
+
+def normalisation(spec: ObservationSpec, A_max: float, eps_max: float = 0.5,
+                  horizon_s: float = 80.0) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed per-feature (loc, scale) so every input is O(1) for the preset's flow strength."""
+    v_scale = max(math.pi * A_max, 1e-3)
+    zeta_scale = max(2.0 * math.pi ** 2 * A_max, 1e-3)
+    loc, scale = [], []
+    for name in spec.feature_names():
+        if name == 't':
+            loc.append(horizon_s / 2), scale.append(horizon_s / 2)
+        elif name == 'd_x':
+            loc.append(0.0), scale.append(1.0)
+        elif name == 'd_y':
+            loc.append(0.0), scale.append(0.5)
+        elif name.startswith('v_'):
+            loc.append(0.0), scale.append(v_scale)
+        elif name.startswith('zeta'):
+            loc.append(0.0), scale.append(zeta_scale)
+        elif name == 'omega':
+            loc.append(1.3), scale.append(0.8)
+        elif name == 'eps':
+            loc.append(eps_max / 2), scale.append(max(eps_max / 2, 1e-3))
+        elif name == 'A':
+            loc.append(A_max / 2), scale.append(max(A_max / 2, 1e-3))
+        else:  # pragma: no cover - feature_names() and this table move together
+            raise AssertionError(name)
+    return np.asarray(loc, np.float32), np.asarray(scale, np.float32)
+
+
+class ActorMLP(nn.Module):
+    """obs -> normalise -> [Linear, ReLU] x len(hidden) -> Linear -> tanh -> x action_limit."""
+
+    def __init__(self, dim: int, hidden: tuple[int, ...] = (256, 256),
+                 action_limit: float = U_MAX) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = dim
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers.append(nn.Linear(width, 2))
+        self.net = nn.Sequential(*layers)
+        self.action_limit = action_limit
+        self.register_buffer('obs_loc', torch.zeros(dim))
+        self.register_buffer('obs_scale', torch.ones(dim))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net((obs - self.obs_loc) / self.obs_scale)) * self.action_limit
+
+
+def _fail(path, why: str) -> CheckpointError:
+    return CheckpointError(f'checkpoint {path}: {why}')
+
+
+class Policy:
+    """A trained actor: `.spec` and deterministic `.act(obs) -> (N, 2)` commands in m/s."""
+
+    def __init__(self, spec: ObservationSpec, actor: ActorMLP, metadata: dict[str, Any],
+                 hidden: tuple[int, ...]) -> None:
+        self.spec = spec
+        self.actor = actor.eval()
+        self.metadata = metadata
+        self.hidden = hidden
+        self.name = metadata.get('name', spec.kind)
+
+    def act(self, obs) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim == 1:
+            obs = obs[None]
+        if obs.ndim != 2 or obs.shape[1] != self.spec.dim:
+            raise ValueError(f'{self.name}: observation must be (N, {self.spec.dim}) for '
+                             f'{self.spec.kind} M={self.spec.memory} '
+                             f'with_params={self.spec.with_params}, got {np.shape(obs)}')
+        with torch.inference_mode():
+            return self.actor(torch.from_numpy(obs)).double().numpy()
+
+    def reset(self) -> None:
+        """The actor is memoryless; memory lives in the observation builder."""
+
+    def to_checkpoint(self) -> dict[str, Any]:
+        return {'format': FORMAT, 'spec': self.spec.to_dict(),
+                'action_limit': float(self.actor.action_limit),
+                'architecture': {'hidden': list(self.hidden), 'activation': 'relu',
+                                 'output': 'tanh'},
+                'obs_loc': self.actor.obs_loc.clone(), 'obs_scale': self.actor.obs_scale.clone(),
+                'actor_state_dict': {k: v.clone() for k, v in self.actor.state_dict().items()
+                                     if k not in ('obs_loc', 'obs_scale')},
+                'metadata': self.metadata}
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Atomic write: a crash mid-save never leaves a half-written checkpoint at `path`."""
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + '.tmp')
+        torch.save(self.to_checkpoint(), tmp)
+        os.replace(tmp, path)
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: Any, path: str = '<memory>') -> 'Policy':
+        if not isinstance(ckpt, dict) or 'format' not in ckpt:
+            raise _fail(path, 'not a gyre policy checkpoint (no format tag)')
+        if ckpt['format'] != FORMAT:
+            raise _fail(path, f"format {ckpt['format']!r} is not {FORMAT!r}")
+        try:
+            spec = ObservationSpec.from_dict(ckpt['spec'])
+            hidden = tuple(int(h) for h in ckpt['architecture']['hidden'])
+            actor = ActorMLP(spec.dim, hidden, float(ckpt['action_limit']))
+            state = dict(ckpt['actor_state_dict'])
+            state['obs_loc'] = ckpt['obs_loc']
+            state['obs_scale'] = ckpt['obs_scale']
+            actor.load_state_dict(state)
+        except (KeyError, TypeError, RuntimeError, ValueError) as e:
+            raise _fail(path, f'malformed policy ({type(e).__name__}: {e})') from None
+        return cls(spec, actor, dict(ckpt.get('metadata', {})), hidden)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> 'Policy':
+        path = pathlib.Path(path)
+        if not path.is_file():
+            raise _fail(path, 'no such file')
+        try:
+            ckpt = torch.load(path, weights_only=True, map_location='cpu')
+        except Exception as e:  # torch raises many types for corrupt or foreign files
+            raise _fail(path, f'cannot be read as a torch checkpoint ({type(e).__name__}: '
+                              f'{str(e).splitlines()[0][:200]})') from None
+        return cls.from_checkpoint(ckpt, str(path))

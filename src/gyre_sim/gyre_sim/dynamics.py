@@ -1,0 +1,73 @@
+"""Robot kinematics in the flow: dx/dt = v(x, t) + u (DESIGN.md, Physics).
+
+One control step integrates over dt with u held constant (zero-order hold), by classic RK4
+(default) or forward Euler, then clamps the position to the closed domain. Commands are
+saturated per component to [-U_MAX, U_MAX]. All functions work on (N,) float64 arrays.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, PI
+
+U_MAX = 0.2
+DT = 0.1
+INTEGRATORS = ('rk4', 'euler')
+
+
+def saturate(u: np.ndarray, limit: float = U_MAX) -> np.ndarray:
+    """Per-component saturation of commands to [-limit, limit]."""
+    return np.clip(u, -limit, limit)
+
+
+def clamp_to_domain(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Clamp positions to the closed domain [0, 2] x [0, 1]."""
+    return np.clip(x, 0.0, DOMAIN_X), np.clip(y, 0.0, DOMAIN_Y)
+
+
+def _flow_at(x, y, a, pa):
+    """Velocity at (x, y) given a = eps sin(omega t) and pa = pi A (b = 1 - 2a)."""
+    b = 1.0 - 2.0 * a
+    ax = a * x
+    pf = PI * ((ax + b) * x)
+    py = PI * y
+    vx = -pa * np.sin(pf) * np.cos(py)
+    vy = pa * np.cos(pf) * np.sin(py) * (2.0 * ax + b)
+    return vx, vy
+
+
+def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy: np.ndarray,
+         A: np.ndarray, eps: np.ndarray, omega: np.ndarray, dt: float = DT,
+         integrator: str = 'rk4') -> tuple[np.ndarray, np.ndarray]:
+    """Advance positions by one control step of length dt and clamp them to the domain.
+
+    ux, uy must already be saturated; they are held constant over the step.
+    """
+    pa = PI * A
+    if integrator == 'rk4':
+        a0 = eps * np.sin(omega * t)
+        ah = eps * np.sin(omega * (t + 0.5 * dt))
+        a1 = eps * np.sin(omega * (t + dt))
+        h = 0.5 * dt
+        k1x, k1y = _flow_at(x, y, a0, pa)
+        k1x += ux
+        k1y += uy
+        k2x, k2y = _flow_at(x + h * k1x, y + h * k1y, ah, pa)
+        k2x += ux
+        k2y += uy
+        k3x, k3y = _flow_at(x + h * k2x, y + h * k2y, ah, pa)
+        k3x += ux
+        k3y += uy
+        k4x, k4y = _flow_at(x + dt * k3x, y + dt * k3y, a1, pa)
+        k4x += ux
+        k4y += uy
+        sixth = dt / 6.0
+        nx = x + sixth * (k1x + 2.0 * (k2x + k3x) + k4x)
+        ny = y + sixth * (k1y + 2.0 * (k2y + k3y) + k4y)
+    elif integrator == 'euler':
+        vx, vy = _flow_at(x, y, eps * np.sin(omega * t), pa)
+        nx = x + dt * (vx + ux)
+        ny = y + dt * (vy + uy)
+    else:
+        raise ValueError(f'unknown integrator {integrator!r}; choose one of {INTEGRATORS}')
+    return clamp_to_domain(nx, ny)

@@ -1,0 +1,251 @@
+"""gymnasium environments of the double-gyre navigation task (DESIGN.md).
+
+NavigationCore steps N episodes together as arrays; DoubleGyreNavEnv (one episode) and
+DoubleGyreNavVectorEnv (N episodes, same-step autoreset) are thin gymnasium faces over it,
+so both produce bit-identical numbers for the same seeds and actions.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from gyre_agent.observations import ObservationBuilder, ObservationSpec, Readings
+from gyre_sim import dynamics
+from gyre_sim.episodes import HORIZON, PIN_KEYS, Episodes, Preset, draw_episode, get_preset
+from gyre_sim.flow import fields
+from gyre_sim.reward import ALPHA, DELTA, is_success, reward_terms
+
+
+def make_spec(observation: str | ObservationSpec, memory: int, with_params: bool,
+              preset: Preset) -> ObservationSpec:
+    if isinstance(observation, ObservationSpec):
+        return observation
+    return ObservationSpec(observation, memory, with_params, preset.varied)
+
+
+def check_actions(action, n: int) -> np.ndarray:
+    """(n, 2) float64 commands, or a ValueError naming what is wrong with them."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (n, 2):
+        want = '(2,)' if n == 1 else f'({n}, 2)'
+        raise ValueError(f'action must have shape {want}, got {np.shape(action)}')
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f'action contains NaN or infinite values: {a[~np.isfinite(a)][:4]}')
+    return a
+
+
+class NavigationCore:
+    """State and physics of N episodes that step together (all arrays float64)."""
+
+    def __init__(self, n: int, spec: ObservationSpec, preset: Preset, dt: float = dynamics.DT,
+                 horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
+                 delta: float = DELTA, u_max: float = dynamics.U_MAX) -> None:
+        if integrator not in dynamics.INTEGRATORS:
+            raise ValueError(f'unknown integrator {integrator!r}; '
+                             f'choose one of {dynamics.INTEGRATORS}')
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f'dt must be a positive number, got {dt}')
+        if horizon < 1:
+            raise ValueError(f'horizon must be >= 1 step, got {horizon}')
+        if not u_max > 0:
+            raise ValueError(f'u_max must be > 0, got {u_max}')
+        self.n, self.spec, self.preset = n, spec, preset
+        self.dt, self.horizon, self.integrator = float(dt), int(horizon), integrator
+        self.alpha, self.delta, self.u_max = float(alpha), float(delta), float(u_max)
+        self.builder = ObservationBuilder(spec, n)
+        self.x = np.zeros(n)
+        self.y = np.zeros(n)
+        self.k = np.zeros(n, dtype=np.int64)
+        self.hits = np.zeros(n, dtype=np.int64)
+        self.episodes = Episodes(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros(n),
+                                 np.zeros(n))
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.k * self.dt
+
+    @property
+    def position(self) -> np.ndarray:
+        return np.stack([self.x, self.y], axis=1)
+
+    def readings(self) -> Readings:
+        ep, t = self.episodes, self.t
+        ff = fields(self.x, self.y, t, ep.A, ep.eps, ep.omega)
+        return Readings(t, self.position, ep.goal, np.stack([ff.vx, ff.vy], axis=1),
+                        ff.vorticity, ep.A, ep.eps, ep.omega)
+
+    def start(self, episodes: Episodes, mask: np.ndarray) -> np.ndarray:
+        """Begin `episodes` (one per True in mask) in those slots; returns all observations."""
+        for field, new in zip(self.episodes, episodes):
+            field[mask] = new
+        self.x[mask] = episodes.start[:, 0]
+        self.y[mask] = episodes.start[:, 1]
+        self.k[mask] = 0
+        self.hits[mask] = 0
+        return self.builder.reset(self.readings(), mask)
+
+    def step(self, action) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Apply (N, 2) commands; returns observations after the step and per-step terms."""
+        u = dynamics.saturate(check_actions(action, self.n), self.u_max)
+        ep = self.episodes
+        self.x, self.y = dynamics.step(self.x, self.y, self.t, u[:, 0], u[:, 1], ep.A, ep.eps,
+                                       ep.omega, self.dt, self.integrator)
+        self.k += 1
+        terms = reward_terms(self.position, ep.goal, u, self.alpha, self.delta)
+        self.hits += terms.bonus.astype(np.int64)
+        obs = self.builder.push(self.readings())
+        info = {'reward': terms.reward, 'distance_cost': terms.distance_cost,
+                'control_cost': terms.control_cost, 'hits': self.hits.copy(),
+                'is_success': is_success(self.hits), 'applied_action': u}
+        return obs, info
+
+
+def _episode_of(rng: np.random.Generator, preset: Preset, options: Mapping | None,
+                i: int | None) -> Episodes:
+    """Draw one episode; options pin keys, either scalars/pairs or per-env arrays (row i)."""
+    if not options:
+        return draw_episode(rng, preset)
+    if 'episodes' in options:
+        eps_all: Episodes = options['episodes']
+        rng.random(7)  # keep the stream aligned with unpinned draws
+        return eps_all.select(slice(i or 0, (i or 0) + 1))
+    pinned = {}
+    for key, value in options.items():
+        if key not in PIN_KEYS:
+            raise ValueError(f'unknown reset option {key!r}; allowed: {PIN_KEYS + ("episodes",)}')
+        v = np.asarray(value, dtype=np.float64)
+        per_env = (v.ndim == 2) if key in ('start', 'goal') else (v.ndim == 1)
+        pinned[key] = v[i] if (per_env and i is not None) else value
+    return draw_episode(rng, preset, pinned)
+
+
+class DoubleGyreNavEnv(gym.Env):
+    """Navigate to a goal and keep station in the double gyre; one episode.
+
+    Observation: float32 vector in the DESIGN.md layout of `observation`; action: command
+    (u_x, u_y) in m/s, saturated per component to 0.2. Truncated after 800 steps, never
+    terminated. info carries distance_cost, control_cost, hits and is_success.
+    """
+
+    metadata = {'render_modes': []}
+
+    def __init__(self, observation: str | ObservationSpec = 'velocity_history', memory: int = 10,
+                 with_params: bool = False, preset: str | Preset = 'paper',
+                 dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
+                 **ranges: tuple[float, float]) -> None:
+        self.preset = get_preset(preset).with_ranges(**ranges) if ranges else get_preset(preset)
+        self.spec_obs = make_spec(observation, memory, with_params, self.preset)
+        self.core = NavigationCore(1, self.spec_obs, self.preset, dt, horizon, integrator)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.spec_obs.dim,),
+                                                np.float32)
+        self.action_space = gym.spaces.Box(-dynamics.U_MAX, dynamics.U_MAX, (2,), np.float32)
+        self._needs_reset = True
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        ep = _episode_of(self.np_random, self.preset, options, None)
+        obs = self.core.start(ep, np.ones(1, dtype=bool))
+        self._needs_reset = False
+        return obs[0].astype(np.float32), self._info_start()
+
+    def _info_start(self) -> dict[str, Any]:
+        ep = self.core.episodes
+        return {'start': ep.start[0].copy(), 'goal': ep.goal[0].copy(), 'A': float(ep.A[0]),
+                'eps': float(ep.eps[0]), 'omega': float(ep.omega[0])}
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError('step() called before reset() or after the episode ended')
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f'action must have shape (2,), got {a.shape}')
+        obs, terms = self.core.step(a[None])
+        truncated = bool(self.core.k[0] >= self.core.horizon)
+        self._needs_reset = truncated
+        info = {k: (v[0] if v.ndim == 1 else v[0].copy()) for k, v in terms.items()
+                if k != 'reward'}
+        info['position'] = self.core.position[0]
+        return (obs[0].astype(np.float32), float(terms['reward'][0]), False, truncated,
+                {k: (v.item() if isinstance(v, np.generic) else v) for k, v in info.items()})
+
+
+class DoubleGyreNavVectorEnv(VectorEnv):
+    """N episodes stepped together as arrays, same-step autoreset.
+
+    When episodes end (all at the horizon), the returned observations already belong to the
+    next episodes; info['final_obs'] holds the last observations of the ended ones (mask
+    info['_final_obs']) and the other info arrays describe the step that ended them.
+    Env i seeded with seed + i draws exactly the episodes of DoubleGyreNavEnv seeded so.
+    """
+
+    metadata = {'autoreset_mode': AutoresetMode.SAME_STEP, 'render_modes': []}
+
+    def __init__(self, num_envs: int = 1, observation: str | ObservationSpec = 'velocity_history',
+                 memory: int = 10, with_params: bool = False, preset: str | Preset = 'paper',
+                 dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
+                 **ranges: tuple[float, float]) -> None:
+        if num_envs < 1:
+            raise ValueError(f'num_envs must be >= 1, got {num_envs}')
+        self.num_envs = num_envs
+        self.preset = get_preset(preset).with_ranges(**ranges) if ranges else get_preset(preset)
+        self.spec_obs = make_spec(observation, memory, with_params, self.preset)
+        self.core = NavigationCore(num_envs, self.spec_obs, self.preset, dt, horizon, integrator)
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (self.spec_obs.dim,),
+                                                       np.float32)
+        self.single_action_space = gym.spaces.Box(-dynamics.U_MAX, dynamics.U_MAX, (2,),
+                                                  np.float32)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
+                                                              num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
+        self._started = False
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None):
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) \
+                else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f'need {self.num_envs} seeds, got {len(seeds)}')
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        if options and 'episodes' in options and len(options['episodes']) != self.num_envs:
+            raise ValueError(f"options['episodes'] holds {len(options['episodes'])} episodes, "
+                             f'need {self.num_envs}')
+        eps = Episodes.concatenate([_episode_of(self._rngs[i], self.preset, options, i)
+                                    for i in range(self.num_envs)])
+        obs = self.core.start(eps, np.ones(self.num_envs, dtype=bool))
+        self._started = True
+        return obs.astype(np.float32), self._info_start()
+
+    def _info_start(self) -> dict[str, Any]:
+        ep = self.core.episodes
+        return {'start': ep.start.copy(), 'goal': ep.goal.copy(), 'A': ep.A.copy(),
+                'eps': ep.eps.copy(), 'omega': ep.omega.copy()}
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError('step() called before reset()')
+        obs, info = self.core.step(actions)
+        reward = info.pop('reward')
+        truncated = self.core.k >= self.core.horizon
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        if truncated.any():
+            final = obs.astype(np.float32)
+            info['final_obs'] = final
+            info['_final_obs'] = truncated.copy()
+            idx = np.flatnonzero(truncated)
+            eps = Episodes.concatenate([draw_episode(self._rngs[i], self.preset) for i in idx])
+            obs = self.core.start(eps, truncated)
+        return obs.astype(np.float32), reward, terminated, truncated, info
+
+
+def register() -> None:
+    env_id = 'gyre_sim/DoubleGyreNav-v0'
+    if env_id not in gym.registry:
+        gym.register(env_id, entry_point='gyre_sim.env:DoubleGyreNavEnv',
+                     vector_entry_point='gyre_sim.env:DoubleGyreNavVectorEnv',
+                     disable_env_checker=False)

@@ -1,0 +1,39 @@
+"""The paper's per-step reward (DESIGN.md, Physics); one implementation for env and datasets.
+
+r_k = -|x_{k+1} - g|^2 - alpha |a_k|^2 + [|x_{k+1} - g| < delta]
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+ALPHA = 10.0
+DELTA = 0.055
+SUCCESS_HITS = 100
+
+
+class RewardTerms(NamedTuple):
+    reward: np.ndarray
+    distance_cost: np.ndarray
+    control_cost: np.ndarray
+    bonus: np.ndarray
+
+
+def reward_terms(next_position: np.ndarray, goal: np.ndarray, action: np.ndarray,
+                 alpha: float = ALPHA, delta: float = DELTA) -> RewardTerms:
+    """Reward of the step that applied `action` (saturated, m/s) and reached `next_position`.
+
+    Arrays are (N, 2); the results (N,) float64. bonus is 1.0 on a hit, else 0.0.
+    """
+    dx = next_position[..., 0] - goal[..., 0]
+    dy = next_position[..., 1] - goal[..., 1]
+    dist2 = dx * dx + dy * dy
+    control = alpha * (action[..., 0] * action[..., 0] + action[..., 1] * action[..., 1])
+    bonus = (dist2 < delta * delta).astype(np.float64)
+    return RewardTerms(bonus - dist2 - control, dist2, control, bonus)
+
+
+def is_success(hits) -> np.ndarray:
+    """An episode succeeds when more than 100 of its steps earned the bonus."""
+    return np.asarray(hits) > SUCCESS_HITS

@@ -1,0 +1,219 @@
+"""The `gyre` command: train, eval, bench, demo."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shlex
+import sys
+
+from gyre_agent.observations import KINDS, ObservationSpec
+
+
+def _command_line() -> str:
+    return 'gyre ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _fail(msg: str) -> 'SystemExit':
+    print(f'gyre: error: {msg}', file=sys.stderr)
+    return SystemExit(2)
+
+
+# ----------------------------------------------------------------------------- eval
+def _load_actors(args) -> list:
+    from gyre_agent.controllers import make_controller
+    from gyre_agent.policy import Policy
+    actors = []
+    for path in args.ckpt or []:
+        policy = Policy.load(path)
+        policy.name = os.path.basename(path)
+        actors.append(policy)
+    for name in args.controller or []:
+        actors.append(make_controller(name))
+    if not actors:
+        raise _fail('eval needs --ckpt PATH or --controller NAME')
+    return actors
+
+
+def cmd_eval(args) -> int:
+    from gyre_agent.policy import CheckpointError
+    from gyre_trainer.evaluation import evaluate, format_table
+    try:
+        actors = _load_actors(args)
+    except (CheckpointError, ValueError) as e:
+        raise _fail(str(e)) from None
+    where = 'held-out set' if args.seed is None else f'episodes seeded {args.seed}..'
+    print(f'# {len(actors)} policies, {args.episodes} episodes of the {where}, '
+          f'preset {args.preset}', flush=True)
+    summaries = []
+    for actor in actors:
+        res = evaluate(actor, args.preset, args.episodes, args.seed,
+                       name=getattr(actor, 'name', 'policy'))
+        summaries.append(res.summary())
+    for s in summaries:
+        s['preset'] = args.preset
+        s['set'] = 'heldout:test' if args.seed is None else f'seed:{args.seed}'
+    print(format_table(summaries))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(summaries, f, indent=2)
+            f.write('\n')
+        print(f'# wrote {args.json}')
+    return 0
+
+
+# ----------------------------------------------------------------------------- train
+def _agents_from(args) -> list:
+    from gyre_sim.episodes import get_preset
+    from gyre_trainer.train import AgentSpec
+    varied = get_preset(args.preset).varied
+    agents = []
+    for kind in args.observation:
+        for memory in args.memory:
+            for with_params in ([False, True] if args.with_params == 'both'
+                                else [args.with_params == 'yes']):
+                spec = ObservationSpec(kind, memory, with_params, varied)
+                for seed in args.seeds:
+                    a = AgentSpec(spec, seed)
+                    if a not in agents:
+                        agents.append(a)
+    return agents
+
+
+def cmd_train(args) -> int:
+    from gyre_trainer.td3 import TD3Config
+    from gyre_trainer.train import RunConfig, Trainer
+    try:
+        agents = _agents_from(args)
+        cfg = TD3Config(episodes=args.episodes, warmup_episodes=args.warmup_episodes,
+                        updates_per_step=args.utd, envs_per_agent=args.envs_per_agent,
+                        bf16=args.bf16, buffer_size=args.buffer_size,
+                        batch_size=args.batch_size)
+        run = RunConfig(out=args.out, preset=args.preset, eval_every=args.eval_every,
+                        eval_episodes=args.eval_episodes,
+                        checkpoint_minutes=args.checkpoint_minutes,
+                        save_buffer=not args.no_buffer_in_state, threads=args.threads,
+                        progress=not args.no_progress)
+        trainer = Trainer(agents, cfg, run, _command_line())
+    except ValueError as e:
+        raise _fail(str(e)) from None
+    print(f'# training {len(agents)} agents: {", ".join(a.label for a in agents)}', flush=True)
+    try:
+        trainer.train(resume=args.resume)
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        raise _fail(str(e)) from None
+    print(f'# done: {trainer.round * cfg.envs_per_agent} episodes per agent in {args.out}')
+    return 0
+
+
+# ----------------------------------------------------------------------------- bench
+def cmd_bench(args) -> int:
+    if args.what == 'env':
+        from gyre_trainer.bench_env import bench_env
+        bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
+    elif args.what == 'td3':
+        from gyre_trainer.bench_td3 import bench_td3
+        bench_td3(seconds=args.seconds)
+    else:  # pragma: no cover - argparse restricts choices
+        raise _fail(f'unknown benchmark {args.what!r}')
+    return 0
+
+
+# ----------------------------------------------------------------------------- demo
+def cmd_demo(args) -> int:
+    from gyre_agent.controllers import make_controller
+    from gyre_trainer.evaluation import evaluate, format_table
+    actors = [make_controller('straight'), make_controller('flow_compensating')]
+    ckpt = args.ckpt
+    if ckpt and os.path.exists(ckpt):
+        from gyre_agent.policy import Policy
+        policy = Policy.load(ckpt)
+        policy.name = os.path.basename(ckpt)
+        actors.append(policy)
+    print(f'# in-process rollouts, {args.episodes} held-out episodes, preset {args.preset}')
+    print(format_table([evaluate(a, args.preset, args.episodes,
+                                 name=getattr(a, 'name', 'policy')).summary() for a in actors]))
+    return 0
+
+
+# ----------------------------------------------------------------------------- parser
+def _seed_list(v: str) -> int:
+    try:
+        return int(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'seed must be an integer, got {v!r}') from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from gyre_sim.episodes import PRESETS
+    p = argparse.ArgumentParser(prog='gyre', description='Flow-aware navigation in a double '
+                                'gyre: train, evaluate, benchmark, demo.')
+    sub = p.add_subparsers(dest='cmd', required=True)
+
+    e = sub.add_parser('eval', help='evaluate checkpoints and controllers on fixed episodes')
+    e.add_argument('--ckpt', action='append', help='policy checkpoint (repeatable)')
+    e.add_argument('--controller', action='append', help='straight | flow_compensating')
+    e.add_argument('--episodes', type=int, default=1000)
+    e.add_argument('--seed', type=int, default=None,
+                   help='evaluate on episodes of envs seeded seed+i instead of the held-out set')
+    e.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    e.add_argument('--json', help='also write the summaries as JSON to this file')
+    e.set_defaults(func=cmd_eval)
+
+    t = sub.add_parser('train', help='train TD3 agents (all given combinations, one batch)')
+    t.add_argument('--observation', nargs='+', choices=KINDS, default=['velocity_history'])
+    t.add_argument('--memory', nargs='+', type=int, default=[10])
+    t.add_argument('--with-params', nargs='?', const='yes', default='no',
+                   choices=['yes', 'no', 'both'], help='append the global flow parameters')
+    t.add_argument('--seeds', nargs='+', type=_seed_list, default=[1])
+    t.add_argument('--episodes', type=int, default=TD3_DEFAULTS['episodes'])
+    t.add_argument('--warmup-episodes', type=int, default=TD3_DEFAULTS['warmup_episodes'])
+    t.add_argument('--utd', type=float, default=TD3_DEFAULTS['updates_per_step'],
+                   help='gradient updates per env step')
+    t.add_argument('--envs-per-agent', type=int, default=TD3_DEFAULTS['envs_per_agent'])
+    t.add_argument('--batch-size', type=int, default=TD3_DEFAULTS['batch_size'])
+    t.add_argument('--buffer-size', type=int, default=TD3_DEFAULTS['buffer_size'])
+    t.add_argument('--bf16', action='store_true', help='bf16 autocast of network forwards')
+    t.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    t.add_argument('--eval-every', type=int, default=400, help='episodes (0: never)')
+    t.add_argument('--eval-episodes', type=int, default=200)
+    t.add_argument('--checkpoint-minutes', type=float, default=10.0)
+    t.add_argument('--no-buffer-in-state', action='store_true',
+                   help='leave the replay buffer out of train_state.pt (smaller, inexact resume)')
+    t.add_argument('--threads', type=int, default=0)
+    t.add_argument('--no-progress', action='store_true')
+    t.add_argument('--resume', action='store_true', help='continue the run in --out')
+    t.add_argument('--out', required=True)
+    t.set_defaults(func=cmd_train)
+
+    b = sub.add_parser('bench', help='benchmarks (ratios against a baseline in the same run)')
+    b.add_argument('what', choices=['env', 'td3'])
+    b.add_argument('--n', type=int, nargs='+', help='env counts (bench env)')
+    b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
+    b.set_defaults(func=cmd_bench)
+
+    d = sub.add_parser('demo', help='the main job: a short closed-loop demonstration')
+    d.add_argument('--ckpt', default='checkpoints/velhist.pt')
+    d.add_argument('--episodes', type=int, default=200)
+    d.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def _td3_defaults() -> dict:
+    from gyre_trainer.td3 import TD3Config
+    return {f.name: f.default for f in dataclasses.fields(TD3Config)}
+
+
+TD3_DEFAULTS = _td3_defaults()
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

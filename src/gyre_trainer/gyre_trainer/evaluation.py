@@ -1,0 +1,114 @@
+"""Deterministic evaluation of policies and controllers on fixed episode sets.
+
+All episodes of a set step at once in one NavigationCore (the env's own physics, no
+autoreset); the policy sees (N, dim) float32 observations, exactly as in the gymnasium env.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Protocol
+
+import numpy as np
+
+from gymnasium.utils import seeding
+
+from gyre_agent.observations import ObservationSpec
+from gyre_sim.env import NavigationCore
+from gyre_sim.episodes import Episodes, Preset, draw_episode, get_preset, heldout_episodes
+
+DEFAULT_EPISODES = 1000
+
+
+class Actor(Protocol):
+    spec: ObservationSpec
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclasses.dataclass
+class EvalResult:
+    """Per-episode outcomes of one policy on one episode set."""
+
+    name: str
+    returns: np.ndarray
+    distance_cost: np.ndarray
+    control_cost: np.ndarray
+    hits: np.ndarray
+    success: np.ndarray
+    positions: np.ndarray | None = None
+    """(steps + 1, N, 2) trajectory, kept when asked for (plots, rerun)."""
+
+    def summary(self) -> dict[str, Any]:
+        n = int(self.success.size)
+        k = int(self.success.sum())
+        lo, hi = wilson_interval(k, n)
+        return {'name': self.name, 'episodes': n, 'success_rate': k / n,
+                'success_ci95': [lo, hi], 'mean_return': float(self.returns.mean()),
+                'mean_distance_cost': float(self.distance_cost.mean()),
+                'mean_control_cost': float(self.control_cost.mean()),
+                'mean_hits': float(self.hits.mean())}
+
+
+def seeded_episodes(preset: str | Preset, n: int, seed: int) -> Episodes:
+    """The first episodes of envs seeded seed, seed + 1, ... (as a seeded vector env draws)."""
+    preset = get_preset(preset)
+    return Episodes.concatenate([draw_episode(seeding.np_random(seed + i)[0], preset)
+                                 for i in range(n)])
+
+
+def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAULT_EPISODES,
+             seed: int | None = None, name: str = 'policy', keep_positions: bool = False,
+             pinned: Episodes | None = None, integrator: str = 'rk4') -> EvalResult:
+    """Roll out `actor` deterministically on a fixed set of episodes, all at once.
+
+    pinned given: exactly those episodes; else seed None: the first `episodes` of the
+    held-out set; else the first episodes of envs seeded seed + i, as training envs are.
+    """
+    preset = get_preset(preset)
+    if pinned is None:
+        pinned = heldout_episodes(episodes, preset) if seed is None else \
+            seeded_episodes(preset, episodes, seed)
+    n = len(pinned)
+    core = NavigationCore(n, actor.spec, preset, integrator=integrator)
+    obs = core.start(pinned, np.ones(n, dtype=bool))
+    if hasattr(actor, 'reset'):
+        actor.reset()
+    returns = np.zeros(n)
+    dist = np.zeros(n)
+    ctrl = np.zeros(n)
+    positions = [core.position] if keep_positions else None
+    info: dict[str, np.ndarray] = {}
+    for _ in range(core.horizon):
+        obs, info = core.step(actor.act(obs.astype(np.float32)))
+        returns += info['reward']
+        dist += info['distance_cost']
+        ctrl += info['control_cost']
+        if keep_positions:
+            positions.append(core.position)
+    return EvalResult(name, returns, dist, ctrl, info['hits'], info['is_success'],
+                      np.stack(positions) if keep_positions else None)
+
+
+def format_table(summaries: list[dict[str, Any]]) -> str:
+    head = f"{'policy':<28}{'episodes':>9}{'success':>9}{'95% CI':>17}{'return':>10}" \
+           f"{'dist cost':>11}{'ctrl cost':>11}{'hits':>8}"
+    rows = [head, '-' * len(head)]
+    for s in summaries:
+        lo, hi = s['success_ci95']
+        rows.append(f"{s['name']:<28}{s['episodes']:>9}{s['success_rate']:>9.3f}"
+                    f"{f'[{lo:.3f}, {hi:.3f}]':>17}{s['mean_return']:>10.1f}"
+                    f"{s['mean_distance_cost']:>11.1f}{s['mean_control_cost']:>11.1f}"
+                    f"{s['mean_hits']:>8.1f}")
+    return '\n'.join(rows)

@@ -1,0 +1,349 @@
+"""TD3 (Fujimoto et al., 2018) for K independent agents as one batched computation.
+
+Every network of every agent is a stack of weights with a leading agent axis; one forward is
+a chain of torch.baddbmm calls over all agents (critics: 2K stacked nets). Agents whose
+observations are shorter than the widest are zero-padded: padded inputs are zero, so their
+weights get zero gradients and Adam leaves them at zero. Each agent keeps its own RNG
+(torch.Generator), replay buffer slice and Adam moments (Adam is elementwise), so an agent
+trained in a batch follows the same updates as the same agent trained alone.
+
+Actions inside TD3 are in normalised units [-1, 1]; the env command is action * u_max.
+Read top to bottom: config, pure loss pieces, batched MLP, replay, the update.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+
+
+@dataclasses.dataclass(frozen=True)
+class TD3Config:
+    """Hyperparameters; defaults are the paper's (Appendix, Table) where it gives them."""
+
+    hidden: int = 256
+    """Width of each of the 2 hidden ReLU layers of actor and critics."""
+    learning_rate: float = 3e-4
+    """Adam step size of actor and critics."""
+    batch_size: int = 256
+    """Transitions per gradient update (per agent)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak rate of the target networks."""
+    policy_noise: float = 0.2
+    """Std of the target policy smoothing noise (normalised action units)."""
+    noise_clip: float = 0.5
+    """Clip of the target policy smoothing noise (normalised action units)."""
+    policy_delay: int = 2
+    """Critic updates per actor (and target) update."""
+    exploration_noise: float = 0.2
+    """Std of the Gaussian exploration noise added to the actor (normalised units)."""
+    huber_delta: float = 1.0
+    """Threshold of the Huber TD loss of both critics."""
+    warmup_episodes: int = 200
+    """Episodes of uniform random actions before learning starts."""
+    episodes: int = 8000
+    """Training episodes per agent (warm-up included)."""
+    updates_per_step: float = 0.125
+    """Update-to-data ratio: gradient updates per collected env step (paper: not stated)."""
+    envs_per_agent: int = 8
+    """Episodes each agent collects in parallel (one vector env per agent)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity per agent (transitions)."""
+    bf16: bool = False
+    """Run network forwards under CPU bf16 autocast (AMX); weights and Adam stay fp32."""
+
+    def __post_init__(self) -> None:
+        checks = {'hidden': self.hidden >= 1, 'learning_rate': self.learning_rate > 0,
+                  'batch_size': self.batch_size >= 1, 'gamma': 0 <= self.gamma < 1,
+                  'tau': 0 < self.tau <= 1, 'policy_noise': self.policy_noise >= 0,
+                  'noise_clip': self.noise_clip >= 0, 'policy_delay': self.policy_delay >= 1,
+                  'exploration_noise': self.exploration_noise >= 0,
+                  'huber_delta': self.huber_delta > 0,
+                  'warmup_episodes': self.warmup_episodes >= 0,
+                  'episodes': self.episodes >= 1,
+                  'updates_per_step': self.updates_per_step > 0,
+                  'envs_per_agent': self.envs_per_agent >= 1,
+                  'buffer_size': self.buffer_size >= self.batch_size}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f'TD3Config.{name}={getattr(self, name)!r} is out of range')
+
+
+# ----------------------------------------------------------------------------- pure pieces
+def critic_target(reward: torch.Tensor, terminated: torch.Tensor, q1_next: torch.Tensor,
+                  q2_next: torch.Tensor, gamma: float) -> torch.Tensor:
+    """y = r + gamma (1 - terminated) min(Q1', Q2'). Truncation is not termination: it
+    bootstraps (this env only truncates)."""
+    return reward + gamma * (1.0 - terminated) * torch.minimum(q1_next, q2_next)
+
+
+def smoothed_target_action(target_action: torch.Tensor, noise: torch.Tensor,
+                           noise_clip: float) -> torch.Tensor:
+    """Target policy smoothing: a' = clip(pi'(s') + clip(noise, -c, c), -1, 1)."""
+    return (target_action + noise.clamp(-noise_clip, noise_clip)).clamp(-1.0, 1.0)
+
+
+def huber(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tensor:
+    """Huber TD loss per agent: mean over the batch axis (last), shape (..., B) -> (...)."""
+    return F.huber_loss(pred, target, reduction='none', delta=delta).mean(-1)
+
+
+def actor_loss(q1_of_policy: torch.Tensor) -> torch.Tensor:
+    """-Q1(s, pi(s)) averaged over the batch axis (last)."""
+    return -q1_of_policy.mean(-1)
+
+
+@torch.no_grad()
+def polyak_update(targets: Sequence[torch.Tensor], sources: Sequence[torch.Tensor],
+                  tau: float) -> None:
+    """target <- tau source + (1 - tau) target, in place."""
+    torch._foreach_lerp_(list(targets), list(sources), tau)
+
+
+def scale_action(action: torch.Tensor, u_max: float) -> torch.Tensor:
+    """Normalised [-1, 1] action -> command in m/s."""
+    return action * u_max
+
+
+# ----------------------------------------------------------------------------- batched MLP
+class StackedMLP:
+    """`n` independent MLPs in -> hidden -> hidden -> out with stacked weights (n, fan_in,
+    fan_out); forward(x: (n, B, in)) -> (n, B, out)."""
+
+    def __init__(self, n: int, fan_ins: Sequence[int], in_width: int, hidden: int, out: int,
+                 generators: Sequence[torch.Generator]) -> None:
+        self.n, self.in_width, self.hidden, self.out = n, in_width, hidden, out
+        widths = [(in_width, hidden), (hidden, hidden), (hidden, out)]
+        self.weights = [torch.zeros(n, a, b) for a, b in widths]
+        self.biases = [torch.zeros(n, 1, b) for _, b in widths]
+        for i in range(n):
+            self.init_member(i, fan_ins[i], generators[i])
+        for p in self.parameters():
+            p.requires_grad_(True)
+
+    @torch.no_grad()
+    def init_member(self, i: int, fan_in: int, g: torch.Generator) -> None:
+        """nn.Linear's default init, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), drawn from g in the
+        order weight, bias per layer; padded input rows stay zero."""
+        fans = [fan_in, self.hidden, self.hidden]
+        rows = [fan_in, self.hidden, self.hidden]
+        for w, b, fan, r in zip(self.weights, self.biases, fans, rows):
+            bound = 1.0 / math.sqrt(fan)
+            w[i].zero_()
+            w[i, :r] = (torch.rand(r, w.shape[2], generator=g) * 2 - 1) * bound
+            b[i, 0] = (torch.rand(b.shape[2], generator=g) * 2 - 1) * bound
+
+    def parameters(self) -> list[torch.Tensor]:
+        return self.weights + self.biases
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        (w1, w2, w3), (b1, b2, b3) = self.weights, self.biases
+        h = torch.baddbmm(b1, x, w1).relu_()
+        h = torch.baddbmm(b2, h, w2).relu_()
+        return torch.baddbmm(b3, h, w3)
+
+    __call__ = forward
+
+    def clone_detached(self) -> 'StackedMLP':
+        c = object.__new__(StackedMLP)
+        c.n, c.in_width, c.hidden, c.out = self.n, self.in_width, self.hidden, self.out
+        c.weights = [w.detach().clone() for w in self.weights]
+        c.biases = [b.detach().clone() for b in self.biases]
+        return c
+
+
+# ----------------------------------------------------------------------------- replay
+class ReplayBuffer:
+    """Preallocated tensors (K, capacity, ...): one ring per agent, written in lockstep."""
+
+    def __init__(self, k: int, capacity: int, obs_width: int) -> None:
+        self.k, self.capacity = k, capacity
+        self.obs = torch.zeros(k, capacity, obs_width)
+        self.next_obs = torch.zeros(k, capacity, obs_width)
+        self.action = torch.zeros(k, capacity, 2)
+        self.reward = torch.zeros(k, capacity)
+        self.terminated = torch.zeros(k, capacity)
+        self.pos = 0
+        self.size = 0
+
+    def add(self, obs, action, reward, next_obs, terminated) -> None:
+        """Append n transitions per agent: obs (K, n, W), action (K, n, 2), reward (K, n)."""
+        n = obs.shape[1]
+        idx = (torch.arange(n) + self.pos) % self.capacity
+        self.obs[:, idx] = obs
+        self.action[:, idx] = action
+        self.reward[:, idx] = reward
+        self.next_obs[:, idx] = next_obs
+        self.terminated[:, idx] = terminated
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample_indices(self, generators: Sequence[torch.Generator], batch: int,
+                       updates: int) -> torch.Tensor:
+        """(updates, K, batch) indices, each agent from its own generator."""
+        return torch.stack([torch.randint(self.size, (updates, batch), generator=g)
+                            for g in generators], dim=1)
+
+    def gather(self, idx: torch.Tensor):
+        """Batches for indices (K, B): obs (K, B, W), action, reward (K, B), ..."""
+        k, b = idx.shape
+        flat = (idx + (torch.arange(k) * self.capacity)[:, None]).reshape(-1)
+
+        def take(t: torch.Tensor) -> torch.Tensor:
+            return t.view(k * self.capacity, -1).index_select(0, flat).view(k, b, -1)
+
+        return (take(self.obs), take(self.action), take(self.reward).view(k, b),
+                take(self.next_obs), take(self.terminated).view(k, b))
+
+    def state_dict(self) -> dict:
+        n = self.size
+        return {'obs': self.obs[:, :n].clone(), 'next_obs': self.next_obs[:, :n].clone(),
+                'action': self.action[:, :n].clone(), 'reward': self.reward[:, :n].clone(),
+                'terminated': self.terminated[:, :n].clone(), 'pos': self.pos, 'size': n}
+
+    def load_state_dict(self, s: dict) -> None:
+        n = s['size']
+        for name in ('obs', 'next_obs', 'action', 'reward', 'terminated'):
+            getattr(self, name)[:, :n] = s[name]
+        self.pos, self.size = s['pos'], n
+
+
+# ----------------------------------------------------------------------------- TD3
+class BatchedTD3:
+    """K TD3 learners. obs_dims[i] is agent i's observation size; inputs are normalised by
+    the caller (the policy's fixed loc/scale, applied once when stored) and zero-padded to the
+    widest."""
+
+    def __init__(self, cfg: TD3Config, obs_dims: Sequence[int], seeds: Sequence[int]) -> None:
+        self.cfg = cfg
+        self.k = len(obs_dims)
+        self.obs_dims = list(obs_dims)
+        self.width = max(obs_dims)
+        self.generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
+        h = cfg.hidden
+        self.actor = StackedMLP(self.k, self.obs_dims, self.width, h, 2, self.generators)
+        # Critic i of agent k is net 2k + i; its input is [obs padded to W, action].
+        twin_gens = [g for g in self.generators for _ in range(2)]
+        twin_fans = [d + 2 for d in self.obs_dims for _ in range(2)]
+        self.critic = StackedMLP(2 * self.k, twin_fans, self.width + 2, h, 1, twin_gens)
+        self._fix_action_rows(twin_fans)
+        self.actor_target = self.actor.clone_detached()
+        self.critic_target = self.critic.clone_detached()
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.learning_rate,
+                                          fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.learning_rate,
+                                           fused=True)
+        self.updates = 0
+
+    @torch.no_grad()
+    def _fix_action_rows(self, twin_fans: Sequence[int]) -> None:
+        # init_member filled rows [0, d + 2); move the 2 action rows to the end of the padded
+        # input so every agent reads its action at columns W, W + 1.
+        w1 = self.critic.weights[0]
+        for j, fan in enumerate(twin_fans):
+            d = fan - 2
+            action_rows = w1[j, d:d + 2].clone()
+            w1[j, d:d + 2] = 0.0
+            w1[j, self.width:self.width + 2] = action_rows
+
+    def _autocast(self):
+        return torch.autocast('cpu', dtype=torch.bfloat16, enabled=self.cfg.bf16)
+
+    def act(self, obs: torch.Tensor, actor: StackedMLP | None = None) -> torch.Tensor:
+        """Deterministic normalised actions (K, n, 2) for normalised obs (K, n, W)."""
+        with self._autocast():
+            out = (actor or self.actor)(obs)
+        return torch.tanh(out.float())
+
+    def q_values(self, critic: StackedMLP, obs: torch.Tensor, action: torch.Tensor):
+        """(Q1, Q2), each (K, B), for obs (K, B, W) and actions (K, B, 2)."""
+        x = torch.cat([obs, action], dim=-1)
+        x = x.repeat_interleave(2, dim=0)  # (2K, B, W + 2): nets 2k, 2k + 1 see agent k
+        with self._autocast():
+            q = critic(x).float().squeeze(-1)
+        q = q.view(self.k, 2, -1)
+        return q[:, 0], q[:, 1]
+
+    def update(self, batch, noise: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One TD3 update of all agents. batch from ReplayBuffer.gather; noise (K, B, 2)
+        standard normal from the agents' generators. Returns per-agent losses (K,)."""
+        cfg = self.cfg
+        obs, action, reward, next_obs, terminated = batch
+        with torch.no_grad():
+            next_action = smoothed_target_action(self.act(next_obs, self.actor_target),
+                                                 noise * cfg.policy_noise, cfg.noise_clip)
+            q1_next, q2_next = self.q_values(self.critic_target, next_obs, next_action)
+            y = critic_target(reward, terminated, q1_next, q2_next, cfg.gamma)
+        q1, q2 = self.q_values(self.critic, obs, action)
+        critic_losses = huber(q1, y, cfg.huber_delta) + huber(q2, y, cfg.huber_delta)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_losses.sum().backward()
+        self.critic_opt.step()
+        self.updates += 1
+        out = {'critic_loss': critic_losses.detach()}
+        if self.updates % cfg.policy_delay == 0:
+            critic_params = self.critic.parameters()
+            for p in critic_params:  # the actor loss needs dQ/da only, not dQ/dtheta
+                p.requires_grad_(False)
+            q1_pi, _ = self.q_values(self.critic, obs, self.act(obs))
+            actor_losses = actor_loss(q1_pi)
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_losses.sum().backward()
+            self.actor_opt.step()
+            for p in critic_params:
+                p.requires_grad_(True)
+            polyak_update(self.actor_target.parameters(), self.actor.parameters(), cfg.tau)
+            polyak_update(self.critic_target.parameters(), self.critic.parameters(), cfg.tau)
+            out['actor_loss'] = actor_losses.detach()
+        return out
+
+    def smoothing_noise(self, batch: int, updates: int) -> torch.Tensor:
+        """(updates, K, batch, 2) standard normal, each agent from its own generator."""
+        return torch.stack([torch.randn(updates, batch, 2, generator=g)
+                            for g in self.generators], dim=1)
+
+    def exploration(self, n: int) -> torch.Tensor:
+        """(K, n, 2) standard normal exploration noise."""
+        return torch.stack([torch.randn(n, 2, generator=g) for g in self.generators])
+
+    def uniform_actions(self, n: int) -> torch.Tensor:
+        """(K, n, 2) uniform actions in [-1, 1] for the warm-up."""
+        return torch.stack([torch.rand(n, 2, generator=g) * 2 - 1 for g in self.generators])
+
+    # -- per-agent export and full state
+    def actor_member(self, i: int) -> dict[str, torch.Tensor]:
+        """Agent i's actor as an ActorMLP state_dict (net.0, net.2, net.4), unpadded."""
+        d = self.obs_dims[i]
+        (w1, w2, w3), (b1, b2, b3) = self.actor.weights, self.actor.biases
+        return {'net.0.weight': w1[i, :d].detach().T.contiguous(),
+                'net.0.bias': b1[i, 0].detach().clone(),
+                'net.2.weight': w2[i].detach().T.contiguous(),
+                'net.2.bias': b2[i, 0].detach().clone(),
+                'net.4.weight': w3[i].detach().T.contiguous(),
+                'net.4.bias': b3[i, 0].detach().clone()}
+
+    def state_dict(self) -> dict:
+        return {'actor': [p.detach().clone() for p in self.actor.parameters()],
+                'critic': [p.detach().clone() for p in self.critic.parameters()],
+                'actor_target': [p.clone() for p in self.actor_target.parameters()],
+                'critic_target': [p.clone() for p in self.critic_target.parameters()],
+                'actor_opt': self.actor_opt.state_dict(),
+                'critic_opt': self.critic_opt.state_dict(),
+                'generators': [g.get_state() for g in self.generators],
+                'updates': self.updates}
+
+    @torch.no_grad()
+    def load_state_dict(self, s: dict) -> None:
+        for name in ('actor', 'critic', 'actor_target', 'critic_target'):
+            for p, v in zip(getattr(self, name).parameters(), s[name]):
+                p.copy_(v)
+        self.actor_opt.load_state_dict(s['actor_opt'])
+        self.critic_opt.load_state_dict(s['critic_opt'])
+        for g, st in zip(self.generators, s['generators']):
+            g.set_state(st)
+        self.updates = int(s['updates'])

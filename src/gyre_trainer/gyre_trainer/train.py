@@ -1,0 +1,393 @@
+"""Online training of K TD3 agents in one process (`gyre train`).
+
+Each agent has its own vector env (envs_per_agent episodes in parallel), RNG streams, replay
+ring and Adam moments; all agents' networks update together as one batched computation
+(td3.BatchedTD3). Episodes of all agents end together (fixed horizon), so a *round* is one
+horizon of steps; checkpoints are taken at round boundaries, which makes resume exact.
+
+Layout of an output folder runs/NAME:
+  run.json                    agents, config, command (written once)
+  <label>/metrics.jsonl       one line per finished training episode
+  <label>/evals.jsonl         periodic evaluations on the validation set
+  <label>/policy.pt           latest actor (DESIGN checkpoint format)
+  <label>/best.pt             actor of the best validation success so far
+  train_state.pt              full state for --resume (networks, targets, optimisers, RNGs,
+                              counters, replay buffer)
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import sys
+import time
+from collections import deque
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from gyre_agent.observations import ObservationSpec
+from gyre_agent.policy import ActorMLP, Policy, normalisation
+from gyre_sim.env import DoubleGyreNavVectorEnv
+from gyre_sim.episodes import HORIZON, Episodes, get_preset, heldout_episodes
+from gyre_trainer.evaluation import evaluate
+from gyre_trainer.td3 import BatchedTD3, ReplayBuffer, TD3Config, scale_action
+
+STATE_FORMAT = 'gyre.train_state/1'
+U_MAX = 0.2
+MA_WINDOW = 200
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+    """One learner of a batch: what it observes and its seed."""
+
+    spec: ObservationSpec
+    seed: int
+
+    @property
+    def label(self) -> str:
+        s = self.spec
+        mem = f'_m{s.memory}' if s.is_history else ''
+        par = '_params' if s.with_params else ''
+        return f'{s.kind}{mem}{par}_s{self.seed}'
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Everything besides TD3's hyperparameters that a training run needs."""
+
+    out: str
+    preset: str = 'paper'
+    eval_every: int = 400
+    """Evaluate on the validation set every this many episodes per agent (0: never)."""
+    eval_episodes: int = 200
+    checkpoint_minutes: float = 10.0
+    """Save train_state.pt at the first round boundary this long after the last save (0:
+    every round); always at the end."""
+    save_buffer: bool = True
+    threads: int = 0
+    """torch intra-op threads (0: leave torch's default)."""
+    progress: bool = True
+
+
+def env_seeds(agent_seed: int, n: int) -> list[int]:
+    """Per-env seeds of an agent: one-word ints from SeedSequence([seed, i]) (never the
+    three-word held-out stream)."""
+    return [int(np.random.SeedSequence([agent_seed, i]).generate_state(1)[0]) for i in range(n)]
+
+
+class Trainer:
+    def __init__(self, agents: Sequence[AgentSpec], cfg: TD3Config, run: RunConfig,
+                 command: str = '') -> None:
+        if not agents:
+            raise ValueError('need at least one agent to train')
+        labels = [a.label for a in agents]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f'duplicate agents in one run: {labels}')
+        self.agents, self.cfg, self.run = list(agents), cfg, run
+        self.preset = get_preset(run.preset)
+        self.command = command
+        self.out = pathlib.Path(run.out)
+        self.k = len(agents)
+        n = cfg.envs_per_agent
+        if cfg.episodes % n or cfg.warmup_episodes % n:
+            raise ValueError(f'episodes ({cfg.episodes}) and warmup_episodes '
+                             f'({cfg.warmup_episodes}) must be multiples of envs_per_agent ({n})')
+        self.rounds = cfg.episodes // n
+        self.warmup_rounds = cfg.warmup_episodes // n
+        self.envs = [DoubleGyreNavVectorEnv(n, a.spec, preset=self.preset) for a in agents]
+        dims = [a.spec.dim for a in agents]
+        self.width = max(dims)
+        locs, scales = zip(*(normalisation(a.spec, self.preset.A[1], self.preset.eps[1])
+                             for a in agents))
+        self.loc = np.zeros((self.k, self.width), np.float32)
+        self.scale = np.ones((self.k, self.width), np.float32)
+        for i, (lo, sc) in enumerate(zip(locs, scales)):
+            self.loc[i, :dims[i]] = lo
+            self.scale[i, :dims[i]] = sc
+        self.td3 = BatchedTD3(cfg, dims, [a.seed for a in agents])
+        self.buffer = ReplayBuffer(self.k, min(cfg.buffer_size, cfg.episodes * HORIZON),
+                                   self.width)
+        self.round = 0
+        self.env_steps = 0
+        self.update_credit = 0.0
+        self.best = [-1.0] * self.k
+        self.recent = [deque(maxlen=MA_WINDOW) for _ in agents]
+        self.validation: Episodes | None = None
+        if run.eval_every:
+            self.validation = heldout_episodes(run.eval_episodes, self.preset, name='validation')
+
+    # ------------------------------------------------------------------ helpers
+    def _normalise(self, obs_list: Sequence[np.ndarray]) -> torch.Tensor:
+        """Per-agent float32 obs (n, d_i) -> normalised, padded (K, n, W)."""
+        n = obs_list[0].shape[0]
+        out = np.zeros((self.k, n, self.width), np.float32)
+        for i, o in enumerate(obs_list):
+            d = o.shape[1]
+            out[i, :, :d] = (o - self.loc[i, :d]) / self.scale[i, :d]
+        return torch.from_numpy(out)
+
+    def policy_of(self, i: int) -> Policy:
+        a = self.agents[i]
+        actor = ActorMLP(a.spec.dim, (self.cfg.hidden, self.cfg.hidden), U_MAX)
+        state = self.td3.actor_member(i)
+        state['obs_loc'] = torch.from_numpy(self.loc[i, :a.spec.dim].copy())
+        state['obs_scale'] = torch.from_numpy(self.scale[i, :a.spec.dim].copy())
+        actor.load_state_dict(state)
+        meta = {'name': a.label, 'seed': a.seed, 'preset': self.preset.name,
+                'config': dataclasses.asdict(self.cfg), 'env_steps': self.env_steps // self.k,
+                'episodes': self.round * self.cfg.envs_per_agent, 'updates': self.td3.updates,
+                'command': self.command}
+        return Policy(a.spec, actor, meta, (self.cfg.hidden, self.cfg.hidden))
+
+    def _agent_dir(self, i: int) -> pathlib.Path:
+        return self.out / self.agents[i].label
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict[str, Any]:
+        envs = []
+        for env in self.envs:
+            ep = env.core.episodes
+            envs.append({'rngs': [json.dumps(r.bit_generator.state) for r in env._rngs],
+                         'episodes': [torch.from_numpy(np.array(f)) for f in ep]})
+        return {'format': STATE_FORMAT, 'labels': [a.label for a in self.agents],
+                'config': dataclasses.asdict(self.cfg), 'round': self.round,
+                'env_steps': self.env_steps, 'update_credit': self.update_credit,
+                'best': self.best, 'recent': [list(r) for r in self.recent],
+                'td3': self.td3.state_dict(), 'envs': envs,
+                'buffer': self.buffer.state_dict() if self.run.save_buffer else None,
+                'torch_rng': torch.get_rng_state()}
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        if s.get('format') != STATE_FORMAT:
+            raise ValueError(f'train state format {s.get("format")!r} is not {STATE_FORMAT!r}')
+        if s['labels'] != [a.label for a in self.agents]:
+            raise ValueError(f"train state holds agents {s['labels']}, this run has "
+                             f'{[a.label for a in self.agents]}')
+        self.round, self.env_steps = s['round'], s['env_steps']
+        self.update_credit, self.best = s['update_credit'], list(s['best'])
+        self.recent = [deque(r, maxlen=MA_WINDOW) for r in s['recent']]
+        self.td3.load_state_dict(s['td3'])
+        for env, es in zip(self.envs, s['envs']):
+            for r, st in zip(env._rngs, es['rngs']):
+                r.bit_generator.state = json.loads(st)
+            ep = Episodes(*(t.numpy() for t in es['episodes']))
+            env.core.start(ep, np.ones(env.num_envs, dtype=bool))
+            env._started = True
+        if s['buffer'] is not None:
+            self.buffer.load_state_dict(s['buffer'])
+        torch.set_rng_state(s['torch_rng'])
+
+    def save_state(self) -> None:
+        path = self.out / 'train_state.pt'
+        tmp = path.with_name('train_state.pt.tmp')
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+
+    def _truncate_logs(self) -> None:
+        """On resume, drop log lines written after the checkpoint (no duplicates, no gaps)."""
+        done = self.round * self.cfg.envs_per_agent
+        for i in range(self.k):
+            for name, key in (('metrics.jsonl', 'episode'), ('evals.jsonl', 'train_episodes')):
+                path = self._agent_dir(i) / name
+                if not path.exists():
+                    continue
+                keep = []
+                for line in path.read_text().splitlines():
+                    try:
+                        rec = json.loads(line)
+                    except json.JSONDecodeError:
+                        break  # a torn last line of a killed run
+                    if (rec[key] < done) if key == 'episode' else (rec[key] <= done):
+                        keep.append(line)
+                path.write_text(''.join(x + '\n' for x in keep))
+
+    # ------------------------------------------------------------------ loop
+    def start(self, resume: bool) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        state_path = self.out / 'train_state.pt'
+        if resume:
+            if not state_path.exists():
+                raise FileNotFoundError(f'--resume: no {state_path} to resume from')
+            self.load_state_dict(torch.load(state_path, weights_only=True))
+            self._truncate_logs()
+        else:
+            if state_path.exists() or any((self.out / a.label).exists() for a in self.agents):
+                raise FileExistsError(f'{self.out} already holds a run; pass --resume to '
+                                      f'continue it or choose another --out')
+            for i, (a, env) in enumerate(zip(self.agents, self.envs)):
+                self._agent_dir(i).mkdir(parents=True)
+                env.reset(seed=env_seeds(a.seed, self.cfg.envs_per_agent))
+            meta = {'agents': [{'label': a.label, 'seed': a.seed, 'spec': a.spec.to_dict()}
+                               for a in self.agents],
+                    'config': dataclasses.asdict(self.cfg), 'run': dataclasses.asdict(self.run),
+                    'command': self.command}
+            (self.out / 'run.json').write_text(json.dumps(meta, indent=2) + '\n')
+
+    def train(self, resume: bool = False, stop_after_rounds: int | None = None) -> None:
+        if self.run.threads:
+            torch.set_num_threads(self.run.threads)
+        self.start(resume)
+        cfg, n = self.cfg, self.cfg.envs_per_agent
+        obs = self._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
+                               for env in self.envs])
+        logs = [open(self._agent_dir(i) / 'metrics.jsonl', 'a') for i in range(self.k)]
+        bar = Progress(self.rounds * n, self.round * n, enabled=self.run.progress)
+        rounds_done = 0
+        last_save = time.monotonic()
+        try:
+            while self.round < self.rounds:
+                ret = np.zeros((self.k, n))
+                dist = np.zeros((self.k, n))
+                ctrl = np.zeros((self.k, n))
+                warm = self.round < self.warmup_rounds
+                for _ in range(HORIZON):
+                    with torch.no_grad():
+                        if warm:
+                            action = self.td3.uniform_actions(n)
+                        else:
+                            noise = self.td3.exploration(n) * cfg.exploration_noise
+                            action = (self.td3.act(obs) + noise).clamp(-1.0, 1.0)
+                    command = scale_action(action, U_MAX).double().numpy()
+                    outs = [env.step(command[i]) for i, env in enumerate(self.envs)]
+                    reward = np.stack([o[1] for o in outs])
+                    truncated = outs[0][3]
+                    next_obs = self._normalise([o[0] for o in outs])
+                    if truncated.any():
+                        final = self._normalise([o[4]['final_obs'] for o in outs])
+                    else:
+                        final = next_obs
+                    term = torch.from_numpy(np.stack([o[2] for o in outs]).astype(np.float32))
+                    self.buffer.add(obs, action, torch.from_numpy(reward.astype(np.float32)),
+                                    final, term)
+                    obs = next_obs
+                    self.env_steps += self.k * n
+                    ret += reward
+                    dist += np.stack([o[4]['distance_cost'] for o in outs])
+                    ctrl += np.stack([o[4]['control_cost'] for o in outs])
+                    if not warm:
+                        self._learn(n)
+                    bar.tick_steps(self.k * n, self.td3.updates)
+                hits = np.stack([o[4]['hits'] for o in outs])
+                self._log_round(logs, ret, dist, ctrl, hits)
+                self.round += 1
+                rounds_done += 1
+                bar.episodes(self.round * n, [np.mean(r) if r else 0.0 for r in self.recent])
+                if self.run.eval_every and (self.round * n) % self.run.eval_every == 0:
+                    self._evaluate()
+                for i in range(self.k):
+                    self.policy_of(i).save(self._agent_dir(i) / 'policy.pt')
+                due = time.monotonic() - last_save >= 60.0 * self.run.checkpoint_minutes
+                if due or self.round == self.rounds:
+                    for f in logs:
+                        f.flush()
+                        os.fsync(f.fileno())
+                    self.save_state()
+                    last_save = time.monotonic()
+                if stop_after_rounds is not None and rounds_done >= stop_after_rounds:
+                    break
+        finally:
+            for f in logs:
+                f.close()
+            bar.close()
+
+    def _learn(self, n: int) -> None:
+        self.update_credit += self.cfg.updates_per_step * n
+        updates = int(self.update_credit)
+        if updates == 0 or self.buffer.size < self.cfg.batch_size:
+            return
+        self.update_credit -= updates
+        idx = self.buffer.sample_indices(self.td3.generators, self.cfg.batch_size, updates)
+        noise = self.td3.smoothing_noise(self.cfg.batch_size, updates)
+        for u in range(updates):
+            self.td3.update(self.buffer.gather(idx[u]), noise[u])
+
+    def _log_round(self, logs, ret, dist, ctrl, hits) -> None:
+        n = self.cfg.envs_per_agent
+        base = self.round * n
+        for i in range(self.k):
+            lines = []
+            for j in range(n):
+                success = bool(hits[i, j] > 100)
+                self.recent[i].append(success)
+                lines.append(json.dumps({
+                    'episode': base + j, 'return': round(float(ret[i, j]), 6),
+                    'distance_cost': round(float(dist[i, j]), 6),
+                    'control_cost': round(float(ctrl[i, j]), 6), 'hits': int(hits[i, j]),
+                    'success': success,
+                    'success_ma200': round(float(np.mean(self.recent[i])), 6),
+                    'env_steps': (base + j + 1) * HORIZON, 'updates': self.td3.updates,
+                    'warmup': self.round < self.warmup_rounds}))
+            logs[i].write('\n'.join(lines) + '\n')
+
+    def _evaluate(self) -> None:
+        episodes = self.round * self.cfg.envs_per_agent
+        for i in range(self.k):
+            policy = self.policy_of(i)
+            s = evaluate(policy, self.preset, pinned=self.validation,
+                         name=self.agents[i].label).summary()
+            s['train_episodes'] = episodes
+            s['set'] = 'validation'
+            with open(self._agent_dir(i) / 'evals.jsonl', 'a') as f:
+                f.write(json.dumps(s) + '\n')
+            if s['success_rate'] > self.best[i]:
+                self.best[i] = s['success_rate']
+                policy.metadata['validation'] = s
+                policy.save(self._agent_dir(i) / 'best.pt')
+
+
+class Progress:
+    """A one-line progress bar on stderr: episodes, env-steps/s, updates/s, ETA, success."""
+
+    def __init__(self, total_episodes: int, done: int, enabled: bool = True) -> None:
+        self.total, self.done, self.enabled = total_episodes, done, enabled
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.steps = 0
+        self.updates0: int | None = None
+        self.updates = 0
+        self.success: list[float] = []
+        self.start_done = done
+
+    def tick_steps(self, n: int, updates: int) -> None:
+        self.steps += n
+        if self.updates0 is None:
+            self.updates0 = updates
+        self.updates = updates
+        now = time.perf_counter()
+        if self.enabled and now - self.last > 1.0:
+            self.last = now
+            self._draw(now)
+
+    def episodes(self, done: int, success: list[float]) -> None:
+        self.done, self.success = done, success
+        if self.enabled:
+            self._draw(time.perf_counter())
+
+    def _draw(self, now: float) -> None:
+        el = max(now - self.t0, 1e-9)
+        frac = self.done / self.total
+        rate_ep = (self.done - self.start_done) / el
+        eta = (self.total - self.done) / rate_ep if rate_ep > 0 else float('nan')
+        ups = (self.updates - (self.updates0 or 0)) / el
+        succ = ' '.join(f'{s:.2f}' for s in self.success[:6])
+        bar = '#' * int(30 * frac)
+        sys.stderr.write(f'\r[{bar:<30}] {self.done}/{self.total} ep  '
+                         f'{self.steps / el:,.0f} steps/s  {ups:,.0f} upd/s  '
+                         f'ETA {_hms(eta)}  success(ma200) {succ}   ')
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write('\n')
+
+
+def _hms(s: float) -> str:
+    if not np.isfinite(s):
+        return '--:--:--'
+    s = int(s)
+    return f'{s // 3600:02d}:{s % 3600 // 60:02d}:{s % 60:02d}'
+
