@@ -103,7 +103,10 @@ class Policy:
                              f'{self.spec.kind} M={self.spec.memory} '
                              f'with_params={self.spec.with_params}, got {np.shape(obs)}')
         with torch.inference_mode():
-            return self.actor(torch.from_numpy(obs)).double().numpy()
+            u = self.actor(torch.from_numpy(obs)).double().numpy()
+        # float32 tanh * 0.2 can round to 0.2000000030 > 0.2: keep inside the saturation box
+        limit = self.actor.action_limit
+        return np.clip(u, -limit, limit)
 
     def reset(self) -> None:
         """The actor is memoryless; memory lives in the observation builder."""

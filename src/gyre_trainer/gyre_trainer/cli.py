@@ -86,7 +86,7 @@ def cmd_train(args) -> int:
     from gyre_trainer.train import RunConfig, Trainer
     try:
         agents = _agents_from(args)
-        cfg = TD3Config(episodes=args.episodes, warmup_episodes=args.warmup_episodes,
+        cfg = TD3Config(hidden=args.hidden, episodes=args.episodes, warmup_episodes=args.warmup_episodes,
                         updates_per_step=args.utd, envs_per_agent=args.envs_per_agent,
                         bf16=args.bf16, buffer_size=args.buffer_size,
                         batch_size=args.batch_size)
@@ -173,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='gradient updates per env step')
     t.add_argument('--envs-per-agent', type=int, default=TD3_DEFAULTS['envs_per_agent'])
     t.add_argument('--batch-size', type=int, default=TD3_DEFAULTS['batch_size'])
+    t.add_argument('--hidden', type=int, default=TD3_DEFAULTS['hidden'])
     t.add_argument('--buffer-size', type=int, default=TD3_DEFAULTS['buffer_size'])
     t.add_argument('--bf16', action='store_true', help='bf16 autocast of network forwards')
     t.add_argument('--preset', choices=sorted(PRESETS), default='paper')

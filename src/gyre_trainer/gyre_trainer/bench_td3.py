@@ -1,0 +1,152 @@
+"""`gyre bench td3`: gradient updates per second of the batched TD3 (K = 1, 8; fp32, bf16)
+beside a plain single-agent nn.Module TD3 update and Stable-Baselines3's TD3, all on the
+velocity_history (M = 10) observation, batch 256, 2 x 256 hidden, in the same process."""
+from __future__ import annotations
+
+import copy
+import statistics
+import time
+
+import torch
+from torch import nn
+
+from gyre_trainer.td3 import BatchedTD3, ReplayBuffer, TD3Config
+
+DIM = 22
+BATCH = 256
+
+
+def _time(fn, seconds: float, repeats: int = 3) -> float:
+    """Median seconds per call of fn() over `repeats` windows of about `seconds`."""
+    fn()
+    fn()
+    per_call = []
+    for _ in range(repeats):
+        calls = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            fn()
+            calls += 1
+        per_call.append((time.perf_counter() - t0) / calls)
+    return statistics.median(per_call)
+
+
+def batched_update_fn(k: int, bf16: bool):
+    cfg = TD3Config(bf16=bf16)
+    td3 = BatchedTD3(cfg, [DIM] * k, list(range(k)))
+    buf = ReplayBuffer(k, 20000, DIM)
+    g = torch.Generator().manual_seed(0)
+    buf.add(torch.randn(k, 20000, DIM, generator=g), torch.rand(k, 20000, 2, generator=g) * 2 - 1,
+            torch.randn(k, 20000, generator=g), torch.randn(k, 20000, DIM, generator=g),
+            torch.zeros(k, 20000))
+    chunk = 64
+    state = {'i': chunk}
+
+    def step():
+        if state['i'] == chunk:  # indices and noise drawn in chunks, as the trainer does
+            state['idx'] = buf.sample_indices(td3.generators, BATCH, chunk)
+            state['noise'] = td3.smoothing_noise(BATCH, chunk)
+            state['i'] = 0
+        i = state['i']
+        td3.update(buf.gather(state['idx'][i]), state['noise'][i])
+        state['i'] += 1
+    return step
+
+
+def plain_update_fn():
+    """The ordinary way: nn.Sequential actor and critics, one agent, standard TD3 step."""
+    def mlp(i, o):
+        return nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(),
+                             nn.Linear(256, o))
+    actor, q1, q2 = mlp(DIM, 2), mlp(DIM + 2, 1), mlp(DIM + 2, 1)
+    actor_t, q1_t, q2_t = copy.deepcopy(actor), copy.deepcopy(q1), copy.deepcopy(q2)
+    a_opt = torch.optim.Adam(actor.parameters(), 3e-4)
+    c_opt = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), 3e-4)
+    n = 20000
+    obs, nobs = torch.randn(n, DIM), torch.randn(n, DIM)
+    act, rew = torch.rand(n, 2) * 2 - 1, torch.randn(n, 1)
+    it = {'k': 0}
+
+    def step():
+        idx = torch.randint(n, (BATCH,))
+        o, a, r, no = obs[idx], act[idx], rew[idx], nobs[idx]
+        with torch.no_grad():
+            noise = (torch.randn_like(a) * 0.2).clamp(-0.5, 0.5)
+            na = (torch.tanh(actor_t(no)) + noise).clamp(-1, 1)
+            x = torch.cat([no, na], 1)
+            y = r + 0.99 * torch.min(q1_t(x), q2_t(x))
+        x = torch.cat([o, a], 1)
+        loss = nn.functional.huber_loss(q1(x), y) + nn.functional.huber_loss(q2(x), y)
+        c_opt.zero_grad()
+        loss.backward()
+        c_opt.step()
+        it['k'] += 1
+        if it['k'] % 2 == 0:
+            a_loss = -q1(torch.cat([o, torch.tanh(actor(o))], 1)).mean()
+            a_opt.zero_grad()
+            a_loss.backward()
+            a_opt.step()
+            with torch.no_grad():
+                for net, tgt in ((actor, actor_t), (q1, q1_t), (q2, q2_t)):
+                    for p, pt in zip(net.parameters(), tgt.parameters()):
+                        pt.lerp_(p, 0.005)
+    return step
+
+
+def sb3_update_fn():
+    try:
+        from stable_baselines3 import TD3
+    except ImportError:
+        return None
+    import numpy as np
+
+    from gyre_sim.env import DoubleGyreNavEnv
+    env = DoubleGyreNavEnv('velocity_history', 10)
+    model = TD3('MlpPolicy', env, batch_size=BATCH, learning_starts=0, buffer_size=20000,
+                policy_kwargs={'net_arch': [256, 256]}, device='cpu', verbose=0)
+    rb = model.replay_buffer
+    rng = np.random.default_rng(0)
+    for _ in range(20000 // 1000):
+        for _ in range(1000):
+            rb.add(rng.normal(size=(1, DIM)).astype(np.float32),
+                   rng.normal(size=(1, DIM)).astype(np.float32),
+                   rng.uniform(-0.2, 0.2, (1, 2)).astype(np.float32), np.zeros(1), np.zeros(1),
+                   [{}])
+    model._setup_learn(1)  # noqa: SLF001 - SB3's own setup before train()
+
+    def step():
+        model.train(gradient_steps=8, batch_size=BATCH)
+    return step, 8
+
+
+def bench_td3(seconds: float = 1.0, threads: int = 0) -> list[dict]:
+    if threads:
+        torch.set_num_threads(threads)
+    rows = []
+    print(f'TD3 gradient updates/s, obs dim {DIM}, batch {BATCH}, 2x256 hidden, '
+          f'{torch.get_num_threads()} threads; median of 3 windows of {seconds:.1f} s')
+    plain = _time(plain_update_fn(), seconds)
+    sb3 = sb3_update_fn()
+    sb3_s = None
+    if sb3 is not None:
+        fn, per = sb3
+        sb3_s = _time(fn, seconds) / per
+    print(f"{'implementation':<34}{'ms/update':>10}{'ms/agent-update':>17}{'agent-upd/s':>13}"
+          f"{'vs plain':>10}{'vs SB3':>9}")
+
+    def row(name, total_s, k):
+        per_agent = total_s / k
+        vs_sb3 = f'{sb3_s / per_agent:.1f}x' if sb3_s else 'n/a'
+        print(f'{name:<34}{total_s * 1e3:>10.2f}{per_agent * 1e3:>17.2f}{1 / per_agent:>13,.0f}'
+              f'{plain / per_agent:>9.1f}x{vs_sb3:>9}', flush=True)
+        rows.append({'name': name, 'ms_per_update': total_s * 1e3,
+                     'ms_per_agent_update': per_agent * 1e3})
+
+    row('plain nn.Module TD3 (K=1)', plain, 1)
+    if sb3_s:
+        row('stable-baselines3 TD3 (K=1)', sb3_s, 1)
+    for k in (1, 8):
+        for bf16 in (False, True):
+            row(f'gyre batched TD3 K={k} {"bf16" if bf16 else "fp32"}',
+                _time(batched_update_fn(k, bf16), seconds), k)
+    return rows

@@ -1,0 +1,131 @@
+import pytest
+import torch
+
+from gyre_trainer.td3 import (BatchedTD3, ReplayBuffer, TD3Config, actor_loss, critic_target,
+                              huber, polyak_update, scale_action, smoothed_target_action)
+
+
+def test_critic_target_min_of_twins_and_bootstrap_on_truncation():
+    r = torch.tensor([1.0, 1.0, -2.0])
+    q1 = torch.tensor([5.0, -1.0, 3.0])
+    q2 = torch.tensor([4.0, 2.0, 3.5])
+    # truncation is not termination: all three bootstrap
+    y = critic_target(r, torch.zeros(3), q1, q2, 0.9)
+    torch.testing.assert_close(y, torch.tensor([1 + 0.9 * 4, 1 - 0.9, -2 + 0.9 * 3]))
+    y = critic_target(r, torch.tensor([0.0, 1.0, 0.0]), q1, q2, 0.9)
+    assert y[1] == 1.0
+
+
+def test_target_smoothing_clips_noise_then_action():
+    a = torch.tensor([0.9, -0.2, 0.0])
+    noise = torch.tensor([0.8, -0.1, -2.0])
+    out = smoothed_target_action(a, noise, 0.5)
+    torch.testing.assert_close(out, torch.tensor([1.0, -0.3, -0.5]))
+
+
+def test_huber_per_agent():
+    pred = torch.tensor([[0.0, 3.0], [0.5, 0.0]])
+    tgt = torch.zeros(2, 2)
+    # 0.5 e^2 for |e| <= 1, |e| - 0.5 beyond
+    torch.testing.assert_close(huber(pred, tgt, 1.0), torch.tensor([(0 + 2.5) / 2, 0.125 / 2]))
+
+
+def test_actor_loss_and_polyak_and_action_scale():
+    torch.testing.assert_close(actor_loss(torch.tensor([[1.0, 3.0]])), torch.tensor([-2.0]))
+    t, s = [torch.zeros(3)], [torch.ones(3)]
+    polyak_update(t, s, 0.25)
+    torch.testing.assert_close(t[0], torch.full((3,), 0.25))
+    torch.testing.assert_close(scale_action(torch.tensor([-1.0, 0.5]), 0.2),
+                               torch.tensor([-0.2, 0.1]))
+
+
+def test_config_defaults_are_the_papers_and_validated():
+    c = TD3Config()
+    assert (c.hidden, c.learning_rate, c.batch_size, c.gamma, c.tau) == (256, 3e-4, 256, .99,
+                                                                          .005)
+    assert (c.policy_noise, c.noise_clip, c.policy_delay, c.exploration_noise) == (.2, .5, 2, .2)
+    assert (c.warmup_episodes, c.episodes) == (200, 8000)
+    with pytest.raises(ValueError, match='gamma'):
+        TD3Config(gamma=1.0)
+    with pytest.raises(ValueError, match='updates_per_step'):
+        TD3Config(updates_per_step=0)
+
+
+def filled_buffer(k, dims, width, n=600, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    buf = ReplayBuffer(k, 1000, width)
+    obs = torch.zeros(k, n, width)
+    nxt = torch.zeros(k, n, width)
+    for i, d in enumerate(dims):
+        obs[i, :, :d] = torch.randn(n, d, generator=g)
+        nxt[i, :, :d] = torch.randn(n, d, generator=g)
+    buf.add(obs, torch.rand(k, n, 2, generator=g) * 2 - 1, torch.randn(k, n, generator=g), nxt,
+            torch.zeros(k, n))
+    return buf
+
+
+def test_agent_in_batch_of_three_follows_the_same_updates_as_alone():
+    cfg = TD3Config(hidden=32, batch_size=16)
+    dims, seeds = [6, 22, 3], [1, 5, 10]
+    batch = BatchedTD3(cfg, dims, seeds)
+    solo = BatchedTD3(cfg, [22], [5])
+    # same initial weights (the padded rows of the batch are zero)
+    for pb, ps in zip(batch.actor.parameters(), solo.actor.parameters()):
+        torch.testing.assert_close(pb[1, :ps.shape[1]], ps[0], rtol=0, atol=0)
+    # agent 1's data identical in both buffers
+    bbuf = filled_buffer(3, dims, 22, seed=3)
+    sbuf = ReplayBuffer(1, 1000, 22)
+    sbuf.add(bbuf.obs[1:2, :600], bbuf.action[1:2, :600], bbuf.reward[1:2, :600],
+             bbuf.next_obs[1:2, :600], bbuf.terminated[1:2, :600])
+    updates = 60
+    bidx = bbuf.sample_indices(batch.generators, cfg.batch_size, updates)
+    sidx = sbuf.sample_indices(solo.generators, cfg.batch_size, updates)
+    assert torch.equal(bidx[:, 1], sidx[:, 0])
+    bnoise = batch.smoothing_noise(cfg.batch_size, updates)
+    snoise = solo.smoothing_noise(cfg.batch_size, updates)
+    assert torch.equal(bnoise[:, 1], snoise[:, 0])
+    for u in range(updates):
+        lb = batch.update(bbuf.gather(bidx[u]), bnoise[u])
+        ls = solo.update(sbuf.gather(sidx[u]), snoise[u])
+        torch.testing.assert_close(lb['critic_loss'][1], ls['critic_loss'][0], rtol=1e-5,
+                                   atol=1e-6)
+    for name in ('actor', 'critic', 'actor_target', 'critic_target'):
+        members = [1] if name.startswith('actor') else [2, 3]
+        for pb, ps in zip(getattr(batch, name).parameters(), getattr(solo, name).parameters()):
+            for j, m in enumerate(members):  # agent 1 is the widest: no padding to strip
+                torch.testing.assert_close(pb[m], ps[j], rtol=1e-4, atol=1e-6)
+    # padded weights of the short agents stayed exactly zero
+    assert torch.all(batch.actor.weights[0][2, 3:] == 0)
+    assert torch.all(batch.critic.weights[0][0, 6:22] == 0)
+
+
+def test_updates_change_only_their_own_agent():
+    cfg = TD3Config(hidden=16, batch_size=8)
+    td3 = BatchedTD3(cfg, [4, 4], [0, 1])
+    buf = filled_buffer(2, [4, 4], 4)
+    buf.reward[1] = 0.0
+    buf.obs[1] = 0.0
+    buf.next_obs[1] = 0.0
+    before = [p[1].clone() for p in td3.critic.parameters()]
+    idx = buf.sample_indices(td3.generators, 8, 1)[0]
+    td3.update(buf.gather(idx), torch.zeros(2, 8, 2))
+    after = [p[1] for p in td3.critic.parameters()]
+    assert any(not torch.equal(a, b) for a, b in zip(before, after))  # agent 0's twin 1
+    # agent 1 (nets 2, 3) learned from its own data only: compare with a solo agent 1
+    solo = BatchedTD3(cfg, [4], [1])
+    solo.update((buf.obs[1:2, idx[1]], buf.action[1:2, idx[1]], buf.reward[1:2, idx[1]],
+                 buf.next_obs[1:2, idx[1]], buf.terminated[1:2, idx[1]]), torch.zeros(1, 8, 2))
+    for pb, ps in zip(td3.critic.parameters(), solo.critic.parameters()):
+        torch.testing.assert_close(pb[2:4], ps[0:2], rtol=1e-5, atol=1e-6)
+
+
+def test_replay_ring_wraps_and_state_round_trips():
+    buf = ReplayBuffer(2, 5, 3)
+    for i in range(4):
+        buf.add(torch.full((2, 2, 3), float(i)), torch.zeros(2, 2, 2), torch.full((2, 2), float(i)),
+                torch.zeros(2, 2, 3), torch.zeros(2, 2))
+    assert buf.size == 5 and buf.pos == 3
+    assert buf.reward[0].tolist() == [2.0, 3.0, 3.0, 1.0, 2.0]
+    other = ReplayBuffer(2, 5, 3)
+    other.load_state_dict(buf.state_dict())
+    assert torch.equal(other.obs, buf.obs) and other.pos == buf.pos

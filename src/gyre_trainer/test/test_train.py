@@ -1,0 +1,159 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from gyre_agent.observations import ObservationSpec
+from gyre_agent.policy import CheckpointError, Policy
+from gyre_trainer.evaluation import evaluate, wilson_interval
+from gyre_trainer.td3 import TD3Config
+from gyre_trainer.train import AgentSpec, RunConfig, Trainer
+
+
+class RandomActor:
+    def __init__(self, spec, seed=0):
+        self.spec = spec
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs):
+        return self.rng.uniform(-0.2, 0.2, (obs.shape[0], 2))
+
+
+def tiny_cfg(**kw):
+    base = dict(hidden=64, batch_size=64, episodes=40, warmup_episodes=8, envs_per_agent=8,
+                updates_per_step=0.25)
+    base.update(kw)
+    return TD3Config(**base)
+
+
+def test_td3_beats_random_policy_on_heldout(tmp_path):
+    spec = ObservationSpec('velocity')
+    trainer = Trainer([AgentSpec(spec, 3)], tiny_cfg(),
+                      RunConfig(str(tmp_path / 'run'), eval_every=0, progress=False))
+    trainer.train()
+    policy = Policy.load(tmp_path / 'run' / 'velocity_s3' / 'policy.pt')
+    trained = evaluate(policy, episodes=200).summary()
+    random = evaluate(RandomActor(spec), episodes=200).summary()
+    assert trained['mean_return'] > random['mean_return'] + 100, (trained, random)
+    lines = (tmp_path / 'run' / 'velocity_s3' / 'metrics.jsonl').read_text().splitlines()
+    recs = [json.loads(x) for x in lines]
+    assert [r['episode'] for r in recs] == list(range(40))
+    assert set(recs[0]) >= {'return', 'distance_cost', 'control_cost', 'hits', 'success',
+                            'success_ma200'}
+    assert policy.metadata['episodes'] == 40 and policy.spec == spec
+
+
+def test_agent_trained_in_batch_equals_agent_trained_alone(tmp_path):
+    cfg = tiny_cfg(episodes=16, updates_per_step=0.125, envs_per_agent=4, warmup_episodes=4,
+                   hidden=32, batch_size=32)
+    target = AgentSpec(ObservationSpec('velocity_history', 3), 5)
+    others = [AgentSpec(ObservationSpec('naive'), 1), AgentSpec(ObservationSpec('vorticity'), 10)]
+    alone = Trainer([target], cfg, RunConfig(str(tmp_path / 'a'), eval_every=0, progress=False))
+    alone.train()
+    batch = Trainer([others[0], target, others[1]], cfg,
+                    RunConfig(str(tmp_path / 'b'), eval_every=0, progress=False))
+    batch.train()
+    ra = [json.loads(x) for x in (tmp_path / 'a' / target.label / 'metrics.jsonl').open()]
+    rb = [json.loads(x) for x in (tmp_path / 'b' / target.label / 'metrics.jsonl').open()]
+    np.testing.assert_allclose([r['return'] for r in ra], [r['return'] for r in rb], rtol=1e-4)
+    sa = alone.td3.actor_member(0)
+    sb = batch.td3.actor_member(1)
+    for key in sa:
+        torch.testing.assert_close(sa[key], sb[key], rtol=1e-3, atol=1e-5)
+
+
+def run_cli(*args, **kw):
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    return subprocess.Popen([sys.executable, '-m', 'gyre_trainer.cli', *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+
+
+TRAIN_ARGS = ['train', '--observation', 'naive', '--seeds', '4', '--episodes', '12',
+              '--warmup-episodes', '2', '--envs-per-agent', '2', '--utd', '0.25',
+              '--hidden', '64', '--batch-size', '64', '--eval-every', '4',
+              '--eval-episodes', '20', '--checkpoint-minutes', '0', '--no-progress']
+
+
+def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
+    ref = run_cli(*TRAIN_ARGS, '--out', str(tmp_path / 'ref'))
+    victim = run_cli(*TRAIN_ARGS, '--out', str(tmp_path / 'run'))
+    metrics = tmp_path / 'run' / 'naive_s4' / 'metrics.jsonl'
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        if metrics.exists() and len(metrics.read_text().splitlines()) >= 6:
+            break
+        time.sleep(0.05)
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
+    assert victim.returncode == -signal.SIGKILL
+    resumed = run_cli(*TRAIN_ARGS, '--out', str(tmp_path / 'run'), '--resume')
+    out, _ = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, out
+    ref_out, _ = ref.communicate(timeout=300)
+    assert ref.returncode == 0, ref_out
+    recs = [json.loads(x) for x in metrics.read_text().splitlines()]
+    assert [r['episode'] for r in recs] == list(range(12))  # no gap, no duplicate
+    ref_recs = [json.loads(x) for x in
+                (tmp_path / 'ref' / 'naive_s4' / 'metrics.jsonl').read_text().splitlines()]
+    assert [r['return'] for r in recs] == [r['return'] for r in ref_recs]
+    evals = [json.loads(x)['train_episodes'] for x in
+             (tmp_path / 'run' / 'naive_s4' / 'evals.jsonl').read_text().splitlines()]
+    assert evals == [4, 8, 12]
+
+
+def test_cli_rejects_bad_input(tmp_path):
+    p = run_cli('train', '--observation', 'sonar', '--out', str(tmp_path / 'x'))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and "invalid choice: 'sonar'" in out
+    p = run_cli('train', '--memory', '0', '--out', str(tmp_path / 'x'))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and 'M must be >= 1, got 0' in out and 'Traceback' not in out
+    bad = tmp_path / 'bad.pt'
+    bad.write_bytes(b'not a checkpoint at all')
+    p = run_cli('eval', '--ckpt', str(bad))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and str(bad) in out and 'Traceback' not in out
+    p = run_cli('eval', '--ckpt', str(tmp_path / 'missing.pt'))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and 'no such file' in out
+
+
+def test_checkpoint_format_errors_and_dimension_check(tmp_path):
+    other = tmp_path / 'other.pt'
+    torch.save({'format': 'someone.else/3', 'weights': torch.zeros(2)}, other)
+    with pytest.raises(CheckpointError, match=r'other.pt.*format'):
+        Policy.load(other)
+    plain = tmp_path / 'plain.pt'
+    torch.save({'a': 1}, plain)
+    with pytest.raises(CheckpointError, match='no format tag'):
+        Policy.load(plain)
+    trainer = Trainer([AgentSpec(ObservationSpec('vorticity_history', 4), 0)],
+                      tiny_cfg(episodes=8, warmup_episodes=8),
+                      RunConfig(str(tmp_path / 'r'), eval_every=0, progress=False))
+    policy = trainer.policy_of(0)
+    path = tmp_path / 'p.pt'
+    policy.save(path)
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt['format'] == 'gyre.policy/1' and ckpt['spec']['memory'] == 4
+    loaded = Policy.load(path)
+    obs = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)
+    np.testing.assert_array_equal(loaded.act(obs), policy.act(obs))
+    assert np.all(np.abs(loaded.act(obs * 100)) <= 0.2)
+    with pytest.raises(ValueError, match=r'\(N, 6\).*got \(5, 7\)'):
+        loaded.act(np.zeros((5, 7)))
+    truncated = tmp_path / 'trunc.pt'
+    truncated.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match='trunc.pt'):
+        Policy.load(truncated)
+
+
+def test_wilson_interval():
+    lo, hi = wilson_interval(62, 100)
+    assert lo == pytest.approx(0.5222, abs=1e-3) and hi == pytest.approx(0.7091, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
