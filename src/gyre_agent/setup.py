@@ -19,7 +19,6 @@ setup(
     maintainer_email='dev@gyre.invalid',
     description='Observation builders, TD3 actor checkpoints, classical controllers and policy_node.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'policy_node = gyre_agent.policy_node:main',

@@ -19,7 +19,6 @@ setup(
     maintainer_email='dev@gyre.invalid',
     description='Double-gyre flow model, robot dynamics, episodes, gymnasium envs, sim_node and rerun viz.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'sim_node = gyre_sim.sim_node:main',

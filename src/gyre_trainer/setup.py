@@ -19,7 +19,6 @@ setup(
     maintainer_email='dev@gyre.invalid',
     description='TD3 training, replay, evaluation, recorder_node, bag datasets and the gyre command.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'gyre = gyre_trainer.cli:main',

@@ -7,6 +7,7 @@ import json
 import os
 import shlex
 import sys
+import time
 
 from gyre_agent.observations import KINDS, ObservationSpec
 
@@ -122,18 +123,29 @@ def cmd_bench(args) -> int:
 
 # ----------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
-    from gyre_agent.controllers import make_controller
-    from gyre_trainer.evaluation import evaluate, format_table
-    actors = [make_controller('straight'), make_controller('flow_compensating')]
-    ckpt = args.ckpt
-    if ckpt and os.path.exists(ckpt):
-        from gyre_agent.policy import Policy
-        policy = Policy.load(ckpt)
-        policy.name = os.path.basename(ckpt)
-        actors.append(policy)
-    print(f'# in-process rollouts, {args.episodes} held-out episodes, preset {args.preset}')
-    print(format_table([evaluate(a, args.preset, args.episodes,
-                                 name=getattr(a, 'name', 'policy')).summary() for a in actors]))
+    """sim_node + policy_node as separate processes over DDS (lockstep), a few seeded
+    episodes, per-episode results; then both nodes are shut down with SIGINT."""
+    from gyre_trainer.closed_loop import run_closed_loop
+    if args.controller:
+        policy_args, what = ['--controller', args.controller], args.controller
+    elif os.path.exists(args.ckpt):
+        policy_args, what = ['--ckpt', args.ckpt], args.ckpt
+    else:
+        raise _fail(f'no checkpoint {args.ckpt}; pass --ckpt PATH or --controller NAME')
+    print(f'# ROS 2 closed loop: sim_node (lockstep, preset {args.preset}, seed {args.seed}) '
+          f'+ policy_node ({what}), {args.episodes} episodes', flush=True)
+    t0 = time.perf_counter()
+    rows = run_closed_loop(policy_args, args.episodes, args.seed,
+                           sim_params={'preset': args.preset}, workdir=args.workdir)
+    wall = time.perf_counter() - t0
+    print(f"{'episode':>8}{'success':>9}{'hits':>6}{'return':>10}{'dist cost':>11}"
+          f"{'ctrl cost':>11}")
+    for r in rows:
+        print(f"{r['episode']:>8}{str(r['success']):>9}{r['hits']:>6}{r['return']:>10.1f}"
+              f"{r['distance_cost']:>11.1f}{r['control_cost']:>11.1f}")
+    ok = sum(r['success'] for r in rows)
+    print(f'# {ok}/{len(rows)} episodes succeeded; {len(rows) * 800} lockstep steps in '
+          f'{wall:.1f} s including node start-up')
     return 0
 
 
@@ -194,10 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
     b.set_defaults(func=cmd_bench)
 
-    d = sub.add_parser('demo', help='the main job: a short closed-loop demonstration')
+    d = sub.add_parser('demo', help='the main job: ROS 2 closed loop of sim_node and '
+                       'policy_node over DDS')
     d.add_argument('--ckpt', default='checkpoints/velhist.pt')
-    d.add_argument('--episodes', type=int, default=200)
+    d.add_argument('--controller', help='run a classical controller instead of --ckpt')
+    d.add_argument('--episodes', type=int, default=3)
+    d.add_argument('--seed', type=int, default=0)
     d.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    d.add_argument('--workdir', help='folder for the episode summary and node logs')
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -1,0 +1,194 @@
+"""policy_node: runs a TD3 actor checkpoint (or a classical controller) as a ROS 2 node.
+
+  ros2 run gyre_agent policy_node --ckpt velhist.pt [--noise-std 0.05] [--ros-args ...]
+  ros2 run gyre_agent policy_node --controller flow_compensating
+
+Subscribes the topics its observation spec needs (odom, goal_pose, episode, and flow/velocity,
+flow/vorticity, flow/params as needed), builds observations with the shared
+ObservationBuilder, and for each complete set of readings of one stamp publishes cmd_vel
+(Twist) and cmd_vel/stamped (TwistStamped with the readings' stamp). The memory is reset at
+every episode start.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from std_msgs.msg import Float64MultiArray, String
+
+from gyre_agent import conversions as conv
+from gyre_agent.assembler import ReadingAssembler
+from gyre_agent.controllers import CONTROLLERS, make_controller
+from gyre_agent.observations import ObservationBuilder
+from gyre_agent.policy import CheckpointError, Policy
+
+READINGS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST)
+
+
+class PolicyNode(Node):
+    def __init__(self, actor, noise_std: float = 0.0, noise_seed: int = 0) -> None:
+        super().__init__('policy_node')
+        self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+        self.actor = actor
+        self.spec = actor.spec
+        self.noise_std = noise_std
+        self.noise = np.random.default_rng(noise_seed)
+        self.u_max = 0.2
+        self.assembler = ReadingAssembler(self.spec)
+        self.builder = ObservationBuilder(self.spec, 1)
+        self.episode_start = None
+        self.last_k = -1
+        self.last_stamp = -1
+        self.last_command: tuple[int, np.ndarray] | None = None
+        self.gaps = 0
+        self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', READINGS_QOS)
+        self.pub_stamped = self.create_publisher(TwistStamped, 'cmd_vel/stamped', READINGS_QOS)
+        self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
+        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_odom, READINGS_QOS)
+        needs = self.spec.needs
+        if 'velocity' in needs:
+            self.create_subscription(Vector3Stamped, 'flow/velocity', self._on_velocity,
+                                     READINGS_QOS)
+        if 'vorticity' in needs:
+            self.create_subscription(Vector3Stamped, 'flow/vorticity', self._on_vorticity,
+                                     READINGS_QOS)
+        if 'params' in needs:
+            self.create_subscription(Float64MultiArray, 'flow/params', self._on_params,
+                                     LATCHED_QOS)
+        s = self.spec
+        self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
+                               f'with_params={s.with_params}; reads {sorted(needs)}')
+
+    def _on_episode(self, msg: String) -> None:
+        try:
+            self.assembler.on_episode(conv.EpisodeInfo.from_json(msg.data))
+        except ValueError as e:
+            self.get_logger().error(f'ignoring episode message: {e}')
+            return
+        self._drain()
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        self.assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
+        self._drain()
+
+    def _on_params(self, msg: Float64MultiArray) -> None:
+        try:
+            self.assembler.on_params(*conv.flow_params(msg))
+        except ValueError as e:
+            self.get_logger().error(f'ignoring flow/params: {e}')
+            return
+        self._drain()
+
+    def _on_velocity(self, msg: Vector3Stamped) -> None:
+        self.assembler.on_velocity(conv.stamp_to_ns(msg.header.stamp), conv.flow_velocity(msg))
+        self._drain()
+
+    def _on_vorticity(self, msg: Vector3Stamped) -> None:
+        self.assembler.on_vorticity(conv.stamp_to_ns(msg.header.stamp),
+                                    conv.flow_vorticity(msg))
+        self._drain()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        ns = conv.stamp_to_ns(msg.header.stamp)
+        if ns <= self.last_stamp:
+            # A resend of readings already answered: repeat the same command (idempotent).
+            if self.last_command is not None and self.last_command[0] == ns:
+                self._publish(ns, self.last_command[1])
+            return
+        self.assembler.on_odom(ns, conv.odom_position(msg))
+        self._drain()
+
+    def _drain(self) -> None:
+        for step in self.assembler.pop_ready():
+            self.last_stamp = step.stamp_ns
+            if step.episode.start_ns != self.episode_start:
+                if step.k != 0:
+                    self.get_logger().warning(f'joined episode {step.episode.index} at step '
+                                              f'{step.k}; memory padded from here')
+                self.episode_start = step.episode.start_ns
+                obs = self.builder.reset(step.readings)
+            else:
+                if step.k != self.last_k + 1:
+                    self.gaps += 1
+                    self.get_logger().warning(f'missing steps {self.last_k + 1}..{step.k - 1} '
+                                              f'in episode {step.episode.index}',
+                                              throttle_duration_sec=1.0)
+                obs = self.builder.push(step.readings)
+            self.last_k = step.k
+            if step.k >= step.episode.horizon:
+                continue  # final readings of the episode: nothing to command
+            u = self.actor.act(obs.astype(np.float32))[0]
+            if self.noise_std > 0:
+                u = np.clip(u + self.noise.normal(0.0, self.noise_std, 2), -self.u_max,
+                            self.u_max)
+            self.last_command = (step.stamp_ns, u)
+            self._publish(step.stamp_ns, u)
+
+    def _publish(self, ns: int, u: np.ndarray) -> None:
+        stamped = TwistStamped()
+        conv.fill_stamp(stamped.header.stamp, ns)
+        stamped.header.frame_id = 'map'
+        conv.fill_twist(stamped, u)
+        self.pub_stamped.publish(stamped)
+        self.pub_cmd.publish(conv.fill_twist(Twist(), u))
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog='policy_node', description=__doc__.split('\n')[0])
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument('--ckpt', help='policy checkpoint (gyre.policy/1)')
+    src.add_argument('--controller', choices=sorted(CONTROLLERS),
+                     help='classical controller instead of a checkpoint')
+    p.add_argument('--noise-std', type=float, default=0.0,
+                   help='Gaussian exploration noise on commands, m/s (data collection)')
+    p.add_argument('--noise-seed', type=int, default=0)
+    return p.parse_args(argv)
+
+
+def load_actor(args: argparse.Namespace):
+    if args.ckpt:
+        policy = Policy.load(args.ckpt)
+        policy.name = args.ckpt
+        return policy
+    return make_controller(args.controller)
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = remove_ros_args(args if args is not None else sys.argv)[1:]
+    opts = parse_args(argv)
+    if opts.noise_std < 0:
+        print(f'policy_node: --noise-std must be >= 0, got {opts.noise_std}', file=sys.stderr)
+        return 2
+    try:
+        actor = load_actor(opts)
+    except (CheckpointError, ValueError) as e:
+        print(f'policy_node: {e}', file=sys.stderr)
+        return 2
+    rclpy.init(args=args)
+    node = PolicyNode(actor, opts.noise_std, opts.noise_seed)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

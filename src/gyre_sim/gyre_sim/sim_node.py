@@ -1,0 +1,362 @@
+"""sim_node: the double-gyre simulator as a ROS 2 node (DESIGN.md, topic contract).
+
+Publishes clock, odom, goal_pose (latched), flow/velocity, flow/vorticity, flow/params
+(latched), episode (latched JSON EpisodeInfo) and cmd_vel/applied; subscribes cmd_vel and
+cmd_vel/stamped; serves `reset` (std_srvs/Trigger).
+
+lockstep: publish the readings of step k (one stamp), wait for the command that answers them
+(cmd_vel/stamped with that stamp; or, with lockstep_source:=cmd_vel, the first cmd_vel after
+them), step, repeat. Stale and duplicate commands are dropped and counted. If no answer comes
+within lockstep_resend seconds the readings are sent again (same stamp).
+realtime: a wall timer at real_time_factor / dt; zero-order hold of the latest cmd_vel,
+zero after cmd_timeout seconds without one.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from gyre_agent.conversions import stamp_to_ns, twist_command
+from gyre_sim import conversions as conv
+from gyre_sim.simulator import RANGE_KEYS, SimConfig, Simulator
+
+READINGS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST)
+COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)
+
+PARAMETERS = [
+    # name, default, description
+    ('mode', 'lockstep', 'lockstep (wait for the command of each step) or realtime (timer)'),
+    ('real_time_factor', 1.0, 'realtime mode: simulated seconds per wall second'),
+    ('seed', 0, 'seed of the episode sequence (same draws as DoubleGyreNavEnv.reset(seed))'),
+    ('episodes', 0, 'episodes to run, then exit; 0 runs forever'),
+    ('preset', 'paper', 'flow preset: paper or paper-literal'),
+    ('start', [float('nan')], 'pinned start [x, y] in m; [nan] draws it'),
+    ('goal', [float('nan')], 'pinned goal [x, y] in m; [nan] draws it'),
+    ('A', float('nan'), 'pinned flow amplitude A; nan draws it'),
+    ('eps', float('nan'), 'pinned oscillation amplitude eps; nan draws it'),
+    ('omega', float('nan'), 'pinned angular frequency omega (rad/s); nan draws it'),
+    *[(f'ranges.{k}', [float('nan')], f'range [low, high] of {k}; [nan] keeps the preset\'s')
+      for k in RANGE_KEYS],
+    ('dt', 0.1, 'control step in s'),
+    ('horizon', 800, 'steps per episode'),
+    ('integrator', 'rk4', 'rk4 or euler'),
+    ('noise.velocity_std', 0.0, 'std (m/s) of Gaussian noise on flow/velocity readings'),
+    ('noise.vorticity_std', 0.0, 'std (1/s) of Gaussian noise on flow/vorticity readings'),
+    ('cmd_timeout', 0.5, 'realtime: wall seconds without cmd_vel after which u = 0'),
+    ('lockstep_source', 'stamped', 'lockstep answers: stamped (cmd_vel/stamped) or cmd_vel'),
+    ('lockstep_resend', 1.0, 'lockstep: resend the readings after this many wall seconds'),
+    ('summary_path', '', 'append one JSON line per finished episode to this file'),
+    ('wait_subscribers', 1, 'lockstep: start once odom has this many subscriptions'),
+]
+STARTUP_ONLY = {'mode', 'lockstep_source'}
+
+
+def _nan_list(v) -> bool:
+    return len(v) == 0 or all(isinstance(x, float) and math.isnan(x) for x in v)
+
+
+def config_from(values: dict) -> SimConfig:
+    """ROS parameter values -> validated SimConfig (ValueError names the bad parameter)."""
+    pinned = []
+    for key in ('start', 'goal'):
+        v = list(values[key])
+        if not _nan_list(v):
+            if len(v) != 2:
+                raise ValueError(f'parameter {key} must be [x, y], got {v}')
+            pinned.append((key, (float(v[0]), float(v[1]))))
+    for key in ('A', 'eps', 'omega'):
+        v = float(values[key])
+        if not math.isnan(v):
+            pinned.append((key, v))
+    ranges = []
+    for key in RANGE_KEYS:
+        v = list(values[f'ranges.{key}'])
+        if not _nan_list(v):
+            if len(v) != 2:
+                raise ValueError(f'parameter ranges.{key} must be [low, high], got {v}')
+            ranges.append((key, (float(v[0]), float(v[1]))))
+    if values['lockstep_source'] not in ('stamped', 'cmd_vel'):
+        raise ValueError(f"lockstep_source must be 'stamped' or 'cmd_vel', got "
+                         f"{values['lockstep_source']!r}")
+    if not values['lockstep_resend'] > 0:
+        raise ValueError(f"lockstep_resend must be > 0, got {values['lockstep_resend']}")
+    return SimConfig(
+        mode=values['mode'], real_time_factor=float(values['real_time_factor']),
+        seed=int(values['seed']), episodes=int(values['episodes']), preset=values['preset'],
+        pinned=tuple(pinned), ranges=tuple(ranges), dt=float(values['dt']),
+        horizon=int(values['horizon']), integrator=values['integrator'],
+        velocity_noise_std=float(values['noise.velocity_std']),
+        vorticity_noise_std=float(values['noise.vorticity_std']),
+        cmd_timeout=float(values['cmd_timeout']))
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+        for name, default, description in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        self.values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        self.cfg = config_from(self.values)  # raises ValueError: reported by main()
+        self.sim = Simulator(self.cfg)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.pub_clock = self.create_publisher(ClockMsg, 'clock', READINGS_QOS)
+        self.pub_odom = self.create_publisher(Odometry, 'odom', READINGS_QOS)
+        self.pub_vel = self.create_publisher(Vector3Stamped, 'flow/velocity', READINGS_QOS)
+        self.pub_vort = self.create_publisher(Vector3Stamped, 'flow/vorticity', READINGS_QOS)
+        self.pub_goal = self.create_publisher(PoseStamped, 'goal_pose', LATCHED_QOS)
+        self.pub_params = self.create_publisher(Float64MultiArray, 'flow/params', LATCHED_QOS)
+        self.pub_episode = self.create_publisher(String, 'episode', LATCHED_QOS)
+        self.pub_applied = self.create_publisher(TwistStamped, 'cmd_vel/applied', READINGS_QOS)
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+        self.create_subscription(TwistStamped, 'cmd_vel/stamped', self._on_cmd_stamped,
+                                 COMMAND_QOS)
+        self.create_service(Trigger, 'reset', self._on_reset)
+
+        self.done = Future()
+        self.counts = {'rejected_nonfinite': 0, 'stale': 0, 'duplicate': 0, 'resent': 0}
+        self.waiting = False  # lockstep: readings of the current step are out, no answer yet
+        self.last_sent = 0.0
+        self.latest_cmd = np.zeros(2)
+        self.latest_cmd_time = -math.inf
+        self.summary_path = self.values['summary_path']
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.wall = wall
+        if self.cfg.mode == 'lockstep':
+            self.timer = self.create_timer(0.01, self._lockstep_tick, clock=wall)
+        else:
+            self.timer = self.create_timer(self.cfg.dt / self.cfg.real_time_factor,
+                                           self._realtime_tick, clock=wall)
+        self.started = False
+        self._last_answered = -1
+        self._last_readings = ()
+        self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
+                               f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}')
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = dict(self.values)
+        for p in params:
+            if p.name in STARTUP_ONLY and p.value != self.values[p.name]:
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} can only be set at start')
+            values[p.name] = p.value
+        try:
+            cfg = config_from(values)
+        except (ValueError, TypeError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self.values, self.cfg = values, cfg
+        self.sim.reconfigure(cfg)
+        self.summary_path = values['summary_path']
+        if cfg.mode == 'realtime':
+            self.timer.cancel()
+            self.timer = self.create_timer(cfg.dt / cfg.real_time_factor, self._realtime_tick,
+                                           clock=self.wall)
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_episode(self) -> None:
+        info = self.sim.begin_episode()
+        ns = info.start_ns
+        self.pub_episode.publish(conv.episode_msg(info))
+        self.pub_goal.publish(conv.goal_msg(ns, np.array(info.goal)))
+        self.pub_params.publish(conv.flow_params_msg(info.A, info.eps, info.omega))
+
+    def _publish_readings(self) -> None:
+        sim = self.sim
+        ns = sim.stamp_ns
+        r = sim.readings()
+        self._last_readings = (conv.clock_msg(ns),
+                               conv.flow_velocity_msg(ns, r.velocity[0]),
+                               conv.flow_vorticity_msg(ns, float(r.vorticity[0])),
+                               conv.odom_msg(ns, r.position[0], sim.ground_velocity()))
+        self._send_last_readings()
+
+    def _send_last_readings(self) -> None:
+        clock, vel, vort, odom = self._last_readings
+        self.pub_clock.publish(clock)
+        self.pub_vel.publish(vel)
+        self.pub_vort.publish(vort)
+        # odom last: a policy that has odom for a stamp has all readings of it
+        self.pub_odom.publish(odom)
+        self.last_sent = time.monotonic()
+
+    def _advance(self, u: np.ndarray) -> None:
+        """Apply u to the current step, publish what follows (next step or next episode)."""
+        applied_ns = self.sim.stamp_ns
+        result = self.sim.step(u)
+        self.pub_applied.publish(conv.applied_msg(applied_ns, result.applied))
+        self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
+        if result.done:
+            self._finish_episode()
+
+    def _finish_episode(self) -> None:
+        s = dict(self.sim.finished[-1], **{k: v for k, v in self.counts.items()})
+        self.get_logger().info(
+            f"episode {s['episode']}: success={s['success']} hits={s['hits']} "
+            f"return={s['return']:.2f} distance_cost={s['distance_cost']:.2f} "
+            f"control_cost={s['control_cost']:.2f}")
+        if self.summary_path:
+            with open(self.summary_path, 'a') as f:
+                f.write(json.dumps(s) + '\n')
+        if self.sim.all_done:
+            self.waiting = False
+            self.timer.cancel()
+            if not self.done.done():
+                self.done.set_result(True)
+            return
+        self._publish_episode()
+        self._publish_readings()
+        self.waiting = self.cfg.mode == 'lockstep'
+
+    # ------------------------------------------------------------------ lockstep
+    def _peers_ready(self) -> bool:
+        if self.pub_odom.get_subscription_count() < self.values['wait_subscribers']:
+            return False
+        if self.values['lockstep_source'] == 'stamped':
+            return self.count_publishers(self._resolved('cmd_vel/stamped')) > 0
+        return self.count_publishers(self._resolved('cmd_vel')) > 0
+
+    def _resolved(self, topic: str) -> str:
+        return self.resolve_topic_name(topic)
+
+    def _lockstep_tick(self) -> None:
+        if self.done.done():
+            return
+        if not self.started:
+            if not self._peers_ready():
+                return
+            self.started = True
+            self._publish_episode()
+            self._publish_readings()
+            self.waiting = True
+            return
+        if self.waiting and time.monotonic() - self.last_sent > self.values['lockstep_resend']:
+            self.counts['resent'] += 1
+            self._publish_readings_again()
+
+    def _publish_readings_again(self) -> None:
+        # The same messages again (same stamp, same noise draw); the latched ones too, for a
+        # late joiner.
+        info = self.sim.info
+        self.pub_episode.publish(conv.episode_msg(info))
+        self.pub_goal.publish(conv.goal_msg(info.start_ns, np.array(info.goal)))
+        self.pub_params.publish(conv.flow_params_msg(info.A, info.eps, info.omega))
+        self._send_last_readings()
+
+    def _finite(self, u: np.ndarray) -> bool:
+        if np.all(np.isfinite(u)):
+            return True
+        self.counts['rejected_nonfinite'] += 1
+        self.get_logger().warning(f'rejected non-finite command {u.tolist()} '
+                                  f"({self.counts['rejected_nonfinite']} so far)",
+                                  throttle_duration_sec=1.0)
+        return False
+
+    def _on_cmd_stamped(self, msg: TwistStamped) -> None:
+        u = twist_command(msg)
+        if self.cfg.mode == 'realtime':
+            self._hold(u)
+            return
+        if self.values['lockstep_source'] != 'stamped' or not self.started:
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        if not self.waiting or ns != self.sim.stamp_ns:
+            key = 'duplicate' if ns == self._last_answered else 'stale'
+            self.counts[key] += 1
+            return
+        if not self._finite(u):
+            return
+        self._answer(u)
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        u = twist_command(msg)
+        if self.cfg.mode == 'realtime':
+            self._hold(u)
+            return
+        if self.values['lockstep_source'] != 'cmd_vel' or not self.started:
+            return
+        if not self.waiting:
+            self.counts['stale'] += 1
+            return
+        if self._finite(u):
+            self._answer(u)
+
+    def _answer(self, u: np.ndarray) -> None:
+        self.waiting = False
+        self._last_answered = self.sim.stamp_ns
+        self._advance(u)
+        self.waiting = not self.done.done()  # the next readings are out, await their answer
+
+    # ------------------------------------------------------------------ realtime
+    def _hold(self, u: np.ndarray) -> None:
+        if self._finite(u):
+            self.latest_cmd = u
+            self.latest_cmd_time = time.monotonic()
+
+    def _realtime_tick(self) -> None:
+        if self.done.done():
+            return
+        if not self.started:
+            self.started = True
+            self._publish_episode()
+            self._publish_readings()
+            return
+        fresh = time.monotonic() - self.latest_cmd_time <= self.cfg.cmd_timeout
+        self._advance(self.latest_cmd if fresh else np.zeros(2))
+
+    # ------------------------------------------------------------------ reset service
+    def _on_reset(self, request, response):
+        if not self.started:
+            response.success = False
+            response.message = 'simulation has not started yet'
+            return response
+        self._publish_episode()
+        self._publish_readings()
+        self.waiting = self.cfg.mode == 'lockstep'
+        response.success = True
+        response.message = self.sim.info.to_json()
+        return response
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = SimNode()
+    except ValueError as e:
+        print(f'sim_node: invalid parameter: {e}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin_until_future_complete(node, node.done)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

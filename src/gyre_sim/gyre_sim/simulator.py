@@ -1,0 +1,182 @@
+"""The simulator behind sim_node, without ROS: config, episode sequence, stamps, readings.
+
+It drives the env's own NavigationCore (N = 1), and draws episodes exactly as
+DoubleGyreNavEnv does: reset(seed=seed) for the first, reset() for the following ones, so a
+lockstep ROS run reproduces the in-process rollout of the same seed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from gyre_agent.conversions import NS_PER_S, EpisodeInfo
+from gyre_agent.observations import ObservationSpec, Readings
+from gyre_sim import dynamics
+from gyre_sim.env import NavigationCore, check_actions
+from gyre_sim.episodes import HORIZON, PIN_KEYS, draw_episode, get_preset
+
+MODES = ('lockstep', 'realtime')
+RANGE_KEYS = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Validated settings of one simulator (sim_node parameters map 1:1 onto these)."""
+
+    mode: str = 'lockstep'
+    real_time_factor: float = 1.0
+    seed: int = 0
+    episodes: int = 0
+    """Episodes to run before stopping; 0 runs forever."""
+    preset: str = 'paper'
+    pinned: tuple[tuple[str, Any], ...] = ()
+    """Pinned episode values, (key, value) pairs of PIN_KEYS."""
+    ranges: tuple[tuple[str, tuple[float, float]], ...] = ()
+    """Overrides of the preset's ranges."""
+    dt: float = dynamics.DT
+    horizon: int = HORIZON
+    integrator: str = 'rk4'
+    velocity_noise_std: float = 0.0
+    vorticity_noise_std: float = 0.0
+    cmd_timeout: float = 0.5
+    """realtime: seconds (wall) after the last command at which the command drops to zero."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f'mode {self.mode!r} is not one of {MODES}')
+        if not (self.real_time_factor > 0 and math.isfinite(self.real_time_factor)):
+            raise ValueError(f'real_time_factor must be > 0, got {self.real_time_factor}')
+        if self.episodes < 0:
+            raise ValueError(f'episodes must be >= 0 (0 = forever), got {self.episodes}')
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise ValueError(f'dt must be > 0, got {self.dt}')
+        if round(self.dt * NS_PER_S) <= 0 or abs(round(self.dt * 1e9) - self.dt * 1e9) > 1e-3:
+            raise ValueError(f'dt must be a whole number of nanoseconds, got {self.dt}')
+        if self.horizon < 1:
+            raise ValueError(f'horizon must be >= 1, got {self.horizon}')
+        if self.integrator not in dynamics.INTEGRATORS:
+            raise ValueError(f'integrator {self.integrator!r} is not one of '
+                             f'{dynamics.INTEGRATORS}')
+        for name in ('velocity_noise_std', 'vorticity_noise_std'):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f'{name} must be >= 0, got {v}')
+        if not (self.cmd_timeout > 0):
+            raise ValueError(f'cmd_timeout must be > 0, got {self.cmd_timeout}')
+        for key, _ in self.pinned:
+            if key not in PIN_KEYS:
+                raise ValueError(f'unknown pinned key {key!r}; allowed {PIN_KEYS}')
+        for key, _ in self.ranges:
+            if key not in RANGE_KEYS:
+                raise ValueError(f'unknown range {key!r}; allowed {RANGE_KEYS}')
+        # validates preset name, ranges and pins (raises ValueError naming the problem)
+        preset = self.preset_obj()
+        draw_episode(np.random.default_rng(0), preset, dict(self.pinned))
+
+    def preset_obj(self):
+        p = get_preset(self.preset)
+        return p.with_ranges(**dict(self.ranges)) if self.ranges else p
+
+    @property
+    def dt_ns(self) -> int:
+        return int(round(self.dt * NS_PER_S))
+
+
+class StepResult(NamedTuple):
+    reward: float
+    distance_cost: float
+    control_cost: float
+    applied: np.ndarray
+    done: bool
+
+
+class Simulator:
+    """Episode sequence of one robot. Stamps are monotonic across episodes: episode e+1
+    starts one tick after step `horizon` of episode e."""
+
+    def __init__(self, cfg: SimConfig) -> None:
+        self.cfg = cfg
+        self.preset = cfg.preset_obj()
+        self.core = NavigationCore(1, ObservationSpec('naive'), self.preset, cfg.dt,
+                                   cfg.horizon, cfg.integrator)
+        self.rng = seeding.np_random(cfg.seed)[0]
+        self.noise_rng = np.random.default_rng([cfg.seed, 0x6E6F6973])
+        self.episode_index = -1
+        self.next_start_ns = 0
+        self.info: EpisodeInfo | None = None
+        self.last_applied = np.zeros(2)
+        self.totals = np.zeros(3)  # return, distance cost, control cost
+        self.finished: list[dict[str, Any]] = []
+
+    def reconfigure(self, cfg: SimConfig) -> None:
+        """New settings take effect at the next episode (the physics of a running one stays)."""
+        self.cfg = cfg
+        self.preset = cfg.preset_obj()
+        self.core.preset = self.preset
+
+    @property
+    def k(self) -> int:
+        return int(self.core.k[0])
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.info.start_ns + self.k * self.cfg.dt_ns
+
+    @property
+    def all_done(self) -> bool:
+        return self.cfg.episodes > 0 and len(self.finished) >= self.cfg.episodes
+
+    def begin_episode(self) -> EpisodeInfo:
+        ep = draw_episode(self.rng, self.preset, dict(self.cfg.pinned))
+        self.core.dt = self.cfg.dt
+        self.core.horizon = self.cfg.horizon
+        self.core.integrator = self.cfg.integrator
+        self.core.start(ep, np.ones(1, dtype=bool))
+        self.episode_index += 1
+        self.info = EpisodeInfo(
+            index=self.episode_index, start_ns=self.next_start_ns, dt_ns=self.cfg.dt_ns,
+            horizon=self.cfg.horizon, start=tuple(map(float, ep.start[0])),
+            goal=tuple(map(float, ep.goal[0])), A=float(ep.A[0]), eps=float(ep.eps[0]),
+            omega=float(ep.omega[0]), preset=self.preset.name, seed=self.cfg.seed)
+        self.next_start_ns = self.info.start_ns + (self.cfg.horizon + 1) * self.cfg.dt_ns
+        self.last_applied = np.zeros(2)
+        self.totals[:] = 0.0
+        return self.info
+
+    def readings(self) -> Readings:
+        """Readings at the current step, with sensor noise where configured."""
+        r = self.core.readings()
+        cfg = self.cfg
+        if cfg.velocity_noise_std > 0:
+            r = r._replace(velocity=r.velocity + self.noise_rng.normal(
+                0.0, cfg.velocity_noise_std, r.velocity.shape))
+        if cfg.vorticity_noise_std > 0:
+            r = r._replace(vorticity=r.vorticity + self.noise_rng.normal(
+                0.0, cfg.vorticity_noise_std, r.vorticity.shape))
+        return r
+
+    def ground_velocity(self) -> np.ndarray:
+        """Flow (true, noise-free) at the robot plus the command held over the last step."""
+        return self.core.readings().velocity[0] + self.last_applied
+
+    def step(self, u) -> StepResult:
+        """Apply command u (m/s; saturated here) for one step. u must be finite."""
+        _, info = self.core.step(check_actions(np.asarray(u, dtype=np.float64)[None], 1))
+        self.last_applied = info['applied_action'][0].copy()
+        terms = (float(info['reward'][0]), float(info['distance_cost'][0]),
+                 float(info['control_cost'][0]))
+        self.totals += terms
+        done = self.k >= self.cfg.horizon
+        if done:
+            hits = int(info['hits'][0])
+            self.finished.append({
+                'episode': self.episode_index, 'return': float(self.totals[0]),
+                'distance_cost': float(self.totals[1]), 'control_cost': float(self.totals[2]),
+                'hits': hits, 'success': bool(info['is_success'][0]),
+                'start': list(self.info.start), 'goal': list(self.info.goal),
+                'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega})
+        return StepResult(*terms, self.last_applied, done)

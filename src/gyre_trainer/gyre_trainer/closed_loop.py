@@ -1,0 +1,112 @@
+"""Run sim_node and policy_node as separate processes (the ROS closed loop of `gyre demo`,
+the tests and `gyre bench ros`), under the localhost rule with a domain of their own."""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Iterator, Sequence
+
+_domain_counter = 0
+
+
+def ros_env(domain_id: int | None = None) -> dict[str, str]:
+    """Environment for ROS processes: loopback-only discovery and a domain of our own."""
+    global _domain_counter
+    if domain_id is None:
+        _domain_counter += 1
+        domain_id = 1 + (os.getpid() * 7 + _domain_counter * 13) % 100
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['RERUN_TELEMETRY_ENABLED'] = 'false'
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('OMP_NUM_THREADS', '1')
+    return env
+
+
+def node_command(module: str, args: Sequence[str] = (), params: dict | None = None,
+                 ros_args: Sequence[str] = ()) -> list[str]:
+    cmd = [sys.executable, '-m', module, *args]
+    if params or ros_args:
+        cmd.append('--ros-args')
+        for k, v in (params or {}).items():
+            cmd += ['-p', f'{k}:={_param_text(v)}']
+        cmd += list(ros_args)
+    return cmd
+
+
+def _param_text(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(_param_text(x) for x in v) + ']'
+    if isinstance(v, str):
+        return v
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT, then wait; SIGKILL only if it does not go."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+@contextlib.contextmanager
+def processes(cmds: Sequence[list[str]], env: dict[str, str],
+              logs: pathlib.Path) -> Iterator[list[subprocess.Popen]]:
+    logs.mkdir(parents=True, exist_ok=True)
+    procs = []
+    try:
+        for i, cmd in enumerate(cmds):
+            out = open(logs / f'{i}_{pathlib.Path(cmd[2] if len(cmd) > 2 else "p").name}.log',
+                       'w')
+            procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT))
+        yield procs
+    finally:
+        for p in reversed(procs):
+            stop(p)
+
+
+def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0,
+                    sim_params: dict | None = None, timeout: float = 300.0,
+                    workdir: str | None = None, domain_id: int | None = None,
+                    extra: Sequence[list[str]] = ()) -> list[dict]:
+    """Run `episodes` lockstep episodes; returns the per-episode summaries of sim_node."""
+    work = pathlib.Path(workdir or tempfile.mkdtemp(prefix='gyre-loop-'))
+    work.mkdir(parents=True, exist_ok=True)
+    summary = work / 'summary.jsonl'
+    if summary.exists():
+        summary.unlink()
+    params = {'episodes': episodes, 'seed': seed, 'summary_path': str(summary),
+              **(sim_params or {})}
+    env = ros_env(domain_id)
+    sim = node_command('gyre_sim.sim_node', params=params)
+    pol = node_command('gyre_agent.policy_node', policy_args)
+    with processes([pol, *extra, sim], env, work / 'logs') as procs:
+        sim_proc = procs[-1]
+        deadline = time.monotonic() + timeout
+        while sim_proc.poll() is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'closed loop did not finish {episodes} episodes in '
+                                   f'{timeout:.0f} s (logs in {work / "logs"})')
+            if procs[0].poll() is not None:
+                raise RuntimeError(f'policy_node exited with {procs[0].returncode} '
+                                   f'(log: {work / "logs"})')
+            time.sleep(0.05)
+        if sim_proc.returncode != 0:
+            raise RuntimeError(f'sim_node exited with {sim_proc.returncode} '
+                               f'(log: {work / "logs"})')
+    return [json.loads(line) for line in summary.read_text().splitlines()]

@@ -1,0 +1,100 @@
+"""Fixtures for multi-process ROS tests: a listener node of the test's own (own rclpy Context,
+own domain, loopback only) that records what the simulator publishes."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections import defaultdict
+
+import pytest
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+import rclpy  # noqa: E402
+from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from gyre_agent.conversions import EpisodeInfo, odom_position, stamp_to_ns, twist_command  # noqa
+from gyre_sim.sim_node import LATCHED_QOS, READINGS_QOS  # noqa: E402
+from gyre_trainer.closed_loop import ros_env  # noqa: E402
+
+
+class Listener:
+    """Records odom positions and applied commands per namespace, with arrival times."""
+
+    def __init__(self, domain_id: int, namespaces=('',)) -> None:
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = Node('test_listener', context=self.ctx)
+        self.odom = defaultdict(list)  # ns -> [(stamp_ns, (x, y), arrival)]
+        self.applied = defaultdict(list)  # ns -> [(stamp_ns, (ux, uy), arrival)]
+        self.episodes = defaultdict(dict)  # ns -> {index: EpisodeInfo}
+        self.lock = threading.Lock()
+        for ns in namespaces:
+            prefix = f'{ns}/' if ns else ''
+            self.node.create_subscription(Odometry, f'{prefix}odom',
+                                          lambda m, ns=ns: self._odom(ns, m), READINGS_QOS)
+            self.node.create_subscription(TwistStamped, f'{prefix}cmd_vel/applied',
+                                          lambda m, ns=ns: self._applied(ns, m), READINGS_QOS)
+            self.node.create_subscription(String, f'{prefix}episode',
+                                          lambda m, ns=ns: self._episode(ns, m), LATCHED_QOS)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # the context is shut down at teardown
+            pass
+
+    def _odom(self, ns, m) -> None:
+        with self.lock:
+            self.odom[ns].append((stamp_to_ns(m.header.stamp), tuple(odom_position(m)),
+                                  time.monotonic()))
+
+    def _applied(self, ns, m) -> None:
+        with self.lock:
+            self.applied[ns].append((stamp_to_ns(m.header.stamp), tuple(twist_command(m)),
+                                     time.monotonic()))
+
+    def _episode(self, ns, m) -> None:
+        info = EpisodeInfo.from_json(m.data)
+        with self.lock:
+            self.episodes[ns][info.index] = info
+
+    def publisher(self, msg_type, topic):
+        return self.node.create_publisher(msg_type, topic, READINGS_QOS)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(timeout=2.0)
+
+
+@pytest.fixture
+def ros_domain():
+    env = ros_env()
+    return int(env['ROS_DOMAIN_ID']), env
+
+
+@pytest.fixture
+def listener_factory(ros_domain):
+    made = []
+
+    def make(namespaces=('',)):
+        lst = Listener(ros_domain[0], namespaces)
+        made.append(lst)
+        return lst
+    yield make
+    for lst in made:
+        lst.close()
+
+
+__all__ = ['Listener', 'Twist']

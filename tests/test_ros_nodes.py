@@ -1,0 +1,238 @@
+"""sim_node + policy_node as real processes over Fast DDS (localhost rule, own domain)."""
+from __future__ import annotations
+
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+from geometry_msgs.msg import Twist
+
+from gyre_agent.controllers import make_controller
+from gyre_agent.observations import ObservationSpec
+from gyre_agent.policy import ActorMLP, Policy, normalisation
+from gyre_sim.env import DoubleGyreNavEnv
+from gyre_trainer.closed_loop import node_command, processes, run_closed_loop, stop
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+SHIPPED = REPO / 'checkpoints' / 'velhist.pt'
+
+
+def make_checkpoint(path: pathlib.Path) -> pathlib.Path:
+    """The shipped velhist.pt when present, else an (untrained) actor of the same shape."""
+    if SHIPPED.exists():
+        return SHIPPED
+    spec = ObservationSpec('velocity_history', 10)
+    torch.manual_seed(0)
+    actor = ActorMLP(spec.dim)
+    loc, scale = normalisation(spec, 0.1)
+    actor.obs_loc.copy_(torch.from_numpy(loc))
+    actor.obs_scale.copy_(torch.from_numpy(scale))
+    Policy(spec, actor, {'name': 'untrained'}, (256, 256)).save(path)
+    return path
+
+
+def in_process(actor, seed: int, episodes: int, horizon: int = 800):
+    """Positions (episodes, horizon + 1, 2) and returns of the env's own rollout."""
+    env = DoubleGyreNavEnv(actor.spec, horizon=horizon)
+    trajs, rets = [], []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed if e == 0 else None)
+        pos = [env.core.position[0].copy()]
+        ret = 0.0
+        for _ in range(horizon):
+            obs, r, _, _, info = env.step(actor.act(obs[None].astype(np.float32))[0])
+            pos.append(info['position'].copy())
+            ret += r
+        trajs.append(np.array(pos))
+        rets.append(ret)
+    return np.array(trajs), rets
+
+
+def ros_trajectories(listener, ns: str, episodes: int, horizon: int = 800) -> np.ndarray:
+    infos = listener.episodes[ns]
+    out = np.full((episodes, horizon + 1, 2), np.nan)
+    with listener.lock:
+        odom = list(listener.odom[ns])
+    for stamp, pos, _ in odom:
+        for e in range(episodes):
+            k = infos[e].step_of(stamp)
+            if k is not None:
+                out[e, k] = pos
+    return out
+
+
+@pytest.mark.parametrize('which', ['controller', 'checkpoint'])
+def test_lockstep_loop_equals_in_process_rollout(which, tmp_path, ros_domain,
+                                                 listener_factory):
+    domain, _ = ros_domain
+    if which == 'controller':
+        actor, args, episodes = make_controller('flow_compensating'), \
+            ['--controller', 'flow_compensating'], 2
+    else:
+        ckpt = make_checkpoint(tmp_path / 'actor.pt')
+        actor, args, episodes = Policy.load(ckpt), ['--ckpt', str(ckpt)], 1
+    seed = 7
+    listener = listener_factory()
+    rows = run_closed_loop(args, episodes, seed, sim_params={'wait_subscribers': 2},
+                           workdir=str(tmp_path), domain_id=domain, timeout=240)
+    time.sleep(0.5)
+    ros = ros_trajectories(listener, '', episodes)
+    ref, rets = in_process(actor, seed, episodes)
+    assert not np.isnan(ros).any(), 'a step is missing from odom'
+    assert np.max(np.abs(ros - ref)) <= 1e-9
+    np.testing.assert_allclose([r['return'] for r in rows], rets, rtol=1e-9, atol=1e-9)
+    assert all(r['stale'] == 0 and r['rejected_nonfinite'] == 0 for r in rows)
+
+
+def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listener_factory):
+    domain, env = ros_domain
+    listener = listener_factory(namespaces=('/robot1', '/robot2'))
+    cmds = []
+    for i, ns in enumerate(('/robot1', '/robot2')):
+        cmds.append(node_command('gyre_agent.policy_node', ['--controller', 'straight'],
+                                 ros_args=['-r', f'__ns:={ns}']))
+        cmds.append(node_command('gyre_sim.sim_node', params={
+            'episodes': 1, 'seed': 10 + i, 'horizon': 200, 'wait_subscribers': 2},
+            ros_args=['-r', f'__ns:={ns}']))
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        deadline = time.monotonic() + 60
+        topics = {}
+        while time.monotonic() < deadline:
+            for name, types in listener.node.get_topic_names_and_types():
+                topics.setdefault(name, types)  # union of graph views while the nodes live
+            if all(p.poll() is not None for p in (procs[1], procs[3])):
+                break
+            time.sleep(0.1)
+        assert procs[1].returncode == 0 and procs[3].returncode == 0
+    want = {'clock': 'rosgraph_msgs/msg/Clock', 'odom': 'nav_msgs/msg/Odometry',
+            'goal_pose': 'geometry_msgs/msg/PoseStamped',
+            'flow/velocity': 'geometry_msgs/msg/Vector3Stamped',
+            'flow/vorticity': 'geometry_msgs/msg/Vector3Stamped',
+            'flow/params': 'std_msgs/msg/Float64MultiArray', 'cmd_vel': 'geometry_msgs/msg/Twist'}
+    for ns in ('/robot1', '/robot2'):
+        for name, typ in want.items():
+            assert topics.get(f'{ns}/{name}') == [typ], (ns, name, topics.get(f'{ns}/{name}'))
+    assert '/odom' not in topics and '/cmd_vel' not in topics
+    time.sleep(0.3)
+    straight = make_controller('straight')
+    for i, ns in enumerate(('/robot1', '/robot2')):
+        ros = ros_trajectories(listener, ns, 1, horizon=200)
+        ref, _ = in_process(straight, 10 + i, 1, horizon=200)
+        assert np.max(np.abs(ros - ref)) <= 1e-9, ns  # no cross-talk between the robots
+
+
+def test_realtime_rate_timeout_nan_and_saturation(tmp_path, ros_domain, listener_factory):
+    domain, env = ros_domain
+    listener = listener_factory()
+    pub = listener.publisher(Twist, 'cmd_vel')
+    sim = node_command('gyre_sim.sim_node', params={
+        'mode': 'realtime', 'real_time_factor': 4.0, 'cmd_timeout': 0.5})
+    with processes([sim], env, tmp_path / 'logs') as procs:
+        time.sleep(2.0)  # discovery, then the rate window
+        def send(u, seconds):
+            msg = Twist()
+            msg.linear.x, msg.linear.y = u
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                pub.publish(msg)
+                time.sleep(0.02)
+        t0 = time.monotonic()
+        send((1.0, -3.0), 1.0)             # out of range: saturated
+        send((float('nan'), 0.0), 0.5)     # rejected, previous command held
+        t_stop = time.monotonic()
+        time.sleep(1.5)                    # silence: zero after cmd_timeout
+        t1 = time.monotonic()
+        assert procs[0].poll() is None
+    with listener.lock:
+        odom = [a for _, _, a in listener.odom['']]
+        applied = list(listener.applied[''])
+    n = sum(t0 <= a <= t1 for a in odom)
+    rate = n / (t1 - t0)
+    assert abs(rate - 40.0) / 40.0 < 0.10, rate
+    values = np.array([u for _, u, _ in applied])
+    assert np.all(np.isfinite(values))
+    assert np.abs(values).max() <= 0.2 + 1e-12
+    assert any(np.allclose(u, (0.2, -0.2)) for _, u, a in applied if t0 < a < t_stop)
+    late = [u for _, u, a in applied if a > t_stop + 0.5 + 0.3]
+    assert late and all(np.allclose(u, 0.0) for u in late)
+    log = next((tmp_path / 'logs').glob('*.log')).read_text()
+    assert 'rejected non-finite command' in log and 'Traceback' not in log
+
+
+def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
+    _, env = ros_domain
+    run = lambda cmd: subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60)  # noqa
+    r = run(node_command('gyre_sim.sim_node', params={'mode': 'fast'}))
+    assert r.returncode == 2 and "mode 'fast' is not one of" in r.stderr
+    r = run(node_command('gyre_sim.sim_node', params={'ranges.A': [0.5, 0.1]}))
+    assert r.returncode == 2 and 'empty' in r.stderr
+    r = run(node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'nope.pt')]))
+    assert r.returncode == 2 and 'nope.pt: no such file' in r.stderr
+    (tmp_path / 'junk.pt').write_text('junk')
+    r = run(node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'junk.pt')]))
+    assert r.returncode == 2 and 'junk.pt' in r.stderr and 'Traceback' not in r.stderr
+
+
+def test_runtime_parameter_validation_and_sigint(tmp_path, ros_domain, listener_factory):
+    from rcl_interfaces.msg import Parameter as ParamMsg, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    domain, env = ros_domain
+    listener = listener_factory()
+    sim = node_command('gyre_sim.sim_node', params={'episodes': 0})
+    pol = node_command('gyre_agent.policy_node', ['--controller', 'straight'])
+    with processes([pol, sim], env, tmp_path / 'logs') as procs:
+        client = listener.node.create_client(SetParameters, '/sim_node/set_parameters')
+        assert client.wait_for_service(timeout_sec=30)
+
+        def set_param(name, value, ptype):
+            req = SetParameters.Request()
+            v = ParameterValue(type=ptype)
+            if ptype == ParameterType.PARAMETER_DOUBLE:
+                v.double_value = value
+            else:
+                v.string_value = value
+            req.parameters = [ParamMsg(name=name, value=v)]
+            fut = client.call_async(req)
+            end = time.monotonic() + 10
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.02)
+            return fut.result().results[0]
+
+        bad = set_param('real_time_factor', -1.0, ParameterType.PARAMETER_DOUBLE)
+        assert not bad.successful and 'real_time_factor must be > 0' in bad.reason
+        bad = set_param('mode', 'realtime', ParameterType.PARAMETER_STRING)
+        assert not bad.successful and 'only be set at start' in bad.reason
+        good = set_param('noise.velocity_std', 0.01, ParameterType.PARAMETER_DOUBLE)
+        assert good.successful
+        time.sleep(1.0)
+        codes = [stop(p) for p in reversed(procs)]
+    assert codes == [0, 0]
+    for log in (tmp_path / 'logs').glob('*.log'):
+        assert 'Traceback' not in log.read_text(), log.read_text()[-2000:]
+
+
+def test_colcon_build_yields_runnable_nodes(tmp_path, ros_domain):
+    _, env = ros_domain
+    colcon = pathlib.Path(sys.executable).with_name('colcon')
+    r = subprocess.run([str(colcon), '--log-base', str(tmp_path / 'log'), 'build',
+                        '--base-paths', str(REPO / 'ros_ws' / 'src'),
+                        '--build-base', str(tmp_path / 'build'),
+                        '--install-base', str(tmp_path / 'install')],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    sim = tmp_path / 'install/gyre_sim/lib/gyre_sim/sim_node'
+    pol = tmp_path / 'install/gyre_agent/lib/gyre_agent/policy_node'
+    assert sim.exists() and pol.exists()
+    setup = tmp_path / 'install' / 'setup.bash'
+    # set -m: a background job of a non-interactive shell would otherwise ignore SIGINT
+    script = (f'set -m; source {setup} && {pol} --controller straight & '
+              f'source {setup} && {sim} --ros-args -p episodes:=1 -p horizon:=100 && '
+              'kill -INT %1 && wait %1')
+    r = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert 'episode 0: success=' in r.stderr + r.stdout
