@@ -1,0 +1,7 @@
+#!/bin/bash
+# ROS CLI tools from the image, gyre's workspace on top (its nodes run /opt/gyre/bin/python -E).
+set -e
+source /opt/ros/jazzy/setup.bash
+source /ws/ros_ws/install/setup.bash
+export PATH="$PATH:/opt/gyre/bin"   # gyre (train, eval, demo) after the ROS tools
+exec "$@"
