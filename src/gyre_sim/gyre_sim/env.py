@@ -63,6 +63,7 @@ class NavigationCore:
         self.hits = np.zeros(n, dtype=np.int64)
         self.episodes = Episodes(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros(n),
                                  np.zeros(n))
+        self.last_readings: Readings | None = None  # readings at the current step
 
     @property
     def t(self) -> np.ndarray:
@@ -86,7 +87,8 @@ class NavigationCore:
         self.y[mask] = episodes.start[:, 1]
         self.k[mask] = 0
         self.hits[mask] = 0
-        return self.builder.reset(self.readings(), mask)
+        self.last_readings = self.readings()
+        return self.builder.reset(self.last_readings, mask)
 
     def step(self, action) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Apply (N, 2) commands; returns observations after the step and per-step terms."""
@@ -97,7 +99,8 @@ class NavigationCore:
         self.k += 1
         terms = reward_terms(self.position, ep.goal, u, self.alpha, self.delta)
         self.hits += terms.bonus.astype(np.int64)
-        obs = self.builder.push(self.readings())
+        self.last_readings = self.readings()
+        obs = self.builder.push(self.last_readings)
         info = {'reward': terms.reward, 'distance_cost': terms.distance_cost,
                 'control_cost': terms.control_cost, 'hits': self.hits.copy(),
                 'is_success': is_success(self.hits), 'applied_action': u}

@@ -136,6 +136,8 @@ class SimNode(Node):
 
         self.done = Future()
         self.counts = {'rejected_nonfinite': 0, 'stale': 0, 'duplicate': 0, 'resent': 0}
+        self.latencies: list[float] = []  # readings sent -> answer received, this episode
+        self.episode_wall = time.monotonic()
         self.waiting = False  # lockstep: readings of the current step are out, no answer yet
         self.last_sent = 0.0
         self.latest_cmd = np.zeros(2)
@@ -150,7 +152,7 @@ class SimNode(Node):
                                            self._realtime_tick, clock=wall)
         self.started = False
         self._last_answered = -1
-        self._last_readings = ()
+        self._last_messages = ()
         self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
                                f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}')
 
@@ -187,14 +189,14 @@ class SimNode(Node):
         sim = self.sim
         ns = sim.stamp_ns
         r = sim.readings()
-        self._last_readings = (conv.clock_msg(ns),
+        self._last_messages = (conv.clock_msg(ns),
                                conv.flow_velocity_msg(ns, r.velocity[0]),
                                conv.flow_vorticity_msg(ns, float(r.vorticity[0])),
                                conv.odom_msg(ns, r.position[0], sim.ground_velocity()))
-        self._send_last_readings()
+        self._send_last_messages()
 
-    def _send_last_readings(self) -> None:
-        clock, vel, vort, odom = self._last_readings
+    def _send_last_messages(self) -> None:
+        clock, vel, vort, odom = self._last_messages
         self.pub_clock.publish(clock)
         self.pub_vel.publish(vel)
         self.pub_vort.publish(vort)
@@ -213,6 +215,13 @@ class SimNode(Node):
 
     def _finish_episode(self) -> None:
         s = dict(self.sim.finished[-1], **{k: v for k, v in self.counts.items()})
+        s['wall_s'] = time.monotonic() - self.episode_wall
+        if self.latencies:
+            lat = np.array(self.latencies)
+            s['latency_p50_ms'] = float(np.percentile(lat, 50) * 1e3)
+            s['latency_p99_ms'] = float(np.percentile(lat, 99) * 1e3)
+        self.latencies = []
+        self.episode_wall = time.monotonic()
         self.get_logger().info(
             f"episode {s['episode']}: success={s['success']} hits={s['hits']} "
             f"return={s['return']:.2f} distance_cost={s['distance_cost']:.2f} "
@@ -248,6 +257,7 @@ class SimNode(Node):
             if not self._peers_ready():
                 return
             self.started = True
+            self.episode_wall = time.monotonic()
             self._publish_episode()
             self._publish_readings()
             self.waiting = True
@@ -263,7 +273,7 @@ class SimNode(Node):
         self.pub_episode.publish(conv.episode_msg(info))
         self.pub_goal.publish(conv.goal_msg(info.start_ns, np.array(info.goal)))
         self.pub_params.publish(conv.flow_params_msg(info.A, info.eps, info.omega))
-        self._send_last_readings()
+        self._send_last_messages()
 
     def _finite(self, u: np.ndarray) -> bool:
         if np.all(np.isfinite(u)):
@@ -304,6 +314,7 @@ class SimNode(Node):
             self._answer(u)
 
     def _answer(self, u: np.ndarray) -> None:
+        self.latencies.append(time.monotonic() - self.last_sent)
         self.waiting = False
         self._last_answered = self.sim.stamp_ns
         self._advance(u)

@@ -149,7 +149,7 @@ class Simulator:
 
     def readings(self) -> Readings:
         """Readings at the current step, with sensor noise where configured."""
-        r = self.core.readings()
+        r = self.core.last_readings
         cfg = self.cfg
         if cfg.velocity_noise_std > 0:
             r = r._replace(velocity=r.velocity + self.noise_rng.normal(
@@ -161,7 +161,7 @@ class Simulator:
 
     def ground_velocity(self) -> np.ndarray:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""
-        return self.core.readings().velocity[0] + self.last_applied
+        return self.core.last_readings.velocity[0] + self.last_applied
 
     def step(self, u) -> StepResult:
         """Apply command u (m/s; saturated here) for one step. u must be finite."""

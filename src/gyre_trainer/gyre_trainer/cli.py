@@ -12,6 +12,9 @@ import time
 from gyre_agent.observations import KINDS, ObservationSpec
 
 
+DEMO_CKPT = 'checkpoints/velhist.pt'
+
+
 def _command_line() -> str:
     return 'gyre ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
 
@@ -116,6 +119,10 @@ def cmd_bench(args) -> int:
     elif args.what == 'td3':
         from gyre_trainer.bench_td3 import bench_td3
         bench_td3(seconds=args.seconds)
+    elif args.what == 'ros':
+        from gyre_trainer.bench_ros import bench_ros
+        ckpt = args.ckpt if args.ckpt and os.path.exists(args.ckpt) else None
+        bench_ros(ckpt, args.controller, args.episodes)
     else:  # pragma: no cover - argparse restricts choices
         raise _fail(f'unknown benchmark {args.what!r}')
     return 0
@@ -130,8 +137,11 @@ def cmd_demo(args) -> int:
         policy_args, what = ['--controller', args.controller], args.controller
     elif os.path.exists(args.ckpt):
         policy_args, what = ['--ckpt', args.ckpt], args.ckpt
+    elif args.ckpt == DEMO_CKPT:
+        print(f'# {DEMO_CKPT} is not there yet: running flow_compensating instead')
+        policy_args, what = ['--controller', 'flow_compensating'], 'flow_compensating'
     else:
-        raise _fail(f'no checkpoint {args.ckpt}; pass --ckpt PATH or --controller NAME')
+        raise _fail(f'checkpoint {args.ckpt}: no such file')
     print(f'# ROS 2 closed loop: sim_node (lockstep, preset {args.preset}, seed {args.seed}) '
           f'+ policy_node ({what}), {args.episodes} episodes', flush=True)
     t0 = time.perf_counter()
@@ -201,14 +211,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_train)
 
     b = sub.add_parser('bench', help='benchmarks (ratios against a baseline in the same run)')
-    b.add_argument('what', choices=['env', 'td3'])
+    b.add_argument('what', choices=['env', 'td3', 'ros'])
+    b.add_argument('--ckpt', default='checkpoints/velhist.pt', help='policy (bench ros)')
+    b.add_argument('--controller', help='controller instead of --ckpt (bench ros)')
+    b.add_argument('--episodes', type=int, default=3, help='episodes (bench ros)')
     b.add_argument('--n', type=int, nargs='+', help='env counts (bench env)')
     b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
     b.set_defaults(func=cmd_bench)
 
     d = sub.add_parser('demo', help='the main job: ROS 2 closed loop of sim_node and '
                        'policy_node over DDS')
-    d.add_argument('--ckpt', default='checkpoints/velhist.pt')
+    d.add_argument('--ckpt', default=DEMO_CKPT)
     d.add_argument('--controller', help='run a classical controller instead of --ckpt')
     d.add_argument('--episodes', type=int, default=3)
     d.add_argument('--seed', type=int, default=0)

@@ -1,0 +1,52 @@
+"""`gyre bench ros`: lockstep closed-loop steps/s through DDS (sim_node + policy_node as
+processes) and policy latency (readings published -> command received, measured in sim_node)
+beside the in-process rollout of the same policy, in the same run."""
+from __future__ import annotations
+
+import pathlib
+import tempfile
+import time
+
+import numpy as np
+
+from gyre_agent.controllers import make_controller
+from gyre_agent.policy import Policy
+from gyre_sim.env import DoubleGyreNavEnv
+from gyre_trainer.closed_loop import run_closed_loop
+
+
+def in_process_steps_per_s(actor, seed: int, episodes: int) -> float:
+    env = DoubleGyreNavEnv(actor.spec)
+    steps = 0
+    t0 = time.perf_counter()
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed if e == 0 else None)
+        for _ in range(env.core.horizon):
+            obs, *_ = env.step(actor.act(obs[None].astype(np.float32))[0])
+            steps += 1
+    return steps / (time.perf_counter() - t0)
+
+
+def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,
+              seed: int = 0) -> dict:
+    if ckpt:
+        actor, args, name = Policy.load(ckpt), ['--ckpt', ckpt], ckpt
+    else:
+        controller = controller or 'flow_compensating'
+        actor, args, name = make_controller(controller), ['--controller', controller], controller
+    work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-ros-'))
+    rows = run_closed_loop(args, episodes, seed, workdir=str(work))
+    # the first episode includes discovery; the steady state is the rest
+    steady = rows[1:] if len(rows) > 1 else rows
+    ros = float(np.median([800 / r['wall_s'] for r in steady]))
+    p50 = float(np.median([r['latency_p50_ms'] for r in steady]))
+    p99 = float(np.max([r['latency_p99_ms'] for r in steady]))
+    local = in_process_steps_per_s(actor, seed, episodes)
+    print(f'policy {name}; {episodes} lockstep episodes of 800 steps (first one left out)')
+    print(f"{'':<34}{'steps/s':>10}")
+    print(f"{'ROS 2 lockstep (sim_node+policy)':<34}{ros:>10,.0f}")
+    print(f"{'in-process env rollout (N=1)':<34}{local:>10,.0f}")
+    print(f'ratio in-process / ROS: {local / ros:.1f}x;  policy latency p50 {p50:.3f} ms, '
+          f'p99 {p99:.3f} ms (worst episode)')
+    return {'ros_steps_per_s': ros, 'in_process_steps_per_s': local, 'latency_p50_ms': p50,
+            'latency_p99_ms': p99}
