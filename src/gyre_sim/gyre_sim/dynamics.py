@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, PI
+from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, PI, flow_terms
 
 U_MAX = 0.2
 DT = 0.1
@@ -26,22 +26,19 @@ def clamp_to_domain(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def _flow_at(x, y, a, pa):
-    """Velocity at (x, y) given a = eps sin(omega t) and pa = pi A (b = 1 - 2a)."""
-    b = 1.0 - 2.0 * a
-    ax = a * x
-    pf = PI * ((ax + b) * x)
-    py = PI * y
-    vx = -pa * np.sin(pf) * np.cos(py)
-    vy = pa * np.cos(pf) * np.sin(py) * (2.0 * ax + b)
+    vx, vy, *_ = flow_terms(x, y, a, pa)
     return vx, vy
 
 
 def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy: np.ndarray,
          A: np.ndarray, eps: np.ndarray, omega: np.ndarray, dt: float = DT,
-         integrator: str = 'rk4') -> tuple[np.ndarray, np.ndarray]:
+         integrator: str = 'rk4', flow_now: tuple[np.ndarray, np.ndarray] | None = None
+         ) -> tuple[np.ndarray, np.ndarray]:
     """Advance positions by one control step of length dt and clamp them to the domain.
 
-    ux, uy must already be saturated; they are held constant over the step.
+    ux, uy must already be saturated; they are held constant over the step. flow_now, the
+    flow velocity at (x, y, t) if already known (flow.velocity gives the same bits), saves
+    one evaluation.
     """
     pa = PI * A
     if integrator == 'rk4':
@@ -49,9 +46,9 @@ def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy
         ah = eps * np.sin(omega * (t + 0.5 * dt))
         a1 = eps * np.sin(omega * (t + dt))
         h = 0.5 * dt
-        k1x, k1y = _flow_at(x, y, a0, pa)
-        k1x += ux
-        k1y += uy
+        k1x, k1y = flow_now if flow_now is not None else _flow_at(x, y, a0, pa)
+        k1x = k1x + ux
+        k1y = k1y + uy
         k2x, k2y = _flow_at(x + h * k1x, y + h * k1y, ah, pa)
         k2x += ux
         k2y += uy
@@ -65,7 +62,7 @@ def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy
         nx = x + sixth * (k1x + 2.0 * (k2x + k3x) + k4x)
         ny = y + sixth * (k1y + 2.0 * (k2y + k3y) + k4y)
     elif integrator == 'euler':
-        vx, vy = _flow_at(x, y, eps * np.sin(omega * t), pa)
+        vx, vy = flow_now if flow_now is not None else _flow_at(x, y, eps * np.sin(omega * t), pa)
         nx = x + dt * (vx + ux)
         ny = y + dt * (vy + uy)
     else:

@@ -94,8 +94,10 @@ class NavigationCore:
         """Apply (N, 2) commands; returns observations after the step and per-step terms."""
         u = dynamics.saturate(check_actions(action, self.n), self.u_max)
         ep = self.episodes
+        now = self.last_readings.velocity
         self.x, self.y = dynamics.step(self.x, self.y, self.t, u[:, 0], u[:, 1], ep.A, ep.eps,
-                                       ep.omega, self.dt, self.integrator)
+                                       ep.omega, self.dt, self.integrator,
+                                       flow_now=(now[:, 0], now[:, 1]))
         self.k += 1
         terms = reward_terms(self.position, ep.goal, u, self.alpha, self.delta)
         self.hits += terms.bonus.astype(np.int64)

@@ -36,13 +36,26 @@ def stream_function(x, y, t, A, eps, omega) -> np.ndarray:
     return A * np.sin(PI * f) * np.sin(PI * y)
 
 
+def flow_terms(x, y, a, pa):
+    """Shared terms at (x, y) given a = eps sin(omega t) and pa = pi A: (v_x, v_y, sin(pi f),
+    cos(pi f), sin(pi y), df/dx). One arithmetic for the env, the integrator and the sensors,
+    so a velocity computed for a reading equals the one the integrator uses, bit for bit."""
+    b = 1.0 - 2.0 * a
+    ax = a * x
+    pf = PI * ((ax + b) * x)
+    py = PI * y
+    sin_f, cos_f = np.sin(pf), np.cos(pf)
+    sin_y = np.sin(py)
+    dfdx = 2.0 * ax + b
+    vx = -pa * sin_f * np.cos(py)
+    vy = pa * cos_f * sin_y * dfdx
+    return vx, vy, sin_f, cos_f, sin_y, dfdx
+
+
 def velocity(x, y, t, A, eps, omega) -> tuple[np.ndarray, np.ndarray]:
     """(v_x, v_y) = (-dpsi/dy, dpsi/dx)."""
-    a, b = _coefficients(t, eps, omega)
-    f = (a * x + b) * x
-    pa = PI * A
-    vx = -pa * np.sin(PI * f) * np.cos(PI * y)
-    vy = pa * np.cos(PI * f) * np.sin(PI * y) * (2.0 * a * x + b)
+    a, _ = _coefficients(t, eps, omega)
+    vx, vy, *_ = flow_terms(x, y, a, PI * A)
     return vx, vy
 
 
@@ -53,14 +66,9 @@ def vorticity(x, y, t, A, eps, omega) -> np.ndarray:
 
 def fields(x, y, t, A, eps, omega) -> FlowFields:
     """Velocity and vorticity together, sharing the trigonometric terms."""
-    a, b = _coefficients(t, eps, omega)
-    f = (a * x + b) * x
-    dfdx = 2.0 * a * x + b
-    sin_f, cos_f = np.sin(PI * f), np.cos(PI * f)
-    sin_y, cos_y = np.sin(PI * y), np.cos(PI * y)
+    a, _ = _coefficients(t, eps, omega)
     pa = PI * A
-    vx = -pa * sin_f * cos_y
-    vy = pa * cos_f * sin_y * dfdx
+    vx, vy, sin_f, cos_f, sin_y, dfdx = flow_terms(x, y, a, pa)
     zeta = -PI * pa * sin_f * sin_y * (dfdx * dfdx + 1.0) + 2.0 * a * pa * cos_f * sin_y
     return FlowFields(vx, vy, zeta)
 
