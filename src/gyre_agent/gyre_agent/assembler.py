@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gyre_agent.conversions import EpisodeInfo
-from gyre_agent.observations import ObservationSpec, Readings
+from gyre_agent.observations import Readings
 
 
 class Step(NamedTuple):
@@ -24,8 +24,10 @@ class Step(NamedTuple):
 
 
 class ReadingAssembler:
-    def __init__(self, spec: ObservationSpec, keep: int = 10000) -> None:
-        self.spec = spec
+    """needs: the sensor streams to wait for (ObservationSpec.needs, or a union of them)."""
+
+    def __init__(self, needs: frozenset[str], keep: int = 10000) -> None:
+        self.needs = frozenset(needs)
         self.keep = keep
         self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info
         self.goals: dict[int, np.ndarray] = {}  # start_ns -> goal
@@ -48,11 +50,11 @@ class ReadingAssembler:
         self.odom[stamp_ns] = position
 
     def on_velocity(self, stamp_ns: int, velocity: np.ndarray) -> None:
-        if 'velocity' in self.spec.needs:
+        if 'velocity' in self.needs:
             self.velocity[stamp_ns] = velocity
 
     def on_vorticity(self, stamp_ns: int, vorticity: float) -> None:
-        if 'vorticity' in self.spec.needs:
+        if 'vorticity' in self.needs:
             self.vorticity[stamp_ns] = vorticity
 
     # ---------------------------------------------------------------- output
@@ -69,7 +71,7 @@ class ReadingAssembler:
         info = self.episode_of(ns)
         if info is None or info.start_ns not in self.goals:
             return None
-        needs = self.spec.needs
+        needs = self.needs
         if 'velocity' in needs and ns not in self.velocity:
             return None
         if 'vorticity' in needs and ns not in self.vorticity:

@@ -31,7 +31,8 @@ from gyre_agent.controllers import CONTROLLERS, make_controller
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
 
-READINGS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+# Deep history: a slow reader (a recorder) falls behind by up to 1000 samples without a drop.
+READINGS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -47,7 +48,7 @@ class PolicyNode(Node):
         self.noise_std = noise_std
         self.noise = np.random.default_rng(noise_seed)
         self.u_max = 0.2
-        self.assembler = ReadingAssembler(self.spec)
+        self.assembler = ReadingAssembler(self.spec.needs)
         self.builder = ObservationBuilder(self.spec, 1)
         self.episode_start = None
         self.last_k = -1

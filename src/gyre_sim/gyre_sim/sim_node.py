@@ -36,7 +36,8 @@ from gyre_agent.conversions import stamp_to_ns, twist_command
 from gyre_sim import conversions as conv
 from gyre_sim.simulator import RANGE_KEYS, SimConfig, Simulator
 
-READINGS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+# Deep history: a slow reader (a recorder) falls behind by up to 1000 samples without a drop.
+READINGS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL,

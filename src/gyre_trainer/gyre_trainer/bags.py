@@ -1,0 +1,333 @@
+"""Recorded runs -> transitions (pure; no rclpy).
+
+read_messages() streams (topic, log time, message) from rosbag2 MCAP bags, record by record,
+so a recording larger than memory converts; it tolerates a file cut short by a killed
+recorder (the complete chunks are read, a warning names what was lost). build_transitions()
+turns the stream into transitions for any number of observation specs at once, with the same
+ReadingAssembler as policy_node, the env's ObservationBuilder and the env's reward function.
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import struct
+import warnings
+from typing import Iterable, Iterator, NamedTuple, Sequence
+
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+from gyre_agent.assembler import ReadingAssembler
+from gyre_agent.conversions import (EpisodeInfo, flow_params, flow_velocity, flow_vorticity,
+                                    goal_position, odom_position, stamp_to_ns, twist_command)
+from gyre_agent.observations import ObservationBuilder, ObservationSpec
+from gyre_sim.reward import reward_terms
+
+TOPICS = {
+    'clock': 'rosgraph_msgs/msg/Clock',
+    'odom': 'nav_msgs/msg/Odometry',
+    'goal_pose': 'geometry_msgs/msg/PoseStamped',
+    'flow/velocity': 'geometry_msgs/msg/Vector3Stamped',
+    'flow/vorticity': 'geometry_msgs/msg/Vector3Stamped',
+    'flow/params': 'std_msgs/msg/Float64MultiArray',
+    'episode': 'std_msgs/msg/String',
+    'cmd_vel': 'geometry_msgs/msg/Twist',
+    'cmd_vel/stamped': 'geometry_msgs/msg/TwistStamped',
+    'cmd_vel/applied': 'geometry_msgs/msg/TwistStamped',
+}
+LATCHED_TOPICS = frozenset({'goal_pose', 'flow/params', 'episode'})
+NEEDED_TOPICS = ('odom', 'goal_pose', 'episode', 'cmd_vel/applied')
+MAGIC = b'\x89MCAP0\r\n'
+
+
+class BagError(ValueError):
+    """A recording that cannot be converted, naming the file and the reason."""
+
+
+class BagMessage(NamedTuple):
+    topic: str
+    log_ns: int
+    msgtype: str
+    data: bytes
+
+
+def bag_files(paths: Iterable[str | pathlib.Path]) -> list[pathlib.Path]:
+    """MCAP files of bags (a bag dir, a folder of split parts, or .mcap files), in order."""
+    out: list[pathlib.Path] = []
+    for p in map(pathlib.Path, paths):
+        if p.is_file():
+            out.append(p)
+        elif p.is_dir():
+            files = sorted(p.rglob('*.mcap'))
+            if not files:
+                raise BagError(f'{p}: no .mcap file in this directory (sqlite3 bags are not '
+                               f'supported; record with -s mcap)')
+            out.extend(files)
+        else:
+            raise BagError(f'{p}: no such bag')
+    return out
+
+
+def _u16(b, o):
+    return struct.unpack_from('<H', b, o)[0], o + 2
+
+
+def _u32(b, o):
+    return struct.unpack_from('<I', b, o)[0], o + 4
+
+
+def _u64(b, o):
+    return struct.unpack_from('<Q', b, o)[0], o + 8
+
+
+def _str(b, o):
+    n, o = _u32(b, o)
+    return bytes(b[o:o + n]).decode(), o + n
+
+
+def _decompress(kind: str, data: bytes, size: int, path) -> bytes:
+    if kind == '':
+        return data
+    if kind == 'zstd':
+        try:
+            from compression import zstd  # type: ignore[import-not-found]
+        except ImportError:
+            from backports import zstd  # type: ignore[no-redef]
+        return zstd.decompress(data)
+    if kind == 'lz4':
+        from lz4.frame import decompress
+        return decompress(data)
+    raise BagError(f'{path}: unsupported chunk compression {kind!r}')
+
+
+def read_mcap(path: pathlib.Path) -> Iterator[BagMessage]:
+    """Messages of one MCAP file in file order; stops at a truncated record with a warning."""
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    with open(path, 'rb') as f:
+        head = f.read(8)
+        if head != MAGIC:
+            raise BagError(f'{path}: not an MCAP file (bad magic {head!r})')
+        while True:
+            hdr = f.read(9)
+            if len(hdr) == 0:
+                warnings.warn(f'{path}: file ends without an MCAP footer (recorder killed?); '
+                              f'read all complete records', stacklevel=2)
+                return
+            if len(hdr) < 9:
+                warnings.warn(f'{path}: truncated record header at the end: lost the '
+                              f'unfinished chunk (messages after the last complete one)',
+                              stacklevel=2)
+                return
+            op, length = hdr[0], struct.unpack_from('<Q', hdr, 1)[0]
+            if op == 0x02:  # footer: the end
+                return
+            body = f.read(length)
+            if len(body) < length:
+                warnings.warn(f'{path}: truncated record (opcode {op:#x}, {len(body)} of '
+                              f'{length} bytes): lost the unfinished chunk', stacklevel=2)
+                return
+            if op == 0x06:  # chunk
+                o = 16
+                usize, o = _u64(body, o)
+                _, o = _u32(body, o)
+                comp, o = _str(body, o)
+                n, o = _u64(body, o)
+                records = _decompress(comp, bytes(body[o:o + n]), usize, path)
+                yield from _records(records, schemas, channels, path)
+            elif op in (0x03, 0x04, 0x05):
+                yield from _records(hdr + body, schemas, channels, path)
+
+
+def _records(buf: bytes, schemas, channels, path) -> Iterator[BagMessage]:
+    o = 0
+    mv = memoryview(buf)
+    while o + 9 <= len(buf):
+        op = buf[o]
+        length = struct.unpack_from('<Q', buf, o + 1)[0]
+        s = o + 9
+        e = s + length
+        if e > len(buf):
+            raise BagError(f'{path}: corrupt chunk (record overruns it)')
+        if op == 0x03:
+            sid, p = _u16(buf, s)
+            name, p = _str(buf, p)
+            schemas[sid] = name
+        elif op == 0x04:
+            cid, p = _u16(buf, s)
+            sid, p = _u16(buf, p)
+            topic, p = _str(buf, p)
+            channels[cid] = (topic, schemas.get(sid, ''))
+        elif op == 0x05:
+            cid = struct.unpack_from('<H', buf, s)[0]
+            log_ns = struct.unpack_from('<Q', buf, s + 6)[0]
+            if cid not in channels:
+                raise BagError(f'{path}: message on unknown channel {cid}')
+            topic, msgtype = channels[cid]
+            yield BagMessage(topic, log_ns, msgtype, bytes(mv[s + 22:e]))
+        o = e
+
+
+def read_messages(paths: Iterable[str | pathlib.Path]) -> Iterator[BagMessage]:
+    for path in bag_files(paths):
+        yield from read_mcap(path)
+
+
+# ----------------------------------------------------------------------------- transitions
+@dataclasses.dataclass
+class Transitions:
+    """Arrays of one spec: obs/next_obs float32 (T, dim), action (T, 2), reward (T,), ...;
+    episode (T,) the episode index, k (T,) the step."""
+
+    spec: ObservationSpec
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    episode: np.ndarray
+    k: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.reward)
+
+
+class _EpisodeBuffer:
+    """Per-spec rows of the episode being read."""
+
+    def __init__(self, specs: Sequence[ObservationSpec]) -> None:
+        self.builders = [ObservationBuilder(s, 1) for s in specs]
+        self.obs: list[list[np.ndarray]] = [[] for _ in specs]
+        self.positions: list[np.ndarray] = []
+        self.ks: list[int] = []
+
+
+def build_transitions(messages: Iterable[BagMessage], specs: Sequence[ObservationSpec],
+                      namespace: str = '') -> tuple[list[Transitions], dict]:
+    """Transitions for each spec from one recorded message stream (one robot).
+
+    Episodes with a missing step, a missing applied command, or cut short are skipped whole
+    (named in the report and in a warning): never a partial episode treated as whole.
+    """
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    prefix = namespace.rstrip('/') + '/' if namespace else '/'
+    needs = frozenset().union(*(s.needs for s in specs))
+    assembler = ReadingAssembler(needs)
+    needed_topics = list(NEEDED_TOPICS) + [f'flow/{n}' for n in sorted(needs)]
+    applied: dict[int, np.ndarray] = {}
+    rows: list[list[dict]] = [[] for _ in specs]
+    report = {'episodes_complete': 0, 'skipped': [], 'messages': 0, 'topics': set()}
+    current: dict = {'info': None, 'buf': None}
+
+    def finish(info: EpisodeInfo | None, buf: _EpisodeBuffer | None) -> None:
+        if info is None or buf is None:
+            return
+        reason = ''
+        if buf.ks != list(range(info.horizon + 1)):
+            gap = next((i for i, k in enumerate(buf.ks) if k != i), None)
+            reason = (f'missing step {gap}' if gap is not None and gap < len(buf.ks)
+                      else f'cut short after step {buf.ks[-1] if buf.ks else -1} of '
+                           f'{info.horizon}')
+        else:
+            lacking = [k for k in range(info.horizon)
+                       if info.start_ns + k * info.dt_ns not in applied]
+            if lacking:
+                reason = f'no cmd_vel/applied for step {lacking[0]}'
+        if reason:
+            report['skipped'].append({'episode': info.index, 'reason': reason})
+            warnings.warn(f'episode {info.index} skipped: {reason}', stacklevel=3)
+            return
+        pos = np.array(buf.positions)
+        acts = np.array([applied.pop(info.start_ns + k * info.dt_ns)
+                         for k in range(info.horizon)])
+        goal = np.array(info.goal)[None]
+        terms = reward_terms(pos[1:], np.repeat(goal, info.horizon, 0), acts)
+        for i in range(len(specs)):
+            ob = np.array(buf.obs[i], dtype=np.float64)
+            rows[i].append({'obs': ob[:-1].astype(np.float32), 'next_obs':
+                            ob[1:].astype(np.float32), 'action': acts, 'reward': terms.reward,
+                            'episode': np.full(info.horizon, info.index),
+                            'k': np.arange(info.horizon)})
+        report['episodes_complete'] += 1
+
+    def on_step(step) -> None:
+        info = current['info']
+        if info is None or step.episode.start_ns != info.start_ns:
+            finish(current['info'], current['buf'])
+            current['info'] = step.episode
+            current['buf'] = _EpisodeBuffer(specs)
+            if step.k != 0:
+                current['buf'] = None
+                report['skipped'].append({'episode': step.episode.index,
+                                          'reason': f'recording starts at step {step.k}'})
+                warnings.warn(f'episode {step.episode.index} skipped: recording starts at '
+                              f'step {step.k}', stacklevel=3)
+                return
+        buf = current['buf']
+        if buf is None:
+            return
+        buf.ks.append(step.k)
+        buf.positions.append(step.readings.position[0].copy())
+        for i, b in enumerate(buf.builders):
+            obs = b.reset(step.readings) if step.k == 0 else b.push(step.readings)
+            buf.obs[i].append(obs[0].copy())
+
+    decoders = {
+        'episode': lambda m: assembler.on_episode(EpisodeInfo.from_json(m.data)),
+        'goal_pose': lambda m: assembler.on_goal(stamp_to_ns(m.header.stamp), goal_position(m)),
+        'flow/params': lambda m: assembler.on_params(*flow_params(m)),
+        'flow/velocity': lambda m: assembler.on_velocity(stamp_to_ns(m.header.stamp),
+                                                         flow_velocity(m)),
+        'flow/vorticity': lambda m: assembler.on_vorticity(stamp_to_ns(m.header.stamp),
+                                                           flow_vorticity(m)),
+        'odom': lambda m: assembler.on_odom(stamp_to_ns(m.header.stamp), odom_position(m)),
+        'cmd_vel/applied': lambda m: applied.__setitem__(stamp_to_ns(m.header.stamp),
+                                                         twist_command(m)),
+    }
+    seen_odom: set[int] = set()
+    for msg in messages:
+        if not msg.topic.startswith(prefix):
+            continue
+        base = msg.topic[len(prefix):]
+        report['topics'].add(base)
+        dec = decoders.get(base)
+        if dec is None:
+            continue
+        report['messages'] += 1
+        try:
+            m = ts.deserialize_cdr(msg.data, msg.msgtype)
+        except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
+            raise BagError(f'corrupt {msg.topic} message at log time {msg.log_ns}: '
+                           f'{type(e).__name__}') from None
+        if base == 'odom':
+            ns = stamp_to_ns(m.header.stamp)
+            if ns in seen_odom:
+                continue  # a lockstep resend of the same readings
+            seen_odom.add(ns)
+        try:
+            dec(m)
+        except ValueError as e:  # e.g. an episode message of another contract version
+            raise BagError(f'{msg.topic} at log time {msg.log_ns}: {e}') from None
+        for step in assembler.pop_ready():
+            on_step(step)
+    missing = [t for t in needed_topics if t not in report['topics']]
+    if missing:
+        raise BagError(f'recording lacks the topics {missing} (under namespace '
+                       f'{namespace or "/"})')
+    finish(current['info'], current['buf'])
+    out = []
+    for i, spec in enumerate(specs):
+        r = rows[i]
+        cat = (lambda key, dim=None: np.concatenate([x[key] for x in r]) if r else
+               np.zeros((0,) if dim is None else (0, dim)))
+        n = sum(len(x['reward']) for x in r)
+        truncated = np.concatenate([np.arange(len(x['reward'])) == len(x['reward']) - 1
+                                    for x in r]) if r else np.zeros(0, bool)
+        out.append(Transitions(spec, cat('obs', spec.dim).astype(np.float32), cat('action', 2),
+                               cat('reward'), cat('next_obs', spec.dim).astype(np.float32),
+                               np.zeros(n, bool), truncated, cat('episode').astype(np.int64),
+                               cat('k').astype(np.int64)))
+    report['topics'] = sorted(report['topics'])
+    return out, report
+

@@ -1,0 +1,161 @@
+"""recorder_node: record the contract topics to rosbag2 (MCAP storage) with rosbags.
+
+  ros2 run gyre_trainer recorder_node --out bags/run1 [--split-size-mb 512]
+      [--split-duration 600] [--ros-args -r __ns:=/robot1]
+
+Messages are taken serialized (raw CDR, as `ros2 bag record` stores them) and written with the
+receive time as log time. The output is one standard rosbag2 directory (metadata.yaml + .mcap),
+or with splitting a folder of them (OUT/part-0000, OUT/part-0001, ...). At every episode end
+start the current MCAP chunk is closed and flushed, so after a SIGKILL the episodes before the
+last one or two are on disk; SIGINT closes the bag cleanly.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import pathlib
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from gyre_trainer.bags import LATCHED_TOPICS, TOPICS
+from gyre_sim.sim_node import LATCHED_QOS, READINGS_QOS
+
+
+CHECKPOINT_DELAY = 10  # odom messages after an episode start
+
+
+def _msg_class(msgtype: str):
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+class BagSink:
+    """rosbags Writer with splitting by size or duration (pure; no ROS)."""
+
+    def __init__(self, out: pathlib.Path, split_bytes: int = 0, split_seconds: float = 0.0) -> None:
+        if out.exists():
+            raise FileExistsError(f'{out} exists already; recorder_node never overwrites')
+        self.out = out
+        self.split_bytes, self.split_seconds = split_bytes, split_seconds
+        self.split = bool(split_bytes or split_seconds)
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.part = -1
+        self.writer: Writer | None = None
+        self.connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self.bytes = 0
+        self.opened = 0.0
+        if self.split:
+            out.mkdir(parents=True)
+        self._open()
+
+    def _open(self) -> None:
+        self.part += 1
+        path = self.out / f'part-{self.part:04d}' if self.split else self.out
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.connections = {}
+        self.bytes = 0
+        self.opened = time.monotonic()
+
+    def write(self, topic: str, msgtype: str, log_ns: int, data: bytes) -> None:
+        conn = self.connections.get(topic)
+        if conn is None:
+            conn = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            self.connections[topic] = conn
+        self.writer.write(conn, log_ns, data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.bytes += len(data)
+
+    def checkpoint(self) -> bool:
+        """Make what was written durable (episode end); split if due. True if it split."""
+        storage = getattr(self.writer, 'storage', None)
+        if storage is not None and hasattr(storage, 'close_chunk'):
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+        due = (self.split_bytes and self.bytes >= self.split_bytes) or \
+            (self.split_seconds and time.monotonic() - self.opened >= self.split_seconds)
+        if due:
+            self.writer.close()
+            self._open()
+            return True
+        return False
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
+class RecorderNode(Node):
+    def __init__(self, sink: BagSink, topics: list[str]) -> None:
+        super().__init__('recorder_node')
+        self.sink = sink
+        self.latched_cache: dict[str, tuple[str, bytes]] = {}
+        self._checkpoint_in = 0
+        for topic in topics:
+            msgtype = TOPICS[topic]
+            qos = LATCHED_QOS if topic in LATCHED_TOPICS else READINGS_QOS
+            name = self.resolve_topic_name(topic)
+            self.create_subscription(_msg_class(msgtype), topic,
+                                     lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b,
+                                                                                       data),
+                                     qos, raw=True)
+        self.get_logger().info(f'recording {len(topics)} topics to {sink.out}')
+
+    def _on(self, name: str, msgtype: str, base: str, data: bytes) -> None:
+        self.sink.write(name, msgtype, time.time_ns(), data)
+        if base in LATCHED_TOPICS:
+            self.latched_cache[name] = (msgtype, data)
+        if base == 'episode' and self.sink.counts.get(name, 0) > 1:
+            # A new episode began. The last readings of the previous one can still arrive
+            # on other topics just after this message, so make the data durable a few odom
+            # messages later, when the previous episode is surely complete.
+            self._checkpoint_in = CHECKPOINT_DELAY
+        elif base == 'odom' and self._checkpoint_in > 0:
+            self._checkpoint_in -= 1
+            if self._checkpoint_in == 0 and self.sink.checkpoint():
+                # a new part: it starts with the latched messages again
+                for n, (t, d) in self.latched_cache.items():
+                    self.sink.write(n, t, time.time_ns(), d)
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = remove_ros_args(args if args is not None else sys.argv)[1:]
+    p = argparse.ArgumentParser(prog='recorder_node', description=__doc__.split('\n')[0])
+    p.add_argument('--out', required=True, help='bag directory to create')
+    p.add_argument('--split-size-mb', type=float, default=0.0, help='split at this size')
+    p.add_argument('--split-duration', type=float, default=0.0, help='split after seconds')
+    p.add_argument('--topics', nargs='+', default=sorted(TOPICS), choices=sorted(TOPICS))
+    opts = p.parse_args(argv)
+    try:
+        sink = BagSink(pathlib.Path(opts.out), int(opts.split_size_mb * 2**20),
+                       opts.split_duration)
+    except (FileExistsError, OSError) as e:
+        print(f'recorder_node: {e}', file=sys.stderr)
+        return 2
+    rclpy.init(args=args)
+    node = RecorderNode(sink, opts.topics)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        sink.close()
+        counts = ', '.join(f'{k} {v}' for k, v in sorted(sink.counts.items()))
+        print(f'recorder_node: closed {sink.out} ({counts})', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

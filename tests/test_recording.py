@@ -1,0 +1,161 @@
+"""recorder_node + bag datasets: lossless conversion, faults, bad input."""
+from __future__ import annotations
+
+import collections
+import os
+import pathlib
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from gyre_agent.controllers import make_controller
+from gyre_agent.observations import ObservationSpec
+from gyre_sim.env import DoubleGyreNavEnv
+from gyre_trainer.bags import BagError, build_transitions, read_messages
+from gyre_trainer.closed_loop import node_command, run_closed_loop
+
+SPECS = [ObservationSpec('velocity_history', 4), ObservationSpec('vorticity_history', 3, True),
+         ObservationSpec('naive')]
+
+
+def in_process_transitions(spec, controller, seed, episodes, horizon=800):
+    policy_env = DoubleGyreNavEnv(controller.spec, horizon=horizon)
+    env = DoubleGyreNavEnv(spec, horizon=horizon)
+    out = collections.defaultdict(list)
+    for e in range(episodes):
+        s = seed if e == 0 else None
+        pobs, _ = policy_env.reset(seed=s)
+        obs, _ = env.reset(seed=s)
+        for _ in range(horizon):
+            u = controller.act(pobs[None].astype(np.float32))[0]
+            pobs, *_ = policy_env.step(u)
+            nobs, r, term, trunc, info = env.step(u)
+            out['obs'].append(obs)
+            out['action'].append(info['applied_action'])
+            out['reward'].append(r)
+            out['next_obs'].append(nobs)
+            out['truncated'].append(trunc)
+            obs = nobs
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def record(tmp_path, episodes=2, seed=5, sim_params=None, horizon=800):
+    bag = tmp_path / 'bag'
+    rec = node_command('gyre_trainer.recorder_node', ['--out', str(bag)])
+    rows = run_closed_loop(['--controller', 'flow_compensating'], episodes, seed,
+                           sim_params={'wait_subscribers': 2, 'horizon': horizon,
+                                       **(sim_params or {})},
+                           workdir=str(tmp_path / 'loop'), extra=[rec], timeout=240)
+    return bag, rows
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    return record(tmp_path_factory.mktemp('rec'))
+
+
+def test_recording_is_lossless_for_several_kinds(recorded):
+    bag, rows = recorded
+    assert (bag / 'metadata.yaml').exists() and list(bag.glob('*.mcap'))
+    counts = collections.Counter(m.topic for m in read_messages([bag]))
+    assert counts['/odom'] == 2 * 801 and counts['/cmd_vel/applied'] == 2 * 800
+    assert counts['/flow/velocity'] == counts['/flow/vorticity'] == 2 * 801
+    trans, report = build_transitions(read_messages([bag]), SPECS)
+    assert report['episodes_complete'] == 2 and not report['skipped']
+    ctl = make_controller('flow_compensating')
+    for spec, t in zip(SPECS, trans):
+        ref = in_process_transitions(spec, ctl, 5, 2)
+        assert len(t) == 1600
+        assert np.array_equal(t.obs, ref['obs']), spec
+        assert np.array_equal(t.next_obs, ref['next_obs']), spec
+        assert np.array_equal(t.action, ref['action'])
+        assert np.array_equal(t.reward, ref['reward'])
+        assert np.array_equal(t.truncated, ref['truncated']) and not t.terminated.any()
+    np.testing.assert_allclose([r['return'] for r in rows],
+                               [trans[0].reward[:800].sum(), trans[0].reward[800:].sum()],
+                               rtol=1e-12)
+
+
+def test_sigkill_leaves_readable_complete_episodes(tmp_path):
+    import subprocess
+    from gyre_trainer.closed_loop import processes, ros_env
+    env = ros_env()
+    bag = tmp_path / 'bag'
+    cmds = [node_command('gyre_agent.policy_node', ['--controller', 'straight']),
+            node_command('gyre_trainer.recorder_node', ['--out', str(bag)]),
+            node_command('gyre_sim.sim_node', params={'episodes': 0, 'horizon': 200,
+                                                      'wait_subscribers': 2,
+                                                      'summary_path': str(tmp_path / 's')})]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            s = tmp_path / 's'
+            if s.exists() and len(s.read_text().splitlines()) >= 4:
+                break
+            time.sleep(0.05)
+        os.kill(procs[1].pid, signal.SIGKILL)
+        procs[1].wait()
+    assert not (bag / 'metadata.yaml').exists()
+    with pytest.warns(UserWarning) as warned:
+        trans, report = build_transitions(read_messages([bag]), SPECS[:1])
+    assert report["episodes_complete"] >= 2, report
+    assert any('skipped' in str(w.message) or 'MCAP' in str(w.message) for w in warned)
+    assert len(trans[0]) == 200 * report['episodes_complete']
+    assert np.all(np.bincount(trans[0].episode)[np.unique(trans[0].episode)] == 200)
+    del subprocess
+
+
+def test_bad_recordings_are_named(tmp_path):
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(b'this is not an mcap file')
+    with pytest.raises(BagError, match='junk.mcap: not an MCAP file'):
+        list(read_messages([junk]))
+    with pytest.raises(BagError, match='no such bag'):
+        list(read_messages([tmp_path / 'nothing']))
+    empty = tmp_path / 'emptydir'
+    empty.mkdir()
+    with pytest.raises(BagError, match='no .mcap file'):
+        list(read_messages([empty]))
+
+
+def test_missing_step_contract_version_and_missing_topics(recorded, tmp_path):
+    from rosbags.typesys import Stores, get_typestore
+    from gyre_trainer.recorder_node import BagSink
+    bag, _ = recorded
+    msgs = list(read_messages([bag]))
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    first = next(m for m in msgs if m.topic == '/episode')
+    start_ns = __import__('json').loads(ts.deserialize_cdr(first.data, first.msgtype).data)[
+        'start_ns']
+
+    def stamp(m):
+        msg = ts.deserialize_cdr(m.data, m.msgtype)
+        return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+    dropped = [m for m in msgs if not (m.topic == '/odom' and stamp(m) == start_ns + 100 * 10**8)]
+    with pytest.warns(UserWarning, match='episode 0 skipped: missing step 100'):
+        trans, report = build_transitions(iter(dropped), SPECS[:1])
+    assert report['episodes_complete'] == 1 and report['skipped'][0]['episode'] == 0
+    assert set(trans[0].episode) == {1}
+
+    other = tmp_path / 'other'
+    sink = BagSink(other)
+    text = ts.deserialize_cdr(first.data, first.msgtype).data.replace('"contract": 1',
+                                                                      '"contract": 7')
+    sink.write('/episode', 'std_msgs/msg/String', 1,
+               ts.serialize_cdr(ts.types['std_msgs/msg/String'](data=text),
+                                'std_msgs/msg/String'))
+    sink.close()
+    with pytest.raises(BagError, match='contract version 7'):
+        build_transitions(read_messages([other]), SPECS[:1])
+
+    clocks = tmp_path / 'clocks'
+    sink = BagSink(clocks)
+    for m in msgs[:50]:
+        if m.topic == '/clock':
+            sink.write(m.topic, m.msgtype, m.log_ns, m.data)
+    sink.close()
+    with pytest.raises(BagError, match=r"lacks the topics \['odom', 'goal_pose', 'episode'"):
+        build_transitions(read_messages([clocks]), SPECS[:1])
