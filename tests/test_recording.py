@@ -6,6 +6,7 @@ import os
 import pathlib
 import signal
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -90,11 +91,16 @@ def test_sigkill_leaves_readable_complete_episodes(tmp_path):
                                                       'summary_path': str(tmp_path / 's')})]
     with processes(cmds, env, tmp_path / 'logs') as procs:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            s = tmp_path / 's'
-            if s.exists() and len(s.read_text().splitlines()) >= 4:
+        while time.monotonic() < deadline:  # until the bag on disk holds 4 episode starts
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter('ignore')
+                    starts = sum(m.topic == '/episode' for m in read_messages([bag]))
+            except BagError:
+                starts = 0
+            if starts >= 4:
                 break
-            time.sleep(0.05)
+            time.sleep(0.2)
         os.kill(procs[1].pid, signal.SIGKILL)
         procs[1].wait()
     assert not (bag / 'metadata.yaml').exists()
@@ -159,3 +165,39 @@ def test_missing_step_contract_version_and_missing_topics(recorded, tmp_path):
     sink.close()
     with pytest.raises(BagError, match=r"lacks the topics \['odom', 'goal_pose', 'episode'"):
         build_transitions(read_messages([clocks]), SPECS[:1])
+
+
+def test_td3bc_on_recorded_flow_compensating_beats_random(tmp_path):
+    from gyre_trainer.evaluation import evaluate
+    from gyre_trainer.offline import load_transitions, train_offline
+    from gyre_trainer.td3 import TD3Config
+    bag = tmp_path / 'bag'
+    rec = node_command('gyre_trainer.recorder_node', ['--out', str(bag)])
+    run_closed_loop(['--controller', 'flow_compensating', '--noise-std', '0.05'], 3, 21,
+                    sim_params={'wait_subscribers': 2}, workdir=str(tmp_path / 'loop'),
+                    extra=[rec], timeout=240)
+    spec = ObservationSpec('velocity')
+    data, report = load_transitions([bag], spec)
+    assert len(data) == 2400
+    # alpha 2.5 needs a critic past its first few thousand updates: 12000 here (~20 s)
+    policy = train_offline(data, TD3Config(hidden=64, batch_size=128, bc_alpha=2.5), 12000, 0)
+    trained = evaluate(policy, episodes=200).summary()
+    random = evaluate(make_controller('random', spec), episodes=200).summary()
+    assert trained['mean_return'] > random['mean_return'] + 150, (trained, random)
+
+
+def test_gyre_loop_two_iterations(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from gyre_trainer.closed_loop import ros_env
+    r = subprocess.run([sys.executable, '-m', 'gyre_trainer.cli', 'loop', '--iterations', '2',
+                        '--episodes-per-iteration', '1', '--observation', 'velocity',
+                        '--updates', '300', '--hidden', '32', '--batch-size', '64',
+                        '--eval-episodes', '20', '--out', str(tmp_path / 'loop')],
+                       env=ros_env(), capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    res = json.loads((tmp_path / 'loop' / 'loop.json').read_text())
+    assert [x['iteration'] for x in res] == [0, 1]
+    assert res[1]['transitions'] == 1600 and 'success_rate' in res[1]['heldout']
+    assert 'iteration 1: collected 1 episodes' in r.stdout

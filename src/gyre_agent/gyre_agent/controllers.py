@@ -77,8 +77,24 @@ class FlowCompensating(Controller):
         return np.clip(u, -self.u_max, self.u_max)
 
 
+class Random(Controller):
+    """Uniform random commands in the saturation box (the first round of data collection)."""
+
+    name = 'random'
+
+    def __init__(self, spec: ObservationSpec | None = None, u_max: float = U_MAX,
+                 seed: int = 0) -> None:
+        super().__init__(spec, u_max)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs) -> np.ndarray:
+        obs = self._check(obs)
+        return self.rng.uniform(-self.u_max, self.u_max, (obs.shape[0], 2))
+
+
 CONTROLLERS: dict[str, type[Controller]] = {'straight': Straight,
-                                            'flow_compensating': FlowCompensating}
+                                            'flow_compensating': FlowCompensating,
+                                            'random': Random}
 
 
 def make_controller(name: str, spec: ObservationSpec | None = None) -> Controller:

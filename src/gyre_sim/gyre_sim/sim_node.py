@@ -69,6 +69,8 @@ PARAMETERS = [
     ('lockstep_resend', 1.0, 'lockstep: resend the readings after this many wall seconds'),
     ('summary_path', '', 'append one JSON line per finished episode to this file'),
     ('wait_subscribers', 1, 'lockstep: start once odom has this many subscriptions'),
+    ('start_delay', 0.5, 'lockstep: wall seconds to wait after that, so the other nodes '
+                         '(e.g. a recorder) finish discovering each other'),
 ]
 STARTUP_ONLY = {'mode', 'lockstep_source'}
 
@@ -100,6 +102,10 @@ def config_from(values: dict) -> SimConfig:
     if values['lockstep_source'] not in ('stamped', 'cmd_vel'):
         raise ValueError(f"lockstep_source must be 'stamped' or 'cmd_vel', got "
                          f"{values['lockstep_source']!r}")
+    if not values['start_delay'] >= 0:
+        raise ValueError(f"start_delay must be >= 0, got {values['start_delay']}")
+    if values['wait_subscribers'] < 0:
+        raise ValueError(f"wait_subscribers must be >= 0, got {values['wait_subscribers']}")
     if not values['lockstep_resend'] > 0:
         raise ValueError(f"lockstep_resend must be > 0, got {values['lockstep_resend']}")
     return SimConfig(
@@ -152,6 +158,7 @@ class SimNode(Node):
             self.timer = self.create_timer(self.cfg.dt / self.cfg.real_time_factor,
                                            self._realtime_tick, clock=wall)
         self.started = False
+        self.ready_since: float | None = None
         self._last_answered = -1
         self._last_messages = ()
         self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
@@ -256,6 +263,11 @@ class SimNode(Node):
             return
         if not self.started:
             if not self._peers_ready():
+                self.ready_since = None
+                return
+            if self.ready_since is None:
+                self.ready_since = time.monotonic()
+            if time.monotonic() - self.ready_since < self.values['start_delay']:
                 return
             self.started = True
             self.episode_wall = time.monotonic()

@@ -192,6 +192,12 @@ class Transitions:
     def __len__(self) -> int:
         return len(self.reward)
 
+    @staticmethod
+    def concatenate(parts: Sequence['Transitions']) -> 'Transitions':
+        fields = [f.name for f in dataclasses.fields(Transitions) if f.name != 'spec']
+        return Transitions(parts[0].spec, *(np.concatenate([getattr(p, f) for p in parts])
+                                            for f in fields))
+
 
 class _EpisodeBuffer:
     """Per-spec rows of the episode being read."""

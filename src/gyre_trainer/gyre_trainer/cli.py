@@ -111,6 +111,46 @@ def cmd_train(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- offline
+def cmd_train_offline(args) -> int:
+    from gyre_sim.episodes import get_preset
+    from gyre_trainer.bags import BagError
+    from gyre_trainer.offline import load_transitions, train_offline
+    from gyre_trainer.td3 import TD3Config
+    try:
+        spec = ObservationSpec(args.observation, args.memory, args.with_params,
+                               get_preset(args.preset).varied)
+        cfg = TD3Config(hidden=args.hidden, batch_size=args.batch_size,
+                        bc_alpha=2.5 if args.algo == 'td3bc' else 0.0)
+        data, report = load_transitions(args.bags, spec, args.namespace)
+    except (BagError, ValueError) as e:
+        raise _fail(str(e)) from None
+    print(f'# {len(data)} transitions from {report["episodes_complete"]} episodes '
+          f'({len(report["skipped"])} skipped); {args.algo}, {args.updates} updates', flush=True)
+    policy = train_offline(data, cfg, args.updates, args.seed, args.preset,
+                           {'command': _command_line(), 'bags': list(args.bags)})
+    policy.save(args.out)
+    print(f'# wrote {args.out}; evaluate with: gyre eval --ckpt {args.out}')
+    return 0
+
+
+def cmd_loop(args) -> int:
+    from gyre_sim.episodes import get_preset
+    from gyre_trainer.loop import LoopConfig, run_loop
+    from gyre_trainer.td3 import TD3Config
+    try:
+        spec = ObservationSpec(args.observation, args.memory, args.with_params,
+                               get_preset(args.preset).varied)
+        cfg = LoopConfig(args.out, args.iterations, args.episodes_per_iteration, spec,
+                         args.updates, args.noise_std, args.eval_episodes, args.seed,
+                         args.preset)
+    except ValueError as e:
+        raise _fail(str(e)) from None
+    run_loop(cfg, TD3Config(hidden=args.hidden, batch_size=args.batch_size))
+    print(f'# per-iteration results in {args.out}/loop.json')
+    return 0
+
+
 # ----------------------------------------------------------------------------- bench
 def cmd_bench(args) -> int:
     if args.what == 'env':
@@ -123,6 +163,9 @@ def cmd_bench(args) -> int:
         from gyre_trainer.bench_ros import bench_ros
         ckpt = args.ckpt if args.ckpt and os.path.exists(args.ckpt) else None
         bench_ros(ckpt, args.controller, args.episodes)
+    elif args.what == 'bag':
+        from gyre_trainer.bench_bag import bench_bag
+        bench_bag(args.episodes)
     else:  # pragma: no cover - argparse restricts choices
         raise _fail(f'unknown benchmark {args.what!r}')
     return 0
@@ -210,8 +253,39 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument('--out', required=True)
     t.set_defaults(func=cmd_train)
 
+    o = sub.add_parser('train-offline', help='TD3 / TD3+BC from recorded bags')
+    o.add_argument('--bags', nargs='+', required=True, help='bag dirs or .mcap files')
+    o.add_argument('--observation', choices=KINDS, default='velocity_history')
+    o.add_argument('--memory', type=int, default=10)
+    o.add_argument('--with-params', action='store_true')
+    o.add_argument('--algo', choices=['td3', 'td3bc'], default='td3bc')
+    o.add_argument('--updates', type=int, default=50000)
+    o.add_argument('--hidden', type=int, default=TD3_DEFAULTS['hidden'])
+    o.add_argument('--batch-size', type=int, default=TD3_DEFAULTS['batch_size'])
+    o.add_argument('--seed', type=int, default=0)
+    o.add_argument('--namespace', default='', help='robot namespace inside the bags')
+    o.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    o.add_argument('--out', required=True, help='checkpoint to write')
+    o.set_defaults(func=cmd_train_offline)
+
+    lp = sub.add_parser('loop', help='collect (ROS) -> train on recordings -> redeploy')
+    lp.add_argument('--iterations', type=int, default=3)
+    lp.add_argument('--episodes-per-iteration', type=int, default=10)
+    lp.add_argument('--observation', choices=KINDS, default='velocity_history')
+    lp.add_argument('--memory', type=int, default=10)
+    lp.add_argument('--with-params', action='store_true')
+    lp.add_argument('--updates', type=int, default=20000, help='offline updates per iteration')
+    lp.add_argument('--noise-std', type=float, default=0.04, help='exploration noise, m/s')
+    lp.add_argument('--eval-episodes', type=int, default=200)
+    lp.add_argument('--hidden', type=int, default=TD3_DEFAULTS['hidden'])
+    lp.add_argument('--batch-size', type=int, default=TD3_DEFAULTS['batch_size'])
+    lp.add_argument('--seed', type=int, default=0)
+    lp.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    lp.add_argument('--out', required=True)
+    lp.set_defaults(func=cmd_loop)
+
     b = sub.add_parser('bench', help='benchmarks (ratios against a baseline in the same run)')
-    b.add_argument('what', choices=['env', 'td3', 'ros'])
+    b.add_argument('what', choices=['env', 'td3', 'ros', 'bag'])
     b.add_argument('--ckpt', default='checkpoints/velhist.pt', help='policy (bench ros)')
     b.add_argument('--controller', help='controller instead of --ckpt (bench ros)')
     b.add_argument('--episodes', type=int, default=3, help='episodes (bench ros)')

@@ -56,6 +56,9 @@ class TD3Config:
     """Replay capacity per agent (transitions)."""
     bf16: bool = False
     """Run network forwards under CPU bf16 autocast (AMX); weights and Adam stay fp32."""
+    bc_alpha: float = 0.0
+    """TD3+BC (Fujimoto and Gu, 2021) when > 0 (their 2.5): the actor minimises
+    -alpha Q / mean|Q| + (pi(s) - a)^2, for learning from a fixed dataset."""
 
     def __post_init__(self) -> None:
         checks = {'hidden': self.hidden >= 1, 'learning_rate': self.learning_rate > 0,
@@ -68,7 +71,8 @@ class TD3Config:
                   'episodes': self.episodes >= 1,
                   'updates_per_step': self.updates_per_step > 0,
                   'envs_per_agent': self.envs_per_agent >= 1,
-                  'buffer_size': self.buffer_size >= self.batch_size}
+                  'buffer_size': self.buffer_size >= self.batch_size,
+                  'bc_alpha': self.bc_alpha >= 0}
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f'TD3Config.{name}={getattr(self, name)!r} is out of range')
@@ -96,6 +100,15 @@ def huber(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tenso
 def actor_loss(q1_of_policy: torch.Tensor) -> torch.Tensor:
     """-Q1(s, pi(s)) averaged over the batch axis (last)."""
     return -q1_of_policy.mean(-1)
+
+
+def td3_bc_actor_loss(q1_of_policy: torch.Tensor, policy_action: torch.Tensor,
+                      data_action: torch.Tensor, alpha: float) -> torch.Tensor:
+    """TD3+BC: -lambda Q1(s, pi(s)) + (pi(s) - a)^2 with lambda = alpha / mean|Q| (the
+    normaliser is not differentiated), per agent: (K, B) and (K, B, 2) -> (K,)."""
+    lam = alpha / q1_of_policy.abs().mean(-1, keepdim=True).detach().clamp_min(1e-6)
+    bc = (policy_action - data_action).pow(2).sum(-1)
+    return (-lam * q1_of_policy + bc).mean(-1)
 
 
 @torch.no_grad()
@@ -290,8 +303,12 @@ class BatchedTD3:
             critic_params = self.critic.parameters()
             for p in critic_params:  # the actor loss needs dQ/da only, not dQ/dtheta
                 p.requires_grad_(False)
-            q1_pi, _ = self.q_values(self.critic, obs, self.act(obs))
-            actor_losses = actor_loss(q1_pi)
+            pi = self.act(obs)
+            q1_pi, _ = self.q_values(self.critic, obs, pi)
+            if cfg.bc_alpha > 0:
+                actor_losses = td3_bc_actor_loss(q1_pi, pi, action, cfg.bc_alpha)
+            else:
+                actor_losses = actor_loss(q1_pi)
             self.actor_opt.zero_grad(set_to_none=True)
             actor_losses.sum().backward()
             self.actor_opt.step()

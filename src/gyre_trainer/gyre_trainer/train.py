@@ -73,6 +73,40 @@ class RunConfig:
     progress: bool = True
 
 
+def agent_normalisation(specs, preset) -> tuple[np.ndarray, np.ndarray]:
+    """Padded (K, W) loc and scale of the policies' fixed input normalisation."""
+    width = max(s.dim for s in specs)
+    loc = np.zeros((len(specs), width), np.float32)
+    scale = np.ones((len(specs), width), np.float32)
+    for i, spec in enumerate(specs):
+        lo, sc = normalisation(spec, preset.A[1], preset.eps[1])
+        loc[i, :spec.dim], scale[i, :spec.dim] = lo, sc
+    return loc, scale
+
+
+def normalise(obs_list: Sequence[np.ndarray], loc: np.ndarray, scale: np.ndarray) -> torch.Tensor:
+    """Per-agent float32 obs (n, d_i) -> normalised, zero-padded (K, n, W) tensor."""
+    k, width = loc.shape
+    n = obs_list[0].shape[0]
+    out = np.zeros((k, n, width), np.float32)
+    for i, o in enumerate(obs_list):
+        d = o.shape[1]
+        out[i, :, :d] = (o - loc[i, :d]) / scale[i, :d]
+    return torch.from_numpy(out)
+
+
+def export_policy(td3: BatchedTD3, i: int, spec: ObservationSpec, loc: np.ndarray,
+                  scale: np.ndarray, metadata: dict) -> Policy:
+    """Agent i of a batch as a standalone Policy (DESIGN checkpoint format)."""
+    hidden = (td3.cfg.hidden, td3.cfg.hidden)
+    actor = ActorMLP(spec.dim, hidden, U_MAX)
+    state = td3.actor_member(i)
+    state['obs_loc'] = torch.from_numpy(loc[:spec.dim].copy())
+    state['obs_scale'] = torch.from_numpy(scale[:spec.dim].copy())
+    actor.load_state_dict(state)
+    return Policy(spec, actor, metadata, hidden)
+
+
 def env_seeds(agent_seed: int, n: int) -> list[int]:
     """Per-env seeds of an agent: one-word ints from SeedSequence([seed, i]) (never the
     three-word held-out stream)."""
@@ -101,13 +135,7 @@ class Trainer:
         self.envs = [DoubleGyreNavVectorEnv(n, a.spec, preset=self.preset) for a in agents]
         dims = [a.spec.dim for a in agents]
         self.width = max(dims)
-        locs, scales = zip(*(normalisation(a.spec, self.preset.A[1], self.preset.eps[1])
-                             for a in agents))
-        self.loc = np.zeros((self.k, self.width), np.float32)
-        self.scale = np.ones((self.k, self.width), np.float32)
-        for i, (lo, sc) in enumerate(zip(locs, scales)):
-            self.loc[i, :dims[i]] = lo
-            self.scale[i, :dims[i]] = sc
+        self.loc, self.scale = agent_normalisation([a.spec for a in agents], self.preset)
         self.td3 = BatchedTD3(cfg, dims, [a.seed for a in agents])
         self.buffer = ReplayBuffer(self.k, min(cfg.buffer_size, cfg.episodes * HORIZON),
                                    self.width)
@@ -122,26 +150,15 @@ class Trainer:
 
     # ------------------------------------------------------------------ helpers
     def _normalise(self, obs_list: Sequence[np.ndarray]) -> torch.Tensor:
-        """Per-agent float32 obs (n, d_i) -> normalised, padded (K, n, W)."""
-        n = obs_list[0].shape[0]
-        out = np.zeros((self.k, n, self.width), np.float32)
-        for i, o in enumerate(obs_list):
-            d = o.shape[1]
-            out[i, :, :d] = (o - self.loc[i, :d]) / self.scale[i, :d]
-        return torch.from_numpy(out)
+        return normalise(obs_list, self.loc, self.scale)
 
     def policy_of(self, i: int) -> Policy:
         a = self.agents[i]
-        actor = ActorMLP(a.spec.dim, (self.cfg.hidden, self.cfg.hidden), U_MAX)
-        state = self.td3.actor_member(i)
-        state['obs_loc'] = torch.from_numpy(self.loc[i, :a.spec.dim].copy())
-        state['obs_scale'] = torch.from_numpy(self.scale[i, :a.spec.dim].copy())
-        actor.load_state_dict(state)
         meta = {'name': a.label, 'seed': a.seed, 'preset': self.preset.name,
                 'config': dataclasses.asdict(self.cfg), 'env_steps': self.env_steps // self.k,
                 'episodes': self.round * self.cfg.envs_per_agent, 'updates': self.td3.updates,
                 'command': self.command}
-        return Policy(a.spec, actor, meta, (self.cfg.hidden, self.cfg.hidden))
+        return export_policy(self.td3, i, a.spec, self.loc[i], self.scale[i], meta)
 
     def _agent_dir(self, i: int) -> pathlib.Path:
         return self.out / self.agents[i].label

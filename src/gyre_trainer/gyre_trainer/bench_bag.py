@@ -1,0 +1,51 @@
+"""`gyre bench bag`: messages/s recorded at the lockstep rate (and whether recorder_node kept
+up: every published message in the bag), and the dataset builder's read-back rate."""
+from __future__ import annotations
+
+import collections
+import pathlib
+import tempfile
+import time
+
+from gyre_agent.observations import ObservationSpec
+from gyre_trainer.bags import build_transitions, read_messages
+from gyre_trainer.closed_loop import node_command, run_closed_loop
+
+PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
+PER_COMMAND = ('/cmd_vel', '/cmd_vel/stamped', '/cmd_vel/applied')  # horizon per episode
+
+
+def bench_bag(episodes: int = 3, controller: str = 'flow_compensating') -> dict:
+    work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-bag-'))
+    bag = work / 'bag'
+    t0 = time.perf_counter()
+    rows = run_closed_loop(['--controller', controller], episodes, 0,
+                           sim_params={'wait_subscribers': 2}, workdir=str(work),
+                           extra=[node_command('gyre_trainer.recorder_node',
+                                               ['--out', str(bag)])])
+    wall = sum(r['wall_s'] for r in rows)
+    del t0
+    counts = collections.Counter(m.topic for m in read_messages([bag]))
+    want = {t: episodes * 801 for t in PER_STEP} | {t: episodes * 800 for t in PER_COMMAND}
+    missing = {t: want[t] - counts.get(t, 0) for t in want if counts.get(t, 0) != want[t]}
+    total = sum(counts.values())
+    steps_per_s = episodes * 800 / wall
+    t1 = time.perf_counter()
+    msgs = list(read_messages([bag]))
+    t_read = time.perf_counter() - t1
+    specs = [ObservationSpec('velocity_history', 10), ObservationSpec('vorticity_history', 10),
+             ObservationSpec('naive')]
+    t2 = time.perf_counter()
+    trans, report = build_transitions(iter(msgs), specs)
+    t_build = time.perf_counter() - t2
+    n_in = report['messages']
+    print(f'{episodes} lockstep episodes recorded: {total} messages in the bag, '
+          f'{steps_per_s:,.0f} steps/s -> {total / wall:,.0f} messages/s recorded')
+    print('recorder kept up: every published message is in the bag' if not missing
+          else f'recorder DROPPED messages: {missing}')
+    print(f'read back: {len(msgs) / t_read:,.0f} messages/s (MCAP parse); dataset builder '
+          f'{n_in / t_build:,.0f} messages/s, {sum(len(t) for t in trans) / t_build:,.0f} '
+          f'transitions/s for 3 observation kinds at once')
+    return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
+            'parse_messages_per_s': len(msgs) / t_read,
+            'builder_messages_per_s': n_in / t_build}
