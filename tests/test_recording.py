@@ -201,3 +201,22 @@ def test_gyre_loop_two_iterations(tmp_path):
     assert [x['iteration'] for x in res] == [0, 1]
     assert res[1]['transitions'] == 1600 and 'success_rate' in res[1]['heldout']
     assert 'iteration 1: collected 1 episodes' in r.stdout
+
+
+def test_fast_cdr_decoder_equals_rosbags(recorded):
+    from gyre_agent.conversions import (flow_velocity, flow_vorticity, odom_position,
+                                        stamp_to_ns, twist_command)
+    from gyre_trainer.bags import fast_decode, typestore
+    bag, _ = recorded
+    ts = typestore()
+    slow = {'/odom': odom_position, '/flow/velocity': flow_velocity,
+            '/flow/vorticity': flow_vorticity, '/cmd_vel/applied': twist_command}
+    checked = collections.Counter()
+    for m in read_messages([bag]):
+        if m.topic in slow and checked[m.topic] < 300:
+            ns, value = fast_decode(m.topic[1:], m.data)
+            msg = ts.deserialize_cdr(m.data, m.msgtype)
+            assert ns == stamp_to_ns(msg.header.stamp)
+            assert np.array_equal(value, slow[m.topic](msg))
+            checked[m.topic] += 1
+    assert set(checked) == set(slow)

@@ -9,6 +9,7 @@ ReadingAssembler as policy_node, the env's ObservationBuilder and the env's rewa
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 import struct
 import warnings
@@ -38,6 +39,12 @@ TOPICS = {
 LATCHED_TOPICS = frozenset({'goal_pose', 'flow/params', 'episode'})
 NEEDED_TOPICS = ('odom', 'goal_pose', 'episode', 'cmd_vel/applied')
 MAGIC = b'\x89MCAP0\r\n'
+
+
+@functools.lru_cache(maxsize=1)
+def typestore():
+    """The Jazzy message types (built once per process: rosbags generates code for them)."""
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 class BagError(ValueError):
@@ -173,6 +180,40 @@ def read_messages(paths: Iterable[str | pathlib.Path]) -> Iterator[BagMessage]:
         yield from read_mcap(path)
 
 
+# ----------------------------------------------------------------------------- fast CDR
+_STAMP = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
+_XY = struct.Struct('<dd')
+_XYZ = struct.Struct('<ddd')
+
+
+def _align(off: int, n: int) -> int:
+    # CDR aligns relative to the end of the 4-byte encapsulation header
+    return 4 + (off - 4 + n - 1) // n * n
+
+
+def fast_decode(base: str, data: bytes):
+    """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
+    struct read at computed offsets, no message objects), or None to use rosbags instead.
+    odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
+    cmd_vel/applied -> linear (x, y)."""
+    if len(data) < 16 or data[1] != 1:  # not CDR little endian
+        return None
+    sec, nsec = _STAMP.unpack_from(data, 4)
+    off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
+    if base == 'odom':
+        off = _align(off, 4)
+        off = _align(off + 4 + _U32.unpack_from(data, off)[0], 8)  # after child_frame_id
+        value = np.array(_XY.unpack_from(data, off))
+    elif base in ('flow/velocity', 'cmd_vel/applied'):
+        value = np.array(_XY.unpack_from(data, _align(off, 8)))
+    elif base == 'flow/vorticity':
+        value = _XYZ.unpack_from(data, _align(off, 8))[2]
+    else:
+        return None
+    return sec * 1_000_000_000 + nsec, value
+
+
 # ----------------------------------------------------------------------------- transitions
 @dataclasses.dataclass
 class Transitions:
@@ -216,7 +257,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
     Episodes with a missing step, a missing applied command, or cut short are skipped whole
     (named in the report and in a warning): never a partial episode treated as whole.
     """
-    ts = get_typestore(Stores.ROS2_JAZZY)
+    ts = typestore()
     prefix = namespace.rstrip('/') + '/' if namespace else '/'
     needs = frozenset().union(*(s.needs for s in specs))
     assembler = ReadingAssembler(needs)
@@ -291,6 +332,9 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
         'cmd_vel/applied': lambda m: applied.__setitem__(stamp_to_ns(m.header.stamp),
                                                          twist_command(m)),
     }
+    fast_sinks = {'odom': assembler.on_odom, 'flow/velocity': assembler.on_velocity,
+                  'flow/vorticity': assembler.on_vorticity,
+                  'cmd_vel/applied': applied.__setitem__}
     seen_odom: set[int] = set()
     for msg in messages:
         if not msg.topic.startswith(prefix):
@@ -301,6 +345,17 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
         if dec is None:
             continue
         report['messages'] += 1
+        fast = fast_decode(base, msg.data) if base in fast_sinks else None
+        if fast is not None:
+            ns, value = fast
+            if base == 'odom':
+                if ns in seen_odom:
+                    continue  # a lockstep resend of the same readings
+                seen_odom.add(ns)
+            fast_sinks[base](ns, value)
+            for step in assembler.pop_ready():
+                on_step(step)
+            continue
         try:
             m = ts.deserialize_cdr(msg.data, msg.msgtype)
         except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
