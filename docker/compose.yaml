@@ -1,7 +1,7 @@
-# Closed loop in three services on one host network (localhost discovery):
+# Closed loop and recorder as services on one host network (localhost discovery):
 #   docker compose -f docker/compose.yaml up
-# The recorder service joins once recorder_node exists (issue: recordings); until then use
-# `ros2 bag record` in a shell of the image.
+# Bags land in docker/bags/. The sim runs in real time here; use lockstep for data collection
+# with `gyre loop` on the host, or `-p mode:=lockstep` in the sim command.
 x-gyre: &gyre
   build:
     context: ..
@@ -25,8 +25,13 @@ services:
               "/ws/checkpoints/velhist.pt"]
   recorder:
     <<: *gyre
-    profiles: ["record"]
     volumes: ["./bags:/bags"]
-    command: ["ros2", "bag", "record", "-s", "mcap", "-o", "/bags/run", "/clock", "/odom",
+    command: ["ros2", "run", "gyre_trainer", "recorder_node", "--out", "/bags/run",
+              "--split-duration", "600"]
+  ros2-bag:  # the same topics with the stock recorder: `docker compose --profile bag up`
+    <<: *gyre
+    profiles: ["bag"]
+    volumes: ["./bags:/bags"]
+    command: ["ros2", "bag", "record", "-s", "mcap", "-o", "/bags/ros2bag", "/clock", "/odom",
               "/goal_pose", "/flow/velocity", "/flow/vorticity", "/flow/params", "/episode",
               "/cmd_vel", "/cmd_vel/stamped", "/cmd_vel/applied"]
