@@ -124,7 +124,8 @@ class Simulator:
 
     @property
     def stamp_ns(self) -> int:
-        return self.info.start_ns + self.k * self.cfg.dt_ns
+        # the running episode's own dt: a reconfiguration applies from the next episode on
+        return self.info.start_ns + self.k * self.info.dt_ns
 
     @property
     def all_done(self) -> bool:
@@ -170,7 +171,7 @@ class Simulator:
         terms = (float(info['reward'][0]), float(info['distance_cost'][0]),
                  float(info['control_cost'][0]))
         self.totals += terms
-        done = self.k >= self.cfg.horizon
+        done = self.k >= self.info.horizon
         if done:
             hits = int(info['hits'][0])
             self.finished.append({
