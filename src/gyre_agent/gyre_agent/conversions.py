@@ -130,5 +130,8 @@ def fill_twist(msg: Any, u: np.ndarray) -> Any:
 
 
 def fill_stamp(stamp: Any, ns: int) -> Any:
-    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    if not 0 <= sec < 2**31:  # builtin_interfaces/Time.sec is int32
+        raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
+    stamp.sec, stamp.nanosec = sec, nanosec
     return stamp

@@ -1,0 +1,59 @@
+"""Round trips of every message conversion: gyre_sim encodes, gyre_agent decodes."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from gyre_agent import conversions as dec
+from gyre_agent.conversions import EpisodeInfo
+from gyre_sim import conversions as enc
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from std_msgs.msg import Float64MultiArray, String
+
+
+def wire(msg, cls):
+    """Through CDR and back, as DDS carries it."""
+    return deserialize_message(serialize_message(msg), cls)
+
+
+def test_readings_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        ns = int(rng.integers(0, 2**31 * 10**9))
+        pos, vel, g = rng.uniform(-2, 2, 2), rng.normal(size=2), rng.uniform(0, 2, 2)
+        zeta = float(rng.normal())
+        odom = wire(enc.odom_msg(ns, pos, vel), Odometry)
+        assert dec.stamp_to_ns(odom.header.stamp) == ns
+        assert np.array_equal(dec.odom_position(odom), pos)
+        assert np.array_equal(dec.odom_ground_velocity(odom), vel)
+        assert odom.header.frame_id == 'map' and odom.child_frame_id == 'base_link'
+        v = wire(enc.flow_velocity_msg(ns, vel), Vector3Stamped)
+        assert np.array_equal(dec.flow_velocity(v), vel)
+        z = wire(enc.flow_vorticity_msg(ns, zeta), Vector3Stamped)
+        assert dec.flow_vorticity(z) == zeta
+        goal = wire(enc.goal_msg(ns, g), PoseStamped)
+        assert np.array_equal(dec.goal_position(goal), g)
+        p = wire(enc.flow_params_msg(0.1, 0.25, 1.5), Float64MultiArray)
+        assert dec.flow_params(p) == (0.1, 0.25, 1.5)  # (A, eps, omega); wire [A, omega, eps]
+        assert list(p.data) == [0.1, 1.5, 0.25]
+        u = rng.uniform(-0.2, 0.2, 2)
+        applied = wire(enc.applied_msg(ns, u), TwistStamped)
+        assert np.array_equal(dec.twist_command(applied), u)
+        assert np.array_equal(dec.twist_command(wire(dec.fill_twist(Twist(), u), Twist)), u)
+    with pytest.raises(ValueError, match='does not fit'):
+        enc.clock_msg(2**31 * 10**9)
+
+
+def test_episode_info_round_trip_and_versions():
+    info = EpisodeInfo(3, 10**12, 10**8, 800, (0.5, 0.25), (1.5, 0.75), 0.1, 0.3, 1.2,
+                       'paper', 7)
+    back = EpisodeInfo.from_json(wire(enc.episode_msg(info), String).data)
+    assert back == info
+    assert info.step_of(10**12 + 5 * 10**8) == 5 and info.step_of(10**12 + 801 * 10**8) is None
+    assert info.step_of(10**12 + 5) is None
+    with pytest.raises(ValueError, match='contract version 2'):
+        EpisodeInfo.from_json(info.to_json().replace('"contract": 1', '"contract": 2'))
+    with pytest.raises(ValueError, match='not JSON'):
+        EpisodeInfo.from_json('{oops')
+    with pytest.raises(ValueError, match='must hold'):
+        dec.flow_params(Float64MultiArray(data=[1.0, 2.0]))
