@@ -19,6 +19,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -180,11 +181,19 @@ def main(args: list[str] | None = None) -> int:
         print(f'policy_node: {e}', file=sys.stderr)
         return 2
     rclpy.init(args=args)
-    node = PolicyNode(actor, opts.noise_std, opts.noise_seed)
+    try:
+        node = PolicyNode(actor, opts.noise_std, opts.noise_seed)
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
+        if rclpy.ok():  # not a SIGINT racing the start-up: a real error
+            raise
+        return 0
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():  # SIGINT can invalidate the context while a callback runs
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -25,6 +25,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -372,10 +373,17 @@ def main(args: list[str] | None = None) -> int:
         print(f'sim_node: invalid parameter: {e}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
+        if rclpy.ok():  # not a shutdown racing the start-up: a real error
+            raise
+        return 0
     try:
         rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():  # SIGINT can invalidate the context while a callback runs
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

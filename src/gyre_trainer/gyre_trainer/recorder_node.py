@@ -19,6 +19,7 @@ import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -143,11 +144,20 @@ def main(args: list[str] | None = None) -> int:
         print(f'recorder_node: {e}', file=sys.stderr)
         return 2
     rclpy.init(args=args)
-    node = RecorderNode(sink, opts.topics)
+    try:
+        node = RecorderNode(sink, opts.topics)
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
+        sink.close()
+        if rclpy.ok():
+            raise
+        return 0
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():  # SIGINT can invalidate the context while a callback runs
+            raise
     finally:
         sink.close()
         counts = ', '.join(f'{k} {v}' for k, v in sorted(sink.counts.items()))
