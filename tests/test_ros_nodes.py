@@ -187,6 +187,10 @@ def test_runtime_parameter_validation_and_sigint(tmp_path, ros_domain, listener_
     with processes([pol, sim], env, tmp_path / 'logs') as procs:
         client = listener.node.create_client(SetParameters, '/sim_node/set_parameters')
         assert client.wait_for_service(timeout_sec=30)
+        deadline = time.monotonic() + 60  # both nodes up (SIGINT during imports is Python's)
+        while 'policy_node' not in listener.node.get_node_names():
+            assert time.monotonic() < deadline, 'policy_node never appeared'
+            time.sleep(0.1)
 
         def set_param(name, value, ptype):
             req = SetParameters.Request()
