@@ -70,7 +70,7 @@ PARAMETERS = [
     ('lockstep_resend', 1.0, 'lockstep: resend the readings after this many wall seconds'),
     ('summary_path', '', 'append one JSON line per finished episode to this file'),
     ('wait_subscribers', 1, 'lockstep: start once odom has this many subscriptions'),
-    ('start_delay', 0.5, 'lockstep: wall seconds to wait after that, so the other nodes '
+    ('start_delay', 1.0, 'lockstep: wall seconds to wait after that, so the other nodes '
                          '(e.g. a recorder) finish discovering each other'),
 ]
 STARTUP_ONLY = {'mode', 'lockstep_source'}

@@ -8,7 +8,7 @@ import tempfile
 import time
 
 from gyre_agent.observations import ObservationSpec
-from gyre_trainer.bags import build_transitions, read_messages
+from gyre_trainer.bags import build_transitions, read_messages, typestore
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
@@ -35,6 +35,7 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating') -> dict:
     t_read = time.perf_counter() - t1
     specs = [ObservationSpec('velocity_history', 10), ObservationSpec('vorticity_history', 10),
              ObservationSpec('naive')]
+    typestore()  # built once per process; not part of the read rate
     t2 = time.perf_counter()
     trans, report = build_transitions(iter(msgs), specs)
     t_build = time.perf_counter() - t2
