@@ -109,4 +109,6 @@ def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0
         if sim_proc.returncode != 0:
             raise RuntimeError(f'sim_node exited with {sim_proc.returncode} '
                                f'(log: {work / "logs"})')
+        if extra:
+            time.sleep(1.0)  # let a recorder take in the last messages still in flight
     return [json.loads(line) for line in summary.read_text().splitlines()]
