@@ -42,11 +42,11 @@ def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy
     """
     pa = PI * A
     if integrator == 'rk4':
-        a0 = eps * np.sin(omega * t)
         ah = eps * np.sin(omega * (t + 0.5 * dt))
         a1 = eps * np.sin(omega * (t + dt))
         h = 0.5 * dt
-        k1x, k1y = flow_now if flow_now is not None else _flow_at(x, y, a0, pa)
+        k1x, k1y = flow_now if flow_now is not None else \
+            _flow_at(x, y, eps * np.sin(omega * t), pa)
         k1x = k1x + ux
         k1y = k1y + uy
         k2x, k2y = _flow_at(x + h * k1x, y + h * k1y, ah, pa)

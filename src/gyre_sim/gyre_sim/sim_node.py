@@ -253,11 +253,8 @@ class SimNode(Node):
         if self.pub_odom.get_subscription_count() < self.values['wait_subscribers']:
             return False
         if self.values['lockstep_source'] == 'stamped':
-            return self.count_publishers(self._resolved('cmd_vel/stamped')) > 0
-        return self.count_publishers(self._resolved('cmd_vel')) > 0
-
-    def _resolved(self, topic: str) -> str:
-        return self.resolve_topic_name(topic)
+            return self.count_publishers(self.resolve_topic_name('cmd_vel/stamped')) > 0
+        return self.count_publishers(self.resolve_topic_name('cmd_vel')) > 0
 
     def _lockstep_tick(self) -> None:
         if self.done.done():

@@ -18,13 +18,11 @@ PER_COMMAND = ('/cmd_vel', '/cmd_vel/stamped', '/cmd_vel/applied')  # horizon pe
 def bench_bag(episodes: int = 3, controller: str = 'flow_compensating') -> dict:
     work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-bag-'))
     bag = work / 'bag'
-    t0 = time.perf_counter()
     rows = run_closed_loop(['--controller', controller], episodes, 0,
                            sim_params={'wait_subscribers': 2}, workdir=str(work),
                            extra=[node_command('gyre_trainer.recorder_node',
                                                ['--out', str(bag)])])
     wall = sum(r['wall_s'] for r in rows)
-    del t0
     counts = collections.Counter(m.topic for m in read_messages([bag]))
     want = {t: episodes * 801 for t in PER_STEP} | {t: episodes * 800 for t in PER_COMMAND}
     missing = {t: want[t] - counts.get(t, 0) for t in want if counts.get(t, 0) != want[t]}

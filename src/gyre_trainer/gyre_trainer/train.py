@@ -244,7 +244,7 @@ class Trainer:
                     'command': self.command}
             (self.out / 'run.json').write_text(json.dumps(meta, indent=2) + '\n')
 
-    def train(self, resume: bool = False, stop_after_rounds: int | None = None) -> None:
+    def train(self, resume: bool = False) -> None:
         if self.run.threads:
             torch.set_num_threads(self.run.threads)
         self.start(resume)
@@ -253,7 +253,6 @@ class Trainer:
                                for env in self.envs])
         logs = [open(self._agent_dir(i) / 'metrics.jsonl', 'a') for i in range(self.k)]
         bar = Progress(self.rounds * n, self.round * n, enabled=self.run.progress)
-        rounds_done = 0
         last_save = time.monotonic()
         try:
             while self.round < self.rounds:
@@ -291,7 +290,6 @@ class Trainer:
                 hits = np.stack([o[4]['hits'] for o in outs])
                 self._log_round(logs, ret, dist, ctrl, hits)
                 self.round += 1
-                rounds_done += 1
                 bar.episodes(self.round * n, [np.mean(r) if r else 0.0 for r in self.recent])
                 if self.run.eval_every and (self.round * n) % self.run.eval_every == 0:
                     self._evaluate()
@@ -304,8 +302,6 @@ class Trainer:
                         os.fsync(f.fileno())
                     self.save_state()
                     last_save = time.monotonic()
-                if stop_after_rounds is not None and rounds_done >= stop_after_rounds:
-                    break
         finally:
             for f in logs:
                 f.close()
