@@ -19,7 +19,7 @@ from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from gyre_agent.conversions import EpisodeInfo, odom_position, stamp_to_ns, twist_command  # noqa
-from gyre_sim.sim_node import LATCHED_QOS, READINGS_QOS  # noqa: E402
+from gyre_agent.ros import LATCHED_QOS, READINGS_QOS  # noqa: E402
 from gyre_trainer.closed_loop import ros_env  # noqa: E402
 
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import collections
 import os
-import pathlib
 import signal
 import time
 import warnings
@@ -206,7 +205,8 @@ def test_gyre_loop_two_iterations(tmp_path):
 def test_fast_cdr_decoder_equals_rosbags(recorded):
     from gyre_agent.conversions import (flow_velocity, flow_vorticity, odom_position,
                                         stamp_to_ns, twist_command)
-    from gyre_trainer.bags import fast_decode, typestore
+    from gyre_agent.conversions import fast_decode
+    from gyre_trainer.bags import typestore
     bag, _ = recorded
     ts = typestore()
     slow = {'/odom': odom_position, '/flow/velocity': flow_velocity,

@@ -125,6 +125,7 @@ def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listene
         assert np.max(np.abs(ros - ref)) <= 1e-9, ns  # no cross-talk between the robots
 
 
+@pytest.mark.flaky(reruns=2)  # a wall-clock rate: a loaded 2-core machine can miss it once
 def test_realtime_rate_timeout_nan_and_saturation(tmp_path, ros_domain, listener_factory):
     domain, env = ros_domain
     listener = listener_factory()

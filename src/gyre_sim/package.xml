@@ -15,6 +15,8 @@
     <exec_depend>std_msgs</exec_depend>
     <exec_depend>std_srvs</exec_depend>
     <exec_depend>python3-numpy</exec_depend>
+    <exec_depend>python3-matplotlib</exec_depend>
+    <!-- rerun-sdk has no rosdep key: it comes from PyPI (requirements.lock, docker/) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -22,6 +22,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim_node = gyre_sim.sim_node:main',
+            'viz_node = gyre_sim.viz_node:main',
         ],
     },
 )

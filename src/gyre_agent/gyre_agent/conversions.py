@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import struct
 from typing import Any
 
 import numpy as np
@@ -135,3 +136,42 @@ def fill_stamp(stamp: Any, ns: int) -> Any:
         raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
     stamp.sec, stamp.nanosec = sec, nanosec
     return stamp
+
+
+# ----------------------------------------------------------------------------- raw CDR
+_STAMP = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
+_XY = struct.Struct('<dd')
+_XYZ = struct.Struct('<ddd')
+
+
+def _align(off: int, n: int) -> int:
+    # CDR aligns relative to the end of the 4-byte encapsulation header
+    return 4 + (off - 4 + n - 1) // n * n
+
+
+def fast_decode(base: str, data: bytes):
+    """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
+    struct read at computed offsets, no message objects), or None to use rosbags instead.
+    odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
+    cmd_vel/applied -> linear (x, y)."""
+    if len(data) < 16 or data[1] != 1:  # not CDR little endian
+        return None
+    sec, nsec = _STAMP.unpack_from(data, 4)
+    off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
+    if base == 'odom':
+        off = _align(off, 4)
+        off = _align(off + 4 + _U32.unpack_from(data, off)[0], 8)  # after child_frame_id
+        value = np.array(_XY.unpack_from(data, off))
+    elif base in ('flow/velocity', 'cmd_vel/applied'):
+        value = np.array(_XY.unpack_from(data, _align(off, 8)))
+    elif base == 'flow/vorticity':
+        value = _XYZ.unpack_from(data, _align(off, 8))[2]
+    else:
+        return None
+    return sec * 1_000_000_000 + nsec, value
+
+
+DECODERS = {'odom': odom_position, 'flow/velocity': flow_velocity,
+            'flow/vorticity': flow_vorticity, 'cmd_vel/applied': twist_command}
+"""The value fast_decode reads, from a message object (the slow path of the same topics)."""

@@ -15,14 +15,10 @@ import argparse
 import sys
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Float64MultiArray, String
 
@@ -31,13 +27,8 @@ from gyre_agent.assembler import ReadingAssembler
 from gyre_agent.controllers import CONTROLLERS, make_controller
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
+from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
 
-# Deep history: a slow reader (a recorder) falls behind by up to 1000 samples without a drop.
-READINGS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                          history=HistoryPolicy.KEEP_LAST)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                         history=HistoryPolicy.KEEP_LAST)
 
 
 class PolicyNode(Node):
@@ -180,24 +171,8 @@ def main(args: list[str] | None = None) -> int:
     except (CheckpointError, ValueError) as e:
         print(f'policy_node: {e}', file=sys.stderr)
         return 2
-    rclpy.init(args=args)
-    try:
-        node = PolicyNode(actor, opts.noise_std, opts.noise_seed)
-    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
-        if rclpy.ok():  # not a SIGINT racing the start-up: a real error
-            raise
-        return 0
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():  # SIGINT can invalidate the context while a callback runs
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node('policy_node', lambda: PolicyNode(actor, opts.noise_std, opts.noise_seed),
+                     args)
 
 
 if __name__ == '__main__':

@@ -18,9 +18,10 @@ from typing import Iterable, Iterator, NamedTuple, Sequence
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.conversions import (EpisodeInfo, flow_params, flow_velocity, flow_vorticity,
-                                    goal_position, odom_position, stamp_to_ns, twist_command)
+from gyre_agent.assembler import ReadingAssembler, Step
+from gyre_agent.conversions import (EpisodeInfo, fast_decode, flow_params, flow_velocity,
+                                    flow_vorticity, goal_position, odom_position, stamp_to_ns,
+                                    twist_command)
 from gyre_agent.observations import ObservationBuilder, ObservationSpec
 from gyre_sim.reward import reward_terms
 
@@ -181,39 +182,6 @@ def read_messages(paths: Iterable[str | pathlib.Path]) -> Iterator[BagMessage]:
 
 
 # ----------------------------------------------------------------------------- fast CDR
-_STAMP = struct.Struct('<iI')
-_U32 = struct.Struct('<I')
-_XY = struct.Struct('<dd')
-_XYZ = struct.Struct('<ddd')
-
-
-def _align(off: int, n: int) -> int:
-    # CDR aligns relative to the end of the 4-byte encapsulation header
-    return 4 + (off - 4 + n - 1) // n * n
-
-
-def fast_decode(base: str, data: bytes):
-    """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
-    struct read at computed offsets, no message objects), or None to use rosbags instead.
-    odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
-    cmd_vel/applied -> linear (x, y)."""
-    if len(data) < 16 or data[1] != 1:  # not CDR little endian
-        return None
-    sec, nsec = _STAMP.unpack_from(data, 4)
-    off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
-    if base == 'odom':
-        off = _align(off, 4)
-        off = _align(off + 4 + _U32.unpack_from(data, off)[0], 8)  # after child_frame_id
-        value = np.array(_XY.unpack_from(data, off))
-    elif base in ('flow/velocity', 'cmd_vel/applied'):
-        value = np.array(_XY.unpack_from(data, _align(off, 8)))
-    elif base == 'flow/vorticity':
-        value = _XYZ.unpack_from(data, _align(off, 8))[2]
-    else:
-        return None
-    return sec * 1_000_000_000 + nsec, value
-
-
 # ----------------------------------------------------------------------------- transitions
 @dataclasses.dataclass
 class Transitions:
@@ -250,6 +218,84 @@ class _EpisodeBuffer:
         self.ks: list[int] = []
 
 
+class Applied(NamedTuple):
+    """The command the simulator applied at the step stamped stamp_ns (cmd_vel/applied)."""
+
+    stamp_ns: int
+    command: np.ndarray
+
+
+def recorded_steps(messages: Iterable[BagMessage], needs: frozenset[str], namespace: str = '',
+                   report: dict | None = None) -> Iterator[Step | Applied]:
+    """The steps (assembled readings, in stamp order) and applied commands of one robot in a
+    recorded message stream. Raises BagError for a corrupt message, an episode message of
+    another contract version, or a recording without the needed topics."""
+    ts = typestore()
+    prefix = namespace.rstrip('/') + '/' if namespace else '/'
+    assembler = ReadingAssembler(needs)
+    needed_topics = list(NEEDED_TOPICS) + [f'flow/{n}' for n in sorted(needs)]
+    report = {} if report is None else report
+    report.setdefault('messages', 0)
+    topics = report.setdefault('topics', set())
+    applied: list[Applied] = []
+    decoders = {
+        'episode': lambda m: assembler.on_episode(EpisodeInfo.from_json(m.data)),
+        'goal_pose': lambda m: assembler.on_goal(stamp_to_ns(m.header.stamp), goal_position(m)),
+        'flow/params': lambda m: assembler.on_params(*flow_params(m)),
+        'flow/velocity': lambda m: assembler.on_velocity(stamp_to_ns(m.header.stamp),
+                                                         flow_velocity(m)),
+        'flow/vorticity': lambda m: assembler.on_vorticity(stamp_to_ns(m.header.stamp),
+                                                           flow_vorticity(m)),
+        'odom': lambda m: assembler.on_odom(stamp_to_ns(m.header.stamp), odom_position(m)),
+        'cmd_vel/applied': lambda m: applied.append(Applied(stamp_to_ns(m.header.stamp),
+                                                            twist_command(m))),
+    }
+    fast_sinks = {'odom': assembler.on_odom, 'flow/velocity': assembler.on_velocity,
+                  'flow/vorticity': assembler.on_vorticity,
+                  'cmd_vel/applied': lambda ns, u: applied.append(Applied(ns, u))}
+    seen_odom: set[int] = set()
+    for msg in messages:
+        if not msg.topic.startswith(prefix):
+            continue
+        base = msg.topic[len(prefix):]
+        topics.add(base)
+        dec = decoders.get(base)
+        if dec is None:
+            continue
+        report['messages'] += 1
+        fast = fast_decode(base, msg.data) if base in fast_sinks else None
+        if fast is not None:
+            ns, value = fast
+            if base == 'odom':
+                if ns in seen_odom:
+                    continue  # a lockstep resend of the same readings
+                seen_odom.add(ns)
+            fast_sinks[base](ns, value)
+        else:
+            try:
+                m = ts.deserialize_cdr(msg.data, msg.msgtype)
+            except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
+                raise BagError(f'corrupt {msg.topic} message at log time {msg.log_ns}: '
+                               f'{type(e).__name__}') from None
+            if base == 'odom':
+                ns = stamp_to_ns(m.header.stamp)
+                if ns in seen_odom:
+                    continue  # a lockstep resend of the same readings
+                seen_odom.add(ns)
+            try:
+                dec(m)
+            except ValueError as e:  # e.g. an episode message of another contract version
+                raise BagError(f'{msg.topic} at log time {msg.log_ns}: {e}') from None
+        if applied:
+            yield from applied
+            applied.clear()
+        yield from assembler.pop_ready()
+    missing = [t for t in needed_topics if t not in topics]
+    if missing:
+        raise BagError(f'recording lacks the topics {missing} (under namespace '
+                       f'{namespace or "/"})')
+
+
 def build_transitions(messages: Iterable[BagMessage], specs: Sequence[ObservationSpec],
                       namespace: str = '') -> tuple[list[Transitions], dict]:
     """Transitions for each spec from one recorded message stream (one robot).
@@ -257,11 +303,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
     Episodes with a missing step, a missing applied command, or cut short are skipped whole
     (named in the report and in a warning): never a partial episode treated as whole.
     """
-    ts = typestore()
-    prefix = namespace.rstrip('/') + '/' if namespace else '/'
     needs = frozenset().union(*(s.needs for s in specs))
-    assembler = ReadingAssembler(needs)
-    needed_topics = list(NEEDED_TOPICS) + [f'flow/{n}' for n in sorted(needs)]
     applied: dict[int, np.ndarray] = {}
     rows: list[list[dict]] = [[] for _ in specs]
     report = {'episodes_complete': 0, 'skipped': [], 'messages': 0, 'topics': set()}
@@ -320,62 +362,11 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
             obs = b.reset(step.readings) if step.k == 0 else b.push(step.readings)
             buf.obs[i].append(obs[0].copy())
 
-    decoders = {
-        'episode': lambda m: assembler.on_episode(EpisodeInfo.from_json(m.data)),
-        'goal_pose': lambda m: assembler.on_goal(stamp_to_ns(m.header.stamp), goal_position(m)),
-        'flow/params': lambda m: assembler.on_params(*flow_params(m)),
-        'flow/velocity': lambda m: assembler.on_velocity(stamp_to_ns(m.header.stamp),
-                                                         flow_velocity(m)),
-        'flow/vorticity': lambda m: assembler.on_vorticity(stamp_to_ns(m.header.stamp),
-                                                           flow_vorticity(m)),
-        'odom': lambda m: assembler.on_odom(stamp_to_ns(m.header.stamp), odom_position(m)),
-        'cmd_vel/applied': lambda m: applied.__setitem__(stamp_to_ns(m.header.stamp),
-                                                         twist_command(m)),
-    }
-    fast_sinks = {'odom': assembler.on_odom, 'flow/velocity': assembler.on_velocity,
-                  'flow/vorticity': assembler.on_vorticity,
-                  'cmd_vel/applied': applied.__setitem__}
-    seen_odom: set[int] = set()
-    for msg in messages:
-        if not msg.topic.startswith(prefix):
-            continue
-        base = msg.topic[len(prefix):]
-        report['topics'].add(base)
-        dec = decoders.get(base)
-        if dec is None:
-            continue
-        report['messages'] += 1
-        fast = fast_decode(base, msg.data) if base in fast_sinks else None
-        if fast is not None:
-            ns, value = fast
-            if base == 'odom':
-                if ns in seen_odom:
-                    continue  # a lockstep resend of the same readings
-                seen_odom.add(ns)
-            fast_sinks[base](ns, value)
-            for step in assembler.pop_ready():
-                on_step(step)
-            continue
-        try:
-            m = ts.deserialize_cdr(msg.data, msg.msgtype)
-        except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
-            raise BagError(f'corrupt {msg.topic} message at log time {msg.log_ns}: '
-                           f'{type(e).__name__}') from None
-        if base == 'odom':
-            ns = stamp_to_ns(m.header.stamp)
-            if ns in seen_odom:
-                continue  # a lockstep resend of the same readings
-            seen_odom.add(ns)
-        try:
-            dec(m)
-        except ValueError as e:  # e.g. an episode message of another contract version
-            raise BagError(f'{msg.topic} at log time {msg.log_ns}: {e}') from None
-        for step in assembler.pop_ready():
-            on_step(step)
-    missing = [t for t in needed_topics if t not in report['topics']]
-    if missing:
-        raise BagError(f'recording lacks the topics {missing} (under namespace '
-                       f'{namespace or "/"})')
+    for event in recorded_steps(messages, needs, namespace, report):
+        if isinstance(event, Applied):
+            applied[event.stamp_ns] = event.command
+        else:
+            on_step(event)
     finish(current['info'], current['buf'])
     out = []
     for i, spec in enumerate(specs):

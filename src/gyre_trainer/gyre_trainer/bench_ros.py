@@ -50,3 +50,32 @@ def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: 
           f'p99 {p99:.3f} ms (worst episode)')
     return {'ros_steps_per_s': ros, 'in_process_steps_per_s': local, 'latency_p50_ms': p50,
             'latency_p99_ms': p99}
+
+
+def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,
+              rounds: int = 3, seed: int = 0) -> dict:
+    """Lockstep steps/s with and without a live viz_node (saving an .rrd), interleaved
+    rounds on the same machine; the ratio of the medians is the cost of live logging."""
+    from gyre_trainer.closed_loop import node_command
+    args = ['--ckpt', ckpt] if ckpt else ['--controller', controller or 'flow_compensating']
+    work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-viz-'))
+    rates: dict[str, list[float]] = {'without viz_node': [], 'with viz_node': []}
+    for r in range(rounds):
+        for label in rates:
+            extra, params = [], {}
+            if label == 'with viz_node':
+                extra = [node_command('gyre_sim.viz_node', params={
+                    'sink': 'save', 'target': str(work / f'round{r}.rrd')})]
+                params = {'wait_subscribers': 2}
+            rows = run_closed_loop(args, episodes, seed, sim_params=params,
+                                   workdir=str(work / f'{label[:4]}{r}'), extra=extra)
+            steady = rows[1:] if len(rows) > 1 else rows
+            rates[label] += [800 / x['wall_s'] for x in steady]
+    med = {k: float(np.median(v)) for k, v in rates.items()}
+    ratio = med['with viz_node'] / med['without viz_node']
+    print(f'policy {args[1]}; {rounds} interleaved rounds of {episodes} lockstep episodes '
+          '(first of each left out)')
+    for k, v in med.items():
+        print(f'{k:<34}{v:>10,.0f} steps/s (median of {len(rates[k])})')
+    print(f'with / without: {ratio:.3f} (slowdown {100 * (1 - ratio):.1f}%)')
+    return {'steps_per_s': med, 'ratio': ratio}

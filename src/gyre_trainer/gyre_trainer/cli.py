@@ -50,11 +50,14 @@ def cmd_eval(args) -> int:
     where = 'held-out set' if args.seed is None else f'episodes seeded {args.seed}..'
     print(f'# {len(actors)} policies, {args.episodes} episodes of the {where}, '
           f'preset {args.preset}', flush=True)
-    summaries = []
+    if args.rerun:
+        _check_rrd_path(args.rerun)
+    summaries, results = [], []
     for actor in actors:
         res = evaluate(actor, args.preset, args.episodes, args.seed,
-                       name=getattr(actor, 'name', 'policy'))
+                       name=getattr(actor, 'name', 'policy'), keep_trace=bool(args.rerun))
         summaries.append(res.summary())
+        results.append(res)
     for s in summaries:
         s['preset'] = args.preset
         s['set'] = 'heldout:test' if args.seed is None else f'seed:{args.seed}'
@@ -64,6 +67,76 @@ def cmd_eval(args) -> int:
             json.dump(summaries, f, indent=2)
             f.write('\n')
         print(f'# wrote {args.json}')
+    if args.rerun:
+        from gyre_sim.viz import open_recording
+        from gyre_trainer.rerun_export import log_evaluations
+        rec = open_recording('gyre_eval', 'save', args.rerun)
+        names = log_evaluations(rec, results, args.preset, args.rerun_episodes)
+        rec.flush()
+        rec.disconnect()
+        print(f'# wrote {args.rerun}: {min(args.rerun_episodes, args.episodes)} episodes x '
+              f'{", ".join(names)}; open it with: rerun {args.rerun}')
+    return 0
+
+
+def _check_rrd_path(path: str) -> None:
+    parent = os.path.dirname(os.path.abspath(path))
+    if not path.endswith('.rrd'):
+        raise _fail(f'rerun output {path}: the file name must end in .rrd')
+    if not os.path.isdir(parent):
+        raise _fail(f'rerun output {path}: directory {parent} does not exist')
+
+
+# ----------------------------------------------------------------------------- plot
+def cmd_plot(args) -> int:
+    from gyre_agent.policy import CheckpointError
+    from gyre_trainer import plots
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not args.out.endswith('.png'):
+        raise _fail(f'plot output {args.out}: the file name must end in .png')
+    if not os.path.isdir(out_dir):
+        raise _fail(f'plot output {args.out}: directory {out_dir} does not exist')
+    try:
+        if args.figure == 'trajectory':
+            from gyre_trainer.evaluation import evaluate
+            actors = _load_actors(args)
+            results = [evaluate(a, args.preset, args.episode + 1, args.seed,
+                                name=getattr(a, 'name', 'policy'), keep_trace=True)
+                       for a in actors]
+            plots.plot_trajectories(args.out, results, args.episode, args.time)
+        else:
+            if not args.runs:
+                raise _fail('plot curves needs run folders or metrics files')
+            plots.plot_training_curves(args.out, plots.metrics_files(args.runs), args.window)
+    except (CheckpointError, FileNotFoundError, ValueError) as e:
+        raise _fail(str(e)) from None
+    print(f'# wrote {args.out}')
+    return 0
+
+
+# ----------------------------------------------------------------------------- viz
+def cmd_viz(args) -> int:
+    """Replay recorded bag(s) into a rerun recording (no ROS graph needed)."""
+    from gyre_sim.viz import VizConfig, open_recording
+    from gyre_trainer.bags import BagError
+    from gyre_trainer.rerun_export import log_bag
+    _check_rrd_path(args.out)
+    if os.path.exists(args.out) and not args.force:
+        raise _fail(f'{args.out} exists; pass --force to overwrite it')
+    tmp = args.out + '.partial.rrd'
+    rec = open_recording('gyre', 'save', tmp)
+    try:
+        steps = log_bag(rec, args.bags, args.namespace, VizConfig(field_nx=args.field_nx))
+    except (BagError, FileNotFoundError, ValueError) as e:
+        rec.disconnect()
+        os.unlink(tmp)
+        raise _fail(str(e)) from None
+    rec.flush()
+    rec.disconnect()
+    os.replace(tmp, args.out)
+    for ns, n in steps.items():
+        print(f'# {ns}: {n} steps')
+    print(f'# wrote {args.out}; open it with: rerun {args.out}')
     return 0
 
 
@@ -160,9 +233,14 @@ def cmd_bench(args) -> int:
         from gyre_trainer.bench_td3 import bench_td3
         bench_td3(seconds=args.seconds)
     elif args.what == 'ros':
-        from gyre_trainer.bench_ros import bench_ros
+        from gyre_trainer.bench_ros import bench_ros, bench_viz
         ckpt = args.ckpt if args.ckpt and os.path.exists(args.ckpt) else None
-        bench_ros(ckpt, args.controller, args.episodes)
+        if args.controller:
+            ckpt = None
+        if args.viz:
+            bench_viz(ckpt, args.controller, args.episodes)
+        else:
+            bench_ros(ckpt, args.controller, args.episodes)
     elif args.what == 'bag':
         from gyre_trainer.bench_bag import bench_bag
         bench_bag(args.episodes)
@@ -173,9 +251,10 @@ def cmd_bench(args) -> int:
 
 # ----------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
-    """sim_node + policy_node as separate processes over DDS (lockstep), a few seeded
-    episodes, per-episode results; then both nodes are shut down with SIGINT."""
-    from gyre_trainer.closed_loop import run_closed_loop
+    """sim_node + policy_node + viz_node as separate processes over DDS (lockstep), a few
+    seeded episodes, per-episode results and a rerun recording; then the nodes are shut
+    down with SIGINT."""
+    from gyre_trainer.closed_loop import node_command, run_closed_loop
     if args.controller:
         policy_args, what = ['--controller', args.controller], args.controller
     elif os.path.exists(args.ckpt):
@@ -185,11 +264,18 @@ def cmd_demo(args) -> int:
         policy_args, what = ['--controller', 'flow_compensating'], 'flow_compensating'
     else:
         raise _fail(f'checkpoint {args.ckpt}: no such file')
+    rrd = os.path.abspath(args.rerun)
+    os.makedirs(os.path.dirname(rrd), exist_ok=True)
+    _check_rrd_path(rrd)
+    if os.path.exists(rrd):
+        os.unlink(rrd)  # the demo's own output of an earlier run
     print(f'# ROS 2 closed loop: sim_node (lockstep, preset {args.preset}, seed {args.seed}) '
-          f'+ policy_node ({what}), {args.episodes} episodes', flush=True)
+          f'+ policy_node ({what}) + viz_node (rerun), {args.episodes} episodes', flush=True)
+    viz = node_command('gyre_sim.viz_node', params={'sink': 'save', 'target': rrd})
     t0 = time.perf_counter()
     rows = run_closed_loop(policy_args, args.episodes, args.seed,
-                           sim_params={'preset': args.preset}, workdir=args.workdir)
+                           sim_params={'preset': args.preset, 'wait_subscribers': 2},
+                           workdir=args.workdir, extra=[viz])
     wall = time.perf_counter() - t0
     print(f"{'episode':>8}{'success':>9}{'hits':>6}{'return':>10}{'dist cost':>11}"
           f"{'ctrl cost':>11}")
@@ -199,6 +285,10 @@ def cmd_demo(args) -> int:
     ok = sum(r['success'] for r in rows)
     print(f'# {ok}/{len(rows)} episodes succeeded; {len(rows) * 800} lockstep steps in '
           f'{wall:.1f} s including node start-up')
+    if not os.path.exists(rrd):
+        raise _fail(f'viz_node did not write {rrd} (logs in {args.workdir or "the temp dir"})')
+    print(f'# rerun recording of these episodes: {rrd}\n#   open it with: rerun {rrd}  '
+          f'(or: python -m rerun {rrd})')
     return 0
 
 
@@ -224,7 +314,34 @@ def build_parser() -> argparse.ArgumentParser:
                    help='evaluate on episodes of envs seeded seed+i instead of the held-out set')
     e.add_argument('--preset', choices=sorted(PRESETS), default='paper')
     e.add_argument('--json', help='also write the summaries as JSON to this file')
+    e.add_argument('--rerun', metavar='OUT.rrd',
+                   help='log the first episodes of every policy side by side to this file')
+    e.add_argument('--rerun-episodes', type=int, default=4, help='episodes to log (--rerun)')
     e.set_defaults(func=cmd_eval)
+
+    pl = sub.add_parser('plot', help='PNG figures: a trajectory over the vorticity field, '
+                        'training curves')
+    pl.add_argument('figure', choices=['trajectory', 'curves'])
+    pl.add_argument('runs', nargs='*', help='curves: run folders, agent folders or metrics files')
+    pl.add_argument('--ckpt', action='append', help='trajectory: policy checkpoint (repeatable)')
+    pl.add_argument('--controller', action='append', help='trajectory: controller (repeatable)')
+    pl.add_argument('--episode', type=int, default=0, help='trajectory: held-out episode index')
+    pl.add_argument('--seed', type=int, default=None, help='trajectory: seeded episodes instead')
+    pl.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    pl.add_argument('--time', type=float, default=None,
+                    help='trajectory: field snapshot time in s (default: the episode end)')
+    pl.add_argument('--window', type=int, default=200, help='curves: smoothing window')
+    pl.add_argument('--out', required=True, help='the .png file to write')
+    pl.set_defaults(func=cmd_plot)
+
+    v = sub.add_parser('viz', help='replay recorded bags into a rerun .rrd')
+    v.add_argument('bags', nargs='+', help='rosbag2 directories or .mcap files')
+    v.add_argument('--out', required=True, help='the .rrd file to write')
+    v.add_argument('--namespace', action='append',
+                   help='robot namespace to draw (repeatable; default: all in the bag)')
+    v.add_argument('--field-nx', type=int, default=120, help='columns of the field image')
+    v.add_argument('--force', action='store_true', help='overwrite --out')
+    v.set_defaults(func=cmd_viz)
 
     t = sub.add_parser('train', help='train TD3 agents (all given combinations, one batch)')
     t.add_argument('--observation', nargs='+', choices=KINDS, default=['velocity_history'])
@@ -289,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--ckpt', default='checkpoints/velhist.pt', help='policy (bench ros)')
     b.add_argument('--controller', help='controller instead of --ckpt (bench ros)')
     b.add_argument('--episodes', type=int, default=3, help='episodes (bench ros)')
+    b.add_argument('--viz', action='store_true',
+                   help='bench ros: lockstep rate with and without a live viz_node')
     b.add_argument('--n', type=int, nargs='+', help='env counts (bench env)')
     b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
     b.set_defaults(func=cmd_bench)
@@ -301,6 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument('--seed', type=int, default=0)
     d.add_argument('--preset', choices=sorted(PRESETS), default='paper')
     d.add_argument('--workdir', help='folder for the episode summary and node logs')
+    d.add_argument('--rerun', default='runs/demo.rrd', help='rerun recording to write')
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -39,6 +39,16 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
     return (lo, hi)
 
 
+class Trace(NamedTuple):
+    """What N robots did: positions and flow (steps + 1, N, 2), applied commands (steps, N, 2)
+    and the episodes they ran."""
+
+    positions: np.ndarray
+    flows: np.ndarray
+    commands: np.ndarray
+    episodes: Episodes
+
+
 @dataclasses.dataclass
 class EvalResult:
     """Per-episode outcomes of one policy on one episode set."""
@@ -49,8 +59,8 @@ class EvalResult:
     control_cost: np.ndarray
     hits: np.ndarray
     success: np.ndarray
-    positions: np.ndarray | None = None
-    """(steps + 1, N, 2) trajectory, kept when asked for (plots, rerun)."""
+    trace: 'Trace | None' = None
+    """Trajectories, commands and local flow, kept when asked for (plots, rerun)."""
 
     def summary(self) -> dict[str, Any]:
         n = int(self.success.size)
@@ -71,7 +81,7 @@ def seeded_episodes(preset: str | Preset, n: int, seed: int) -> Episodes:
 
 
 def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAULT_EPISODES,
-             seed: int | None = None, name: str = 'policy', keep_positions: bool = False,
+             seed: int | None = None, name: str = 'policy', keep_trace: bool = False,
              pinned: Episodes | None = None, integrator: str = 'rk4') -> EvalResult:
     """Roll out `actor` deterministically on a fixed set of episodes, all at once.
 
@@ -90,17 +100,19 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
     returns = np.zeros(n)
     dist = np.zeros(n)
     ctrl = np.zeros(n)
-    positions = [core.position] if keep_positions else None
-    info: dict[str, np.ndarray] = {}
+    positions, flows, commands = [core.position], [core.last_readings.velocity], []
     for _ in range(core.horizon):
         obs, info = core.step(actor.act(obs.astype(np.float32)))
         returns += info['reward']
         dist += info['distance_cost']
         ctrl += info['control_cost']
-        if keep_positions:
+        if keep_trace:
             positions.append(core.position)
-    return EvalResult(name, returns, dist, ctrl, info['hits'], info['is_success'],
-                      np.stack(positions) if keep_positions else None)
+            flows.append(core.last_readings.velocity)
+            commands.append(info['applied_action'])
+    trace = Trace(np.stack(positions), np.stack(flows), np.stack(commands), pinned) \
+        if keep_trace else None
+    return EvalResult(name, returns, dist, ctrl, info['hits'], info['is_success'], trace)
 
 
 def format_table(summaries: list[dict[str, Any]]) -> str:

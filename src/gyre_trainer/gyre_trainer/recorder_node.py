@@ -17,16 +17,13 @@ import pathlib
 import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
 from gyre_trainer.bags import LATCHED_TOPICS, TOPICS
-from gyre_sim.sim_node import LATCHED_QOS, READINGS_QOS
 
 
 CHECKPOINT_DELAY = 10  # odom messages after an episode start
@@ -143,28 +140,20 @@ def main(args: list[str] | None = None) -> int:
     except (FileExistsError, OSError) as e:
         print(f'recorder_node: {e}', file=sys.stderr)
         return 2
-    rclpy.init(args=args)
-    try:
-        node = RecorderNode(sink, opts.topics)
-    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
-        sink.close()
-        if rclpy.ok():
+
+    def make_node() -> RecorderNode:
+        try:
+            return RecorderNode(sink, opts.topics)
+        except BaseException:
+            sink.close()
             raise
-        return 0
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():  # SIGINT can invalidate the context while a callback runs
-            raise
-    finally:
+
+    def close(node: RecorderNode) -> None:
         sink.close()
         counts = ', '.join(f'{k} {v}' for k, v in sorted(sink.counts.items()))
         print(f'recorder_node: closed {sink.out} ({counts})', file=sys.stderr)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+
+    return spin_node('recorder_node', make_node, args, on_exit=close)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,66 @@
+"""QoS profiles of the topic contract and the one main() of every gyre node (the ros2/demos idiom for Jazzy, written once).
+
+rclpy.init(args=...), the node created before `try:`, spin, KeyboardInterrupt and
+ExternalShutdownException end it quietly, `finally:` destroys the node and try_shutdown().
+A SIGINT can land while the node starts or while a callback runs and then surfaces as an
+RCLError from an invalidated context: that is a shutdown too, not an error.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Callable, TypeVar
+
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+
+N = TypeVar('N', bound=Node)
+
+# Deep history: a slow reader (a recorder) falls behind by up to 1000 samples without a drop.
+READINGS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
+# Episode, goal and params: the last value reaches a node that joins late.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST)
+
+
+def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,
+              on_exit: Callable[[N], None] | None = None,
+              until: Callable[[N], Future] | None = None) -> int:
+    """Run one node until shutdown (or until the future `until(node)` completes).
+
+    Returns the exit status: 0, or 2 when make_node rejects a parameter (ValueError), with
+    the message on stderr.
+    """
+    rclpy.init(args=args)
+    try:
+        node = make_node()
+    except ValueError as e:
+        print(f'{prog}: invalid parameter: {e}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
+        if rclpy.ok():  # not a shutdown racing the start-up: a real error
+            raise
+        rclpy.try_shutdown()
+        return 0
+    try:
+        if until is None:
+            rclpy.spin(node)
+        else:
+            rclpy.spin_until_future_complete(node, until(node))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+    finally:
+        if on_exit is not None:
+            on_exit(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,435 @@
+"""Rerun views of navigation episodes (pure: no rclpy). One implementation for viz_node, bag
+replay (`gyre viz`), evaluations (`gyre eval --rerun`) and the demo.
+
+Entity layout, one subtree per episode (and per robot namespace):
+
+  {ns}/episode_NNNN/map                  map frame (x right, y up; the 2D view is y down)
+  {ns}/episode_NNNN/map/field            vorticity image of the current flow, refreshed
+  {ns}/episode_NNNN/map/flow             flow arrows on a coarse grid
+  {ns}/episode_NNNN/map/start, goal      markers; goal/radius is the target circle (delta)
+  {ns}/episode_NNNN/map/{track}/position current position (one row per step)
+  {ns}/episode_NNNN/map/{track}/trajectory  path so far, segments coloured by time
+  {ns}/episode_NNNN/map/{track}/command, flow_here   arrows at the robot
+  {ns}/episode_NNNN/metrics/{track}/...  distance, control_effort, cumulative_reward, hits
+  {ns}/episode_NNNN/legend               colour scale of the field (text + colour bar)
+
+A track is one robot (`robot` for the ROS stack and bags) or one policy (evaluations). All
+data is logged on the `sim_time` timeline (a duration): the ROS stamp where there is one,
+else the episode time k dt.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import time
+from typing import Sequence
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from gyre_agent.assembler import Step
+from gyre_agent.conversions import EpisodeInfo
+from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, fields, sample_grid
+from gyre_sim.reward import ALPHA, DELTA, reward_terms
+
+SIM_TIME = 'sim_time'
+SINKS = ('auto', 'save', 'spawn', 'connect', 'serve')
+TRACK_COLOURS = [(255, 221, 0), (0, 230, 118), (255, 64, 129), (64, 196, 255), (255, 145, 0),
+                 (179, 136, 255)]
+
+
+@dataclasses.dataclass(frozen=True)
+class VizConfig:
+    field_nx: int = 120
+    """Columns of the field image (rows: half as many, the domain's aspect ratio)."""
+    field_period: float = 0.5
+    """Seconds of simulation time between refreshes of the field image and flow arrows."""
+    arrows_nx: int = 20
+    """Flow arrows per row of the coarse grid (half as many rows)."""
+    flush_every: int = 100
+    """Most steps buffered before they are sent (and the trajectory strip is re-logged)."""
+    flush_seconds: float = 0.25
+    """Wall seconds after which buffered steps are sent anyway: a live view lags little in
+    real time, and a fast lockstep loop is sent in few large batches (each send costs about
+    0.5 ms whatever its size)."""
+    arrow_seconds: float = 1.0
+    """Arrows show a velocity as the distance it covers in this many seconds."""
+
+    def __post_init__(self) -> None:
+        for name in ('field_nx', 'arrows_nx', 'flush_every'):
+            if getattr(self, name) < 2 - (name == 'flush_every'):
+                raise ValueError(f'VizConfig.{name} = {getattr(self, name)} is too small')
+        for name in ('field_period', 'arrow_seconds', 'flush_seconds'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'VizConfig.{name} = {getattr(self, name)} must be positive')
+
+
+def disable_analytics() -> None:
+    """Tests, scripts and nodes never send rerun usage data (TELEMETRY_ENABLED is the SDK's
+    switch; the viewer's own analytics stay off in a spawned viewer on CI)."""
+    os.environ.setdefault('TELEMETRY_ENABLED', 'false')
+    os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')
+
+
+def open_recording(application_id: str, sink: str = 'auto', target: str = '',
+                   recording_id: str | None = None) -> rr.RecordingStream:
+    """A recording stream with its sink: save (target = .rrd path), spawn a viewer, connect
+    to a running one (target = grpc url, '' for the default), serve the web viewer, or auto
+    (spawn where there is a display, else save to target)."""
+    disable_analytics()
+    if sink not in SINKS:
+        raise ValueError(f'rerun sink {sink!r} is not one of {SINKS}')
+    if sink == 'auto':
+        has_display = bool(os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY'))
+        sink = 'spawn' if has_display else 'save'
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    if sink == 'save':
+        if not target:
+            raise ValueError('rerun sink save needs a target .rrd path')
+        path = os.path.abspath(target)
+        if not os.path.isdir(os.path.dirname(path)):
+            raise ValueError(f'rerun output {target}: directory {os.path.dirname(path)} '
+                             'does not exist')
+        rec.save(path)
+    elif sink == 'spawn':
+        rec.spawn()
+    elif sink == 'connect':
+        rec.connect_grpc(target or None)
+    else:
+        rec.serve_web_viewer(connect_to=rec.serve_grpc())
+    return rec
+
+
+@functools.lru_cache(maxsize=1)
+def _lut() -> np.ndarray:
+    from matplotlib import colormaps  # noqa: PLC0415 - matplotlib is slow to import
+    return (colormaps['RdBu_r'](np.linspace(0.0, 1.0, 256))[:, :3] * 255).astype(np.uint8)
+
+
+def colourise(values: np.ndarray, limit: float) -> np.ndarray:
+    """Map values in [-limit, limit] to RGB uint8 with a diverging map (blue < 0 < red)."""
+    idx = np.clip((values / limit + 1.0) * 127.5, 0, 255).astype(np.int64)
+    return _lut()[idx]
+
+
+def vorticity_limit(A: float, eps: float, omega: float) -> float:
+    """Colour-scale bound: the largest |zeta| over the domain and one flow period."""
+    period = 2 * np.pi / omega
+    return float(max(np.abs(sample_grid(t, A, eps, omega, 61, 31).vorticity).max()
+                     for t in np.linspace(0, period, 9)) or 1.0)
+
+
+def episode_root(index: int, namespace: str = '') -> str:
+    ns = namespace.strip('/')
+    return f'{ns}/episode_{index:04d}' if ns else f'episode_{index:04d}'
+
+
+def _time(rec: rr.RecordingStream, ns: int) -> None:
+    rec.set_time(SIM_TIME, duration=np.timedelta64(int(ns), 'ns'))
+
+
+def _circle(centre, radius, n: int = 48) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, n + 1)
+    return np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], 1)
+
+
+def time_colours(n: int) -> np.ndarray:
+    """n RGB colours from dark to bright along the episode (viridis)."""
+    from matplotlib import colormaps  # noqa: PLC0415
+    return (colormaps['viridis'](np.linspace(0, 1, max(n, 1)))[:, :3] * 255).astype(np.uint8)
+
+
+class EpisodeScene:
+    """The background of one episode: the field (refreshed), flow arrows, start, goal."""
+
+    def __init__(self, rec: rr.RecordingStream, info: EpisodeInfo, namespace: str = '',
+                 config: VizConfig = VizConfig(), time_offset_ns: int | None = None) -> None:
+        self.rec, self.info, self.cfg = rec, info, config
+        self.root = episode_root(info.index, namespace)
+        self.map = f'{self.root}/map'
+        self.offset_ns = info.start_ns if time_offset_ns is None else time_offset_ns
+        self.next_field_t = 0.0
+        self.limit = vorticity_limit(info.A, info.eps, info.omega)
+        nx = config.field_nx
+        ny = max(nx * int(DOMAIN_Y) // int(DOMAIN_X), 2)
+        self.shape = (ny, nx)
+        # pixel centres of the field image (row 0 at y = 0)
+        self._gx, self._gy = np.meshgrid((np.arange(nx) + 0.5) * DOMAIN_X / nx,
+                                         (np.arange(ny) + 0.5) * DOMAIN_Y / ny)
+        rec.log(self.map, rr.Transform3D(translation=[0.0, DOMAIN_Y, 0.0],
+                                         mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]), static=True)
+        # Pixel (c, r) -> map (c dx, r dy): row 0 of the image is y = 0 (flipped by the map).
+        rec.log(f'{self.map}/field', rr.Transform3D(scale=[DOMAIN_X / nx, DOMAIN_Y / ny, 1.0]),
+                static=True)
+        rec.log(f'{self.map}/start', rr.Points2D([info.start], radii=0.015,
+                                                 colors=[(255, 255, 255)], labels=['start']),
+                static=True)
+        rec.log(f'{self.map}/goal', rr.Points2D([info.goal], radii=0.015, colors=[(0, 0, 0)],
+                                                labels=['goal']), static=True)
+        rec.log(f'{self.map}/goal/radius', rr.LineStrips2D([_circle(info.goal, DELTA)],
+                                                           colors=[(0, 0, 0)], radii=0.004),
+                static=True)
+        bar = colourise(np.linspace(-self.limit, self.limit, 256)[None].repeat(12, 0),
+                        self.limit)
+        rec.log(f'{self.root}/legend/colour_bar', rr.Image(bar), static=True)
+        rec.log(f'{self.root}/legend', rr.TextDocument(
+            f'**Episode {info.index}** ({info.preset}, seed {info.seed})\n\n'
+            f'A = {info.A:.3f}, eps = {info.eps:.3f}, omega = {info.omega:.3f} rad/s\n\n'
+            f'Field: vorticity, colour bar from {-self.limit:.3f} 1/s (blue, clockwise) '
+            f'to {self.limit:.3f} 1/s (red, counter-clockwise); white = 0.\n\n'
+            f'Arrows: velocity x {config.arrow_seconds:g} s. Goal circle: radius {DELTA} m.',
+            media_type='text/markdown'), static=True)
+
+    def advance(self, k: int) -> None:
+        """Refresh the background for step k when its period is due."""
+        t = k * self.info.dt_ns * 1e-9
+        if t + 1e-9 < self.next_field_t:
+            return
+        self.next_field_t = t + self.cfg.field_period
+        info, (ny, nx) = self.info, self.shape
+        _time(self.rec, self.offset_ns + k * info.dt_ns)
+        ff = fields(self._gx, self._gy, t, info.A, info.eps, info.omega)
+        self.rec.log(f'{self.map}/field', rr.Image(colourise(ff.vorticity, self.limit)))
+        # Arrows from the same samples, on a coarse interior subgrid (none on the walls).
+        step = max(nx // self.cfg.arrows_nx, 1)
+        sl = (slice(step // 2, None, step), slice(step // 2, None, step))
+        origins = np.stack([self._gx[sl].ravel(), self._gy[sl].ravel()], 1)
+        vectors = np.stack([ff.vx[sl].ravel(), ff.vy[sl].ravel()], 1) * self.cfg.arrow_seconds
+        self.rec.log(f'{self.map}/flow', rr.Arrows2D(origins=origins, vectors=vectors,
+                                                     colors=[(60, 60, 60)], radii=0.003))
+
+
+class Track:
+    """One robot's (or one policy's) path through an episode.
+
+    Rows are buffered and sent as columns every `flush_every` steps (one send per entity
+    instead of one log call per step: the live node keeps up with the lockstep loop).
+    """
+
+    def __init__(self, scene: EpisodeScene, name: str = 'robot', colour=None) -> None:
+        self.scene, self.rec, self.name = scene, scene.rec, name
+        self.path = f'{scene.map}/{name}'
+        self.metrics = f'{scene.root}/metrics/{name}'
+        self.colour = tuple(colour or TRACK_COLOURS[0])
+        self.goal = np.asarray(scene.info.goal, dtype=np.float64)
+        self.horizon = scene.info.horizon
+        self.positions: list[np.ndarray] = []
+        self.ks: list[int] = []
+        self._row: dict[int, int] = {}  # step -> row
+        self.commands: dict[int, np.ndarray] = {}
+        self.flows: dict[int, np.ndarray] = {}
+        self.cumulative_reward = 0.0
+        self.hits = 0
+        self._scored = 0  # rows whose cumulative reward is known and sent
+        self._sent = 0  # rows of positions already sent
+        self._flushed_at = time.monotonic()
+        self._sent_commands: set[int] = set()
+        self._colours = time_colours(self.horizon)
+        # Styles are static; the arrows' origins and vectors are sent per step.
+        self.rec.log(f'{self.path}/command', rr.Arrows2D.from_fields(colors=[self.colour],
+                                                                     radii=0.005), static=True)
+        self.rec.log(f'{self.path}/flow_here', rr.Arrows2D.from_fields(colors=[(30, 30, 30)],
+                                                                       radii=0.004), static=True)
+        for metric in ('distance', 'control_effort', 'cumulative_reward', 'hits'):
+            self.rec.log(f'{self.metrics}/{metric}', rr.SeriesLines(colors=[self.colour],
+                                                                   names=[f'{name} {metric}']),
+                         static=True)
+
+    def _ns(self, ks) -> np.ndarray:
+        info = self.scene.info
+        return (self.scene.offset_ns + np.asarray(ks, dtype=np.int64) * info.dt_ns) \
+            .astype('timedelta64[ns]')
+
+    def command(self, k: int, u: np.ndarray) -> None:
+        """The command applied at step k (m/s, after saturation)."""
+        self.commands[k] = np.asarray(u, dtype=np.float64).reshape(2)
+
+    def step(self, k: int, position: np.ndarray, flow: np.ndarray | None = None) -> None:
+        """Step k's reading: the position (and the local flow where sensed)."""
+        position = np.asarray(position, dtype=np.float64).reshape(2)
+        self._row[k] = len(self.positions)
+        self.positions.append(position)
+        self.ks.append(k)
+        if flow is not None:
+            self.flows[k] = np.asarray(flow, dtype=np.float64).reshape(2)
+        self.scene.advance(k)
+        cfg = self.scene.cfg
+        if len(self.positions) - self._sent >= cfg.flush_every or k >= self.horizon or \
+                time.monotonic() - self._flushed_at >= cfg.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the buffered rows and the path so far."""
+        rec, lo = self.rec, self._sent
+        self._flushed_at = time.monotonic()
+        ks = self.ks[lo:]
+        if ks:
+            pos = np.array(self.positions[lo:])
+            t = [rr.TimeColumn(SIM_TIME, duration=self._ns(ks))]
+            rec.send_columns(f'{self.path}/position', t, rr.Points2D.columns(
+                positions=pos, radii=[0.012] * len(ks), colors=[self.colour] * len(ks)))
+            rec.send_columns(f'{self.metrics}/distance', t, rr.Scalars.columns(
+                scalars=np.linalg.norm(pos - self.goal, axis=1)))
+            fk = [k for k in ks if k in self.flows]
+            if fk:
+                origins = np.array([self.positions[self._row[k]] for k in fk])
+                vec = np.array([self.flows[k] for k in fk]) * self.scene.cfg.arrow_seconds
+                rec.send_columns(f'{self.path}/flow_here',
+                                 [rr.TimeColumn(SIM_TIME, duration=self._ns(fk))],
+                                 rr.Arrows2D.columns(origins=origins, vectors=vec))
+            self._sent = len(self.positions)
+        # Commands of rows already sent. A command follows its reading, but over DDS it can
+        # arrive after the next readings (different topics): take every one still pending.
+        ck = sorted(k for k in self.commands if k not in self._sent_commands and k in self._row)
+        if ck:
+            origins = np.array([self.positions[self._row[k]] for k in ck])
+            u = np.array([self.commands[k] for k in ck])
+            tc = [rr.TimeColumn(SIM_TIME, duration=self._ns(ck))]
+            rec.send_columns(f'{self.path}/command', tc, rr.Arrows2D.columns(
+                origins=origins, vectors=u * self.scene.cfg.arrow_seconds))
+            rec.send_columns(f'{self.metrics}/control_effort', tc,
+                             rr.Scalars.columns(scalars=ALPHA * (u * u).sum(1)))
+            self._sent_commands.update(ck)
+        self._send_rewards()
+        self.log_trajectory()
+
+    def _send_rewards(self) -> None:
+        """Cumulative reward and hits of the rows whose previous command is known (the
+        reward of step k needs the position k + 1 and the command k; one implementation)."""
+        ks, rewards, hits = [], [], []
+        while self._scored < len(self.ks):
+            i = self._scored
+            k = self.ks[i]
+            if i > 0:
+                prev = self.ks[i - 1]
+                if prev != k - 1 or prev not in self.commands:
+                    break  # a missing step, or its command has not arrived (yet)
+                r = reward_terms(self.positions[i][None], self.goal[None],
+                                 self.commands[prev][None])
+                self.cumulative_reward += float(r.reward[0])
+                self.hits += int(r.bonus[0])
+            ks.append(k)
+            rewards.append(self.cumulative_reward)
+            hits.append(float(self.hits))
+            self._scored += 1
+        if ks:
+            t = [rr.TimeColumn(SIM_TIME, duration=self._ns(ks))]
+            self.rec.send_columns(f'{self.metrics}/cumulative_reward', t,
+                                  rr.Scalars.columns(scalars=rewards))
+            self.rec.send_columns(f'{self.metrics}/hits', t, rr.Scalars.columns(scalars=hits))
+
+    def log_trajectory(self) -> None:
+        """The path so far as segments coloured by time (dark: early, bright: late)."""
+        if len(self.positions) < 2:
+            return
+        p = np.array(self.positions)
+        segments = np.stack([p[:-1], p[1:]], 1)
+        ks = np.minimum(np.array(self.ks[:-1]), self.horizon - 1)
+        _time(self.rec, self.scene.offset_ns + self.ks[-1] * self.scene.info.dt_ns)
+        self.rec.log(f'{self.path}/trajectory', rr.LineStrips2D(segments, radii=0.004,
+                                                               colors=self._colours[ks]))
+
+    def finish(self) -> None:
+        """Send everything still buffered (also when an episode stops early)."""
+        self.flush()
+
+
+class StreamLogger:
+    """Assembled steps in stamp order (and applied commands) -> one scene and track per
+    episode: the live viz_node and the bag replay of `gyre viz` share this."""
+
+    def __init__(self, rec: rr.RecordingStream, namespace: str = '',
+                 config: VizConfig = VizConfig(), blueprint: bool = True) -> None:
+        self.rec, self.namespace, self.config = rec, namespace.strip('/'), config
+        self.blueprint = blueprint
+        self.track: Track | None = None
+        self.roots: list[str] = []
+        self.steps = 0
+        self.pending: dict[int, np.ndarray] = {}  # commands ahead of their episode
+
+    def on_step(self, step: Step) -> None:
+        track = self.track
+        if track is None or track.scene.info.start_ns != step.episode.start_ns:
+            if track is not None:
+                track.finish()
+            scene = EpisodeScene(self.rec, step.episode, self.namespace, self.config)
+            self.track = track = Track(scene)
+            self.roots.append(scene.root)
+            if self.blueprint:
+                self.rec.send_blueprint(episode_blueprint(self.roots))
+            for ns in [ns for ns in self.pending if step.episode.step_of(ns) is not None]:
+                track.command(step.episode.step_of(ns), self.pending.pop(ns))
+        if track.ks and step.k <= track.ks[-1]:
+            return  # a lockstep resend of readings already drawn
+        track.step(step.k, step.readings.position[0], step.readings.velocity[0])
+        self.steps += 1
+
+    def on_applied(self, stamp_ns: int, command: np.ndarray) -> None:
+        k = None if self.track is None else self.track.scene.info.step_of(stamp_ns)
+        if k is None:
+            self.pending[stamp_ns] = command
+            if len(self.pending) > 1000:
+                self.pending.pop(min(self.pending))
+        else:
+            self.track.command(k, command)
+
+    def finish(self) -> None:
+        if self.track is not None:
+            self.track.finish()
+
+
+def episode_blueprint(roots: Sequence[str], tracks: Sequence[str] = ('robot',),
+                      name: str = 'gyre') -> rrb.Blueprint:
+    """One tab per episode: the map, and beside it the metrics and the legend; several
+    tracks (policies) share each map, so a tab compares them on the same flow."""
+    tabs = []
+    for root in roots:
+        tabs.append(rrb.Horizontal(
+            rrb.Spatial2DView(origin=f'{root}/map', name=f'{root} map',
+                              visual_bounds=rrb.VisualBounds2D(x_range=[0, DOMAIN_X],
+                                                               y_range=[0, DOMAIN_Y])),
+            rrb.Vertical(
+                *[rrb.TimeSeriesView(origin=f'{root}/metrics', name=metric,
+                                     contents=[f'{root}/metrics/{t}/{metric}' for t in tracks])
+                  for metric in ('distance', 'cumulative_reward', 'hits')],
+                rrb.TextDocumentView(origin=f'{root}/legend', name='legend'),
+                rrb.Spatial2DView(origin=f'{root}/legend/colour_bar', name='colour bar'),
+                row_shares=[3, 3, 2, 3, 1]),
+            column_shares=[3, 2], name=root))
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=len(tabs) - 1 if tabs else None),
+                         collapse_panels=False)
+
+
+# ----------------------------------------------------------------------------- reading back
+def entity_paths(path: str) -> set[str]:
+    """Entity paths in an .rrd (rerun's own reader; without the leading '/')."""
+    from rerun.chunk import RrdReader  # noqa: PLC0415
+    return {c.entity_path.lstrip('/') for c in RrdReader(path).stream()}
+
+
+def read_entity(path: str, entity: str, component: str) -> tuple[np.ndarray, list]:
+    """The rows of one component of one entity on the sim_time timeline, in time order:
+    (stamps in ns, values), e.g. read_entity(p, 'episode_0000/map/robot/position',
+    'Points2D:positions'). Static rows are not included."""
+    from rerun.chunk import RrdReader  # noqa: PLC0415
+    want = '/' + entity.strip('/')
+    times: list[np.ndarray] = []
+    values: list = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != want or SIM_TIME not in chunk.timeline_names:
+            continue
+        batch = chunk.to_record_batch()
+        if component not in batch.schema.names:
+            continue
+        t = batch.column(SIM_TIME).cast('int64').to_numpy()
+        v = batch.column(component).to_pylist()
+        keep = [i for i, x in enumerate(v) if x is not None]
+        times.append(t[keep])
+        values += [v[i] for i in keep]
+    if not times:
+        return np.zeros(0, dtype=np.int64), []
+    t = np.concatenate(times)
+    order = np.argsort(t, kind='stable')
+    return t[order], [values[i] for i in order]

@@ -1,0 +1,129 @@
+"""viz_node: log the contract topics to rerun, live, on the simulation-time timeline.
+
+  ros2 run gyre_sim viz_node [--ros-args -p sink:=save -p target:=run.rrd -r __ns:=/robot1]
+
+Subscribes episode, goal_pose, odom, flow/velocity and cmd_vel/applied (the command as the
+simulator applied it), assembles the readings of each stamp with the same ReadingAssembler as
+policy_node and the bag dataset builder, and draws each episode with gyre_sim.viz: vorticity
+background computed from the episode's flow parameters, flow arrows, trajectory coloured by
+time, position, goal and target circle, command and local flow arrows, and the scalars
+distance, control effort, cumulative reward and hits. One subtree per episode under the node's
+namespace. sink: spawn a viewer, connect to a running one (target = url), serve the web
+viewer, or save an .rrd (target = path; the default where there is no display).
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+
+from gyre_agent import conversions as conv
+from gyre_agent.assembler import ReadingAssembler
+from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
+from gyre_sim import viz
+
+PARAMETERS = [
+    # name, default, description
+    ('sink', 'auto', 'rerun sink: auto (spawn with a display, else save), save, spawn, '
+                     'connect, serve'),
+    ('target', 'gyre_viz.rrd', 'save: the .rrd path; connect: the viewer url (empty: default)'),
+    ('field_nx', viz.VizConfig.field_nx, 'columns of the vorticity image'),
+    ('field_period', viz.VizConfig.field_period, 'sim seconds between field refreshes'),
+    ('arrows_nx', viz.VizConfig.arrows_nx, 'flow arrows per row'),
+    ('flush_every', viz.VizConfig.flush_every, 'most steps buffered before they are sent'),
+    ('flush_seconds', viz.VizConfig.flush_seconds, 'wall seconds after which they are sent'),
+    ('arrow_seconds', viz.VizConfig.arrow_seconds, 'arrows: velocity times this many seconds'),
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class VizNodeConfig:
+    sink: str
+    target: str
+    viz: viz.VizConfig
+
+
+class VizNode(Node):
+    def __init__(self) -> None:
+        super().__init__('viz_node')
+        self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+        for name, default, description in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        self.config = self._read_config()
+        ns = self.get_namespace().strip('/')
+        self.namespace = ns
+        self.rec = viz.open_recording('gyre', self.config.sink, self.config.target)
+        self.assembler = ReadingAssembler(frozenset({'velocity'}))
+        self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
+        self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
+        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
+        # The per-step topics come serialized and are read with struct (fast_decode): no
+        # message objects, so the node costs the lockstep loop little CPU.
+        for msg_type, topic, sink in ((Odometry, 'odom', self.assembler.on_odom),
+                                      (Vector3Stamped, 'flow/velocity',
+                                       self.assembler.on_velocity),
+                                      (TwistStamped, 'cmd_vel/applied', self.logger.on_applied)):
+            self.create_subscription(msg_type, topic,
+                                     lambda data, t=topic, m=msg_type, f=sink:
+                                     self._on_raw(t, m, f, data), READINGS_QOS, raw=True)
+        where = self.config.target if self.config.sink in ('auto', 'save') else ''
+        self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
+
+    def _read_config(self) -> VizNodeConfig:
+        p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        if p['sink'] not in viz.SINKS:
+            raise ValueError(f"sink = {p['sink']!r} is not one of {viz.SINKS}")
+        cfg = viz.VizConfig(field_nx=int(p['field_nx']), field_period=float(p['field_period']),
+                            arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
+                            flush_seconds=float(p['flush_seconds']),
+                            arrow_seconds=float(p['arrow_seconds']))
+        return VizNodeConfig(p['sink'], p['target'], cfg)
+
+    # ---------------------------------------------------------------- topics
+    def _on_episode(self, msg: String) -> None:
+        try:
+            self.assembler.on_episode(conv.EpisodeInfo.from_json(msg.data))
+        except ValueError as e:
+            self.get_logger().error(f'ignoring episode message: {e}')
+            return
+        self._drain()
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        self.assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
+        self._drain()
+
+    def _on_raw(self, topic: str, msg_type, sink, data: bytes) -> None:
+        decoded = conv.fast_decode(topic, data)
+        if decoded is None:  # not little-endian CDR: take the slow path
+            msg = deserialize_message(data, msg_type)
+            decoded = (conv.stamp_to_ns(msg.header.stamp), conv.DECODERS[topic](msg))
+        sink(*decoded)
+        if sink is not self.logger.on_applied:
+            self._drain()
+
+    def _drain(self) -> None:
+        for step in self.assembler.pop_ready():
+            self.logger.on_step(step)
+
+    def close(self) -> None:
+        self.logger.finish()
+        self.rec.flush()
+        self.rec.disconnect()
+        self.get_logger().info(f'logged {self.logger.steps} steps of '
+                               f'{len(self.logger.roots)} episodes')
+
+
+def main(args: list[str] | None = None) -> int:
+    viz.disable_analytics()
+    return spin_node('viz_node', VizNode, args, on_exit=lambda node: node.close())
+
+
+if __name__ == '__main__':
+    sys.exit(main())

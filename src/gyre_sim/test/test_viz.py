@@ -1,0 +1,80 @@
+"""gyre_sim.viz: colour scale, config checks, and tracks that tolerate commands arriving late."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gyre_agent.conversions import EpisodeInfo
+from gyre_sim import viz
+from gyre_sim.flow import sample_grid
+from gyre_sim.reward import reward_terms
+
+INFO = EpisodeInfo(index=7, start_ns=5_000_000_000, dt_ns=100_000_000, horizon=40,
+                   start=(0.3, 0.4), goal=(0.35, 0.42), A=0.1, eps=0.3, omega=1.2,
+                   preset='paper', seed=1)
+
+
+def test_colourise_is_a_diverging_map_clipped_at_the_limit():
+    c = viz.colourise(np.array([-2.0, -1.0, 0.0, 1.0, 2.0]), 1.0)
+    assert c.dtype == np.uint8 and c.shape == (5, 3)
+    assert np.array_equal(c[0], c[1]) and np.array_equal(c[3], c[4])  # clipped
+    assert c[1][2] > c[1][0] and c[3][0] > c[3][2]  # blue below zero, red above
+    assert c[2].min() > 200  # near white at zero
+
+
+def test_vorticity_limit_bounds_the_field():
+    lim = viz.vorticity_limit(0.1, 0.3, 1.2)
+    for t in np.linspace(0, 20, 13):
+        assert np.abs(sample_grid(t, 0.1, 0.3, 1.2, 201, 101).vorticity).max() <= lim * 1.02
+
+
+@pytest.mark.parametrize('bad', [dict(field_nx=1), dict(flush_every=0), dict(field_period=0.0),
+                                 dict(arrow_seconds=-1.0)])
+def test_viz_config_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        viz.VizConfig(**bad)
+
+
+def test_open_recording_names_a_bad_sink_or_target(tmp_path):
+    with pytest.raises(ValueError, match='printer'):
+        viz.open_recording('t', 'printer')
+    with pytest.raises(ValueError, match='does not exist'):
+        viz.open_recording('t', 'save', str(tmp_path / 'no' / 'x.rrd'))
+
+
+def _run_track(tmp_path, late: bool):
+    """One short episode; late=True delivers every command after the next reading."""
+    rec = viz.open_recording('t', 'save', str(tmp_path / f'late{late}.rrd'))
+    track = viz.Track(viz.EpisodeScene(rec, INFO, 'robot1', viz.VizConfig(flush_every=3)))
+    rng = np.random.default_rng(0)
+    p = np.array(INFO.start)
+    u = rng.uniform(-0.2, 0.2, (INFO.horizon, 2))
+    positions = [p]
+    for k in range(INFO.horizon + 1):
+        track.step(k, positions[-1], np.zeros(2))
+        if late and k > 0:
+            track.command(k - 1, u[k - 1])
+        if k < INFO.horizon:
+            if not late:
+                track.command(k, u[k])
+            positions.append(positions[-1] + 0.1 * u[k])
+    track.finish()
+    rec.flush()
+    rec.disconnect()
+    pos = np.array(positions)
+    terms = reward_terms(pos[1:], np.repeat(np.array(INFO.goal)[None], INFO.horizon, 0), u)
+    return track, terms
+
+
+@pytest.mark.parametrize('late', [False, True])
+def test_track_scores_every_step_even_with_late_commands(tmp_path, late):
+    track, terms = _run_track(tmp_path, late)
+    assert track.cumulative_reward == pytest.approx(terms.reward.sum(), rel=1e-12)
+    assert track.hits == int(terms.bonus.sum()) > 0
+    path = str(tmp_path / f'late{late}.rrd')
+    root = 'robot1/episode_0007'
+    t, ret = viz.read_entity(path, f'{root}/metrics/robot/cumulative_reward', 'Scalars:scalars')
+    assert len(t) == INFO.horizon + 1 and t[0] == INFO.start_ns
+    np.testing.assert_allclose([r[0] for r in ret][1:], np.cumsum(terms.reward), rtol=1e-12)
+    t, _ = viz.read_entity(path, f'{root}/map/robot/command', 'Arrows2D:vectors')
+    assert len(t) == INFO.horizon

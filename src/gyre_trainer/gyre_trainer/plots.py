@@ -1,0 +1,159 @@
+"""Static figures in the style of the paper (matplotlib, Agg; PNG of a known pixel size).
+
+- trajectories of one episode over the vorticity field, with a colour bar and start and goal
+  markers (and the target circle);
+- training curves from metrics.jsonl files: return, moving-average success (200 episodes, as
+  the paper plots it), distance and control costs, smoothed, one line per agent.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Sequence
+
+import numpy as np
+
+from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, sample_grid
+from gyre_sim.reward import DELTA
+from gyre_sim.viz import vorticity_limit
+from gyre_trainer.evaluation import EvalResult
+
+DPI = 100
+TRAJECTORY_SIZE = (10.0, 5.6)  # inches: 1000 x 560 px
+CURVES_SIZE = (12.0, 8.0)  # 1200 x 800 px
+COLOURS = ['#ffd400', '#00e676', '#ff4081', '#40c4ff', '#ff9100', '#b388ff']
+
+
+def _pyplot():
+    import matplotlib  # noqa: PLC0415 - slow import, only for plots
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    return plt
+
+
+def plot_trajectories(out: str | pathlib.Path, results: Sequence[EvalResult], episode: int = 0,
+                      field_time: float | None = None, title: str = '') -> pathlib.Path:
+    """Trajectories of episode `episode` of each result (traced evaluations of the same
+    episodes) over the vorticity field at field_time (default: the episode's end)."""
+    if not results or any(r.trace is None for r in results):
+        raise ValueError('plot_trajectories needs results evaluated with keep_trace=True')
+    ep = results[0].trace.episodes
+    if not 0 <= episode < len(ep):
+        raise ValueError(f'episode {episode} is not in the evaluated set (0..{len(ep) - 1})')
+    A, eps, omega = float(ep.A[episode]), float(ep.eps[episode]), float(ep.omega[episode])
+    steps = results[0].trace.commands.shape[0]
+    t = steps * 0.1 if field_time is None else field_time
+    g = sample_grid(t, A, eps, omega, 401, 201)
+    lim = vorticity_limit(A, eps, omega)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=TRAJECTORY_SIZE, dpi=DPI)
+    im = ax.imshow(g.vorticity, origin='lower', extent=(0, DOMAIN_X, 0, DOMAIN_Y),
+                   cmap='RdBu_r', vmin=-lim, vmax=lim, interpolation='bilinear')
+    ax.streamplot(g.x, g.y, g.vx, g.vy, color=(0.2, 0.2, 0.2, 0.5), density=1.2,
+                  linewidth=0.6, arrowsize=0.7)
+    for j, r in enumerate(results):
+        p = r.trace.positions[:, episode]
+        outcome = 'success' if r.success[episode] else 'failure'
+        ax.plot(p[:, 0], p[:, 1], color=COLOURS[j % len(COLOURS)], lw=2.0,
+                label=f'{r.name} ({outcome}, {int(r.hits[episode])} hits, return '
+                      f'{r.returns[episode]:.0f})')
+    start, goal = ep.start[episode], ep.goal[episode]
+    ax.plot(*start, marker='o', ms=10, mfc='white', mec='black', ls='', label='start')
+    ax.plot(*goal, marker='*', ms=16, mfc='black', mec='white', ls='', label='goal')
+    ax.add_patch(plt.Circle(goal, DELTA, fill=False, color='black', lw=1.2))
+    ax.set_xlim(0, DOMAIN_X)
+    ax.set_ylim(0, DOMAIN_Y)
+    ax.set_aspect('equal')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_title(title or f'episode {episode}: A={A:.2f}, eps={eps:.2f}, omega={omega:.2f}; '
+                          f'vorticity at t={t:.1f} s')
+    fig.colorbar(im, ax=ax, fraction=0.025, pad=0.02, label='vorticity [1/s]')
+    ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8,
+              frameon=False)
+    fig.subplots_adjust(left=0.07, right=0.9, top=0.93, bottom=0.25)
+    return _save(fig, out)
+
+
+def read_metrics(path: str | pathlib.Path) -> dict[str, np.ndarray]:
+    """A metrics.jsonl (or an agent folder holding one) as arrays by field."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        path = path / 'metrics.jsonl'
+    if not path.exists():
+        raise FileNotFoundError(f'{path}: no such metrics file')
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise ValueError(f'{path}:{n}: not a JSON line') from None
+    if not rows:
+        raise ValueError(f'{path}: no episodes recorded')
+    keys = ('episode', 'return', 'distance_cost', 'control_cost', 'success_ma200')
+    missing = [k for k in keys if k not in rows[0]]
+    if missing:
+        raise ValueError(f'{path}: metrics lack {missing}')
+    return {k: np.array([r[k] for r in rows], dtype=np.float64) for k in keys}
+
+
+def metrics_files(paths: Sequence[str | pathlib.Path]) -> dict[str, pathlib.Path]:
+    """label -> metrics.jsonl for run folders (every agent in them), agent folders or files."""
+    out: dict[str, pathlib.Path] = {}
+    for p in map(pathlib.Path, paths):
+        if p.is_file():
+            out[p.parent.name or str(p)] = p
+        elif (p / 'metrics.jsonl').exists():
+            out[p.name] = p / 'metrics.jsonl'
+        elif p.is_dir() and sorted(p.glob('*/metrics.jsonl')):
+            for f in sorted(p.glob('*/metrics.jsonl')):
+                out[f.parent.name] = f
+        else:
+            raise FileNotFoundError(f'{p}: no metrics.jsonl here (a run folder, an agent '
+                                    'folder or a metrics file)')
+    return out
+
+
+def _smooth(y: np.ndarray, window: int) -> np.ndarray:
+    if len(y) < window:
+        return y
+    c = np.cumsum(np.insert(y, 0, 0.0))
+    out = (c[window:] - c[:-window]) / window
+    return np.concatenate([np.cumsum(y[:window - 1]) / np.arange(1, window), out])
+
+
+def plot_training_curves(out: str | pathlib.Path, runs: dict[str, str | pathlib.Path],
+                         window: int = 200) -> pathlib.Path:
+    """Return, moving-average success, distance and control cost per episode, one line per
+    run (label -> metrics file or agent folder); values smoothed over `window` episodes."""
+    data = {label: read_metrics(p) for label, p in runs.items()}
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=CURVES_SIZE, dpi=DPI, sharex=True)
+    panels = [('return', 'return', axes[0, 0]), ('success_ma200', 'success (moving avg 200)',
+                                                  axes[0, 1]),
+              ('distance_cost', 'distance cost', axes[1, 0]),
+              ('control_cost', 'control cost', axes[1, 1])]
+    for j, (label, d) in enumerate(data.items()):
+        c = COLOURS[j % len(COLOURS)] if len(data) > 1 else 'tab:blue'
+        for key, _, ax in panels:
+            y = d[key] if key == 'success_ma200' else _smooth(d[key], window)
+            ax.plot(d['episode'], y, color=c, lw=1.5, label=label)
+    for key, name, ax in panels:
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+    axes[1, 0].set_xlabel('episode')
+    axes[1, 1].set_xlabel('episode')
+    axes[0, 1].set_ylim(0, 1)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f'training curves (costs and return smoothed over {window} episodes)')
+    return _save(fig, out)
+
+
+def _save(fig, out: str | pathlib.Path) -> pathlib.Path:
+    out = pathlib.Path(out)
+    if not out.parent.is_dir():
+        raise ValueError(f'plot output {out}: directory {out.parent} does not exist')
+    fig.savefig(out, dpi=DPI)  # no bbox_inches='tight': the pixel size stays as declared
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt.close(fig)
+    return out

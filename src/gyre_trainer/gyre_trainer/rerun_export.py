@@ -1,0 +1,84 @@
+"""Rerun recordings from bags (`gyre viz BAG`) and from evaluations (`gyre eval --rerun`),
+drawn with the same views as the live viz_node (gyre_sim.viz)."""
+from __future__ import annotations
+
+import pathlib
+import re
+from typing import Iterable, Sequence
+
+import rerun as rr
+
+from gyre_agent.conversions import NS_PER_S, EpisodeInfo
+from gyre_sim import viz
+from gyre_trainer.bags import Applied, read_messages, recorded_steps
+from gyre_trainer.evaluation import EvalResult
+
+
+def bag_namespaces(paths: Sequence[str | pathlib.Path]) -> list[str]:
+    """The robot namespaces of a recording: every prefix of an `episode` topic."""
+    spaces = {m.topic[:-len('episode')].strip('/') for m in read_messages(paths)
+              if m.topic.endswith('/episode')}
+    return sorted(spaces)
+
+
+def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
+            namespaces: Iterable[str] | None = None,
+            config: viz.VizConfig = viz.VizConfig()) -> dict[str, int]:
+    """Replay recorded bag(s) into rec; returns the steps logged per namespace."""
+    spaces = list(namespaces) if namespaces is not None else bag_namespaces(paths)
+    steps, roots = {}, []
+    for ns in spaces:
+        logger = viz.StreamLogger(rec, ns, config, blueprint=False)
+        for event in recorded_steps(read_messages(paths), frozenset({'velocity'}), ns):
+            if isinstance(event, Applied):
+                logger.on_applied(event.stamp_ns, event.command)
+            else:
+                logger.on_step(event)
+        logger.finish()
+        steps[ns or '/'] = logger.steps
+        roots += logger.roots
+    rec.send_blueprint(viz.episode_blueprint(roots))
+    return steps
+
+
+def entity_name(name: str, taken: set[str]) -> str:
+    """A policy name as one entity path part: 'checkpoints/velhist.pt' -> 'velhist'."""
+    base = re.sub(r'[^A-Za-z0-9_-]+', '_', pathlib.Path(name).stem or name).strip('_') or 'policy'
+    out, i = base, 1
+    while out in taken:
+        i += 1
+        out = f'{base}_{i}'
+    taken.add(out)
+    return out
+
+
+def log_evaluations(rec: rr.RecordingStream, results: Sequence[EvalResult], preset: str,
+                    episodes: int = 4, config: viz.VizConfig = viz.VizConfig(),
+                    dt: float = 0.1) -> list[str]:
+    """The first `episodes` of an evaluation, all policies over one shared flow background
+    per episode (results must hold traces of the same episodes). Returns the track names."""
+    if not results or any(r.trace is None for r in results):
+        raise ValueError('log_evaluations needs results evaluated with keep_trace=True')
+    ep = results[0].trace.episodes
+    taken: set[str] = set()
+    names = [entity_name(r.name, taken) for r in results]
+    roots = []
+    for i in range(min(episodes, len(ep))):
+        horizon = results[0].trace.commands.shape[0]
+        info = EpisodeInfo(index=i, start_ns=0, dt_ns=round(dt * NS_PER_S), horizon=horizon,
+                           start=tuple(map(float, ep.start[i])),
+                           goal=tuple(map(float, ep.goal[i])), A=float(ep.A[i]),
+                           eps=float(ep.eps[i]), omega=float(ep.omega[i]), preset=preset,
+                           seed=-1)
+        scene = viz.EpisodeScene(rec, info, '', config)
+        roots.append(scene.root)
+        for j, (res, name) in enumerate(zip(results, names)):
+            tr = res.trace
+            track = viz.Track(scene, name, viz.TRACK_COLOURS[j % len(viz.TRACK_COLOURS)])
+            for k in range(horizon + 1):
+                if k > 0:
+                    track.command(k - 1, tr.commands[k - 1, i])
+                track.step(k, tr.positions[k, i], tr.flows[k, i])
+            track.finish()
+    rec.send_blueprint(viz.episode_blueprint(roots, names))
+    return names

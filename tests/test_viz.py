@@ -1,0 +1,170 @@
+"""Rerun visualisation: viz_node live over DDS, `gyre viz` from a bag, `gyre eval --rerun`,
+`gyre plot`. Every .rrd is read back with rerun's own reader."""
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gyre_sim import viz
+from gyre_trainer.bags import Applied, read_messages, recorded_steps
+from gyre_trainer.closed_loop import node_command, ros_env, run_closed_loop
+
+HORIZON = 300
+EPISODES = 2
+
+
+def gyre(*args, check=True):
+    r = subprocess.run([sys.executable, '-m', 'gyre_trainer.cli', *map(str, args)],
+                       capture_output=True, text=True, env=ros_env(), timeout=600)
+    if check:
+        assert r.returncode == 0, r.stderr
+    return r
+
+
+@pytest.fixture(scope='module')
+def live(tmp_path_factory):
+    """One lockstep run with both a recorder and a live viz_node."""
+    tmp = tmp_path_factory.mktemp('viz')
+    bag, rrd = tmp / 'bag', tmp / 'live.rrd'
+    extra = [node_command('gyre_trainer.recorder_node', ['--out', str(bag)]),
+             node_command('gyre_sim.viz_node', params={'sink': 'save', 'target': str(rrd)})]
+    rows = run_closed_loop(['--controller', 'flow_compensating'], EPISODES, 3,
+                           sim_params={'wait_subscribers': 3, 'horizon': HORIZON},
+                           workdir=str(tmp / 'loop'), extra=extra, timeout=240)
+    return tmp, bag, rrd, rows
+
+
+def recorded_positions(bag):
+    """Positions per episode index from the bag, as the dataset builder reads them."""
+    out: dict[int, list] = {}
+    for ev in recorded_steps(read_messages([bag]), frozenset({'velocity'})):
+        if not isinstance(ev, Applied):
+            out.setdefault(ev.episode.index, []).append(ev.readings.position[0])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def check_episodes(rrd, bag, rows, track='robot'):
+    paths = viz.entity_paths(str(rrd))
+    positions = recorded_positions(bag)
+    assert sorted(positions) == [r['episode'] for r in rows]
+    for r in rows:
+        root = viz.episode_root(r['episode'])
+        for sub in ('map', 'map/field', 'map/flow', 'map/goal', 'map/goal/radius', 'map/start',
+                    'legend', f'map/{track}/position', f'map/{track}/trajectory',
+                    f'map/{track}/command', f'map/{track}/flow_here',
+                    f'metrics/{track}/distance', f'metrics/{track}/hits',
+                    f'metrics/{track}/cumulative_reward', f'metrics/{track}/control_effort'):
+            assert f'{root}/{sub}' in paths, sub
+        # the timeline is simulation time: step k at the episode's start stamp + k dt
+        t, pos = viz.read_entity(str(rrd), f'{root}/map/{track}/position',
+                                 'Points2D:positions')
+        ref = positions[r['episode']]
+        assert len(t) == HORIZON + 1
+        assert np.all(np.diff(t) == 100_000_000)
+        np.testing.assert_array_equal(np.array([p[0] for p in pos]),
+                                      ref.astype(np.float32))
+        # the last trajectory strip holds the whole path
+        _, strips = viz.read_entity(str(rrd), f'{root}/map/{track}/trajectory',
+                                    'LineStrips2D:strips')
+        seg = np.array(strips[-1], dtype=np.float64)
+        path = np.concatenate([seg[:, 0], seg[-1:, 1]])
+        np.testing.assert_array_equal(path, ref.astype(np.float32))
+        # scalars recomputed from the topics agree with sim_node's own episode summary
+        _, hits = viz.read_entity(str(rrd), f'{root}/metrics/{track}/hits', 'Scalars:scalars')
+        assert hits[-1] == [float(r['hits'])]
+        _, ret = viz.read_entity(str(rrd), f'{root}/metrics/{track}/cumulative_reward',
+                                 'Scalars:scalars')
+        assert ret[-1][0] == pytest.approx(r['return'], rel=1e-9, abs=1e-9)
+        _, fmt = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:format')
+        assert (fmt[0][0]['width'], fmt[0][0]['height']) == (120, 60)
+        _, buf = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:buffer')
+        assert len(buf[0][0]) == 120 * 60 * 3
+        assert len(buf) == 1 + int(HORIZON * 0.1 / 0.5 + 1e-9)  # refreshed every 0.5 s
+
+
+def test_viz_node_logs_live_episodes(live):
+    tmp, bag, rrd, rows = live
+    assert rrd.exists()
+    check_episodes(rrd, bag, rows)
+
+
+def test_gyre_viz_replays_a_bag_into_the_same_views(live):
+    tmp, bag, _, rows = live
+    out = tmp / 'replay.rrd'
+    r = gyre('viz', bag, '--out', out)
+    assert 'open it with: rerun' in r.stdout
+    check_episodes(out, bag, rows)
+    again = gyre('viz', bag, '--out', out, check=False)
+    assert again.returncode == 2 and 'exists' in again.stderr
+
+
+def test_gyre_viz_bad_input(tmp_path):
+    r = gyre('viz', tmp_path / 'nope', '--out', tmp_path / 'x.rrd', check=False)
+    assert r.returncode == 2 and 'nope' in r.stderr and 'Traceback' not in r.stderr
+    assert not (tmp_path / 'x.rrd').exists() and not list(tmp_path.glob('*.partial.rrd'))
+    r = gyre('viz', tmp_path, '--out', tmp_path / 'x.png', check=False)
+    assert r.returncode == 2 and '.rrd' in r.stderr
+
+
+def test_viz_node_rejects_a_bad_sink():
+    r = subprocess.run(node_command('gyre_sim.viz_node', params={'sink': 'printer'}),
+                       capture_output=True, text=True, env=ros_env(), timeout=60)
+    assert r.returncode == 2 and "sink = 'printer'" in r.stderr, r.stderr
+
+
+def test_eval_rerun_logs_policies_side_by_side(tmp_path):
+    out = tmp_path / 'cmp.rrd'
+    js = tmp_path / 'cmp.json'
+    gyre('eval', '--controller', 'straight', '--controller', 'flow_compensating',
+         '--episodes', 3, '--rerun', out, '--rerun-episodes', 2, '--json', js)
+    summaries = json.loads(js.read_text())
+    paths = viz.entity_paths(str(out))
+    assert not any(p.startswith('episode_0002') for p in paths)  # only the first two
+    from gyre_agent.controllers import make_controller
+    from gyre_trainer.evaluation import evaluate
+    for name, s in zip(('straight', 'flow_compensating'), summaries):
+        res = evaluate(make_controller(name), episodes=3, keep_trace=True)
+        assert res.summary()['mean_return'] == pytest.approx(s['mean_return'])
+        for i in range(2):
+            root = viz.episode_root(i)
+            t, pos = viz.read_entity(str(out), f'{root}/map/{name}/position',
+                                     'Points2D:positions')
+            assert t[0] == 0 and len(t) == 801
+            np.testing.assert_array_equal(np.array([p[0] for p in pos]),
+                                          res.trace.positions[:, i].astype(np.float32))
+            _, ret = viz.read_entity(str(out), f'{root}/metrics/{name}/cumulative_reward',
+                                     'Scalars:scalars')
+            assert ret[-1][0] == pytest.approx(res.returns[i], rel=1e-9)
+
+
+def png_size(path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b'\x89PNG\r\n\x1a\n'
+    return struct.unpack('>II', data[16:24])
+
+
+def test_gyre_plot_writes_pngs_of_the_declared_size(tmp_path):
+    traj = tmp_path / 'traj.png'
+    gyre('plot', 'trajectory', '--controller', 'straight', '--controller', 'flow_compensating',
+         '--episode', 2, '--out', traj)
+    assert png_size(traj) == (1000, 560)
+    run = tmp_path / 'run' / 'agent'
+    run.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    with open(run / 'metrics.jsonl', 'w') as f:
+        for e in range(300):
+            f.write(json.dumps({'episode': e, 'return': float(rng.normal()), 'distance_cost': 1.0,
+                                'control_cost': 2.0, 'success_ma200': e / 300}) + '\n')
+    curves = tmp_path / 'curves.png'
+    gyre('plot', 'curves', tmp_path / 'run', '--out', curves)
+    assert png_size(curves) == (1200, 800)
+    bad = gyre('plot', 'curves', tmp_path / 'missing', '--out', tmp_path / 'c.png', check=False)
+    assert bad.returncode == 2 and 'no metrics.jsonl' in bad.stderr
+    bad = gyre('plot', 'trajectory', '--controller', 'straight', '--episode', 5,
+               '--out', tmp_path / 'nodir' / 't.png', check=False)
+    assert bad.returncode == 2 and 'does not exist' in bad.stderr
