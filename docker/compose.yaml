@@ -28,6 +28,11 @@ services:
     volumes: ["./bags:/bags"]
     command: ["ros2", "run", "gyre_trainer", "recorder_node", "--out", "/bags/run",
               "--split-duration", "600"]
+  viz:  # rerun recording of the live run: docker/rrd/live.rrd (or sink:=serve for a browser)
+    <<: *gyre
+    volumes: ["./rrd:/rrd"]
+    command: ["ros2", "run", "gyre_sim", "viz_node", "--ros-args", "-p", "sink:=save",
+              "-p", "target:=/rrd/live.rrd"]
   ros2-bag:  # the same topics with the stock recorder: `docker compose --profile bag up`
     <<: *gyre
     profiles: ["bag"]

@@ -241,3 +241,14 @@ def test_colcon_build_yields_runnable_nodes(tmp_path, ros_domain):
                        timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'episode 0: success=' in r.stderr + r.stdout
+
+
+def test_oracle_runs_in_policy_node_as_in_process(tmp_path, ros_domain):
+    """The oracle acts on readings; through DDS it decides exactly as in the evaluator."""
+    from gyre_trainer.evaluation import evaluate, seeded_episodes
+    domain, _ = ros_domain
+    rows = run_closed_loop(['--controller', 'oracle'], 1, 11, workdir=str(tmp_path),
+                           domain_id=domain)
+    ref = evaluate(make_controller('oracle'), pinned=seeded_episodes('paper', 1, 11))
+    assert rows[0]['hits'] == int(ref.hits[0])
+    assert rows[0]['return'] == pytest.approx(float(ref.returns[0]), rel=1e-9)

@@ -4,6 +4,9 @@
   points at the goal).
 - flow_compensating: cancel the sensed flow, then add full thrust toward the goal, and
   saturate per component (needs a velocity observation).
+- random: uniform commands in the saturation box (first round of data collection).
+- oracle: sampling MPC that knows the flow model and the episode's parameters
+  (gyre_sim.oracle; it acts on raw readings: `uses_readings`, `act_readings`).
 """
 from __future__ import annotations
 
@@ -97,10 +100,16 @@ CONTROLLERS: dict[str, type[Controller]] = {'straight': Straight,
                                             'random': Random}
 
 
+CONTROLLER_NAMES = sorted([*CONTROLLERS, 'oracle'])
+
+
 def make_controller(name: str, spec: ObservationSpec | None = None) -> Controller:
+    if name == 'oracle':
+        from gyre_sim.oracle import Oracle  # noqa: PLC0415 - it needs the flow model
+        return Oracle()
     try:
         cls = CONTROLLERS[name]
     except KeyError:
-        raise ValueError(f'unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}') \
+        raise ValueError(f'unknown controller {name!r}; choose one of {CONTROLLER_NAMES}') \
             from None
     return cls(spec)

@@ -24,7 +24,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from gyre_agent import conversions as conv
 from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.controllers import CONTROLLERS, make_controller
+from gyre_agent.controllers import CONTROLLER_NAMES, make_controller
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
 from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
@@ -113,6 +113,8 @@ class PolicyNode(Node):
                     self.get_logger().warning(f'joined episode {step.episode.index} at step '
                                               f'{step.k}; memory padded from here')
                 self.episode_start = step.episode.start_ns
+                if hasattr(self.actor, 'reset'):
+                    self.actor.reset()
                 obs = self.builder.reset(step.readings)
             else:
                 if step.k != self.last_k + 1:
@@ -124,7 +126,10 @@ class PolicyNode(Node):
             self.last_k = step.k
             if step.k >= step.episode.horizon:
                 continue  # final readings of the episode: nothing to command
-            u = self.actor.act(obs.astype(np.float32))[0]
+            if getattr(self.actor, 'uses_readings', False):
+                u = self.actor.act_readings(step.readings)[0]
+            else:
+                u = self.actor.act(obs.astype(np.float32))[0]
             if self.noise_std > 0:
                 u = np.clip(u + self.noise.normal(0.0, self.noise_std, 2), -self.u_max,
                             self.u_max)
@@ -144,7 +149,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog='policy_node', description=__doc__.split('\n')[0])
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument('--ckpt', help='policy checkpoint (gyre.policy/1)')
-    src.add_argument('--controller', choices=sorted(CONTROLLERS),
+    src.add_argument('--controller', choices=CONTROLLER_NAMES,
                      help='classical controller instead of a checkpoint')
     p.add_argument('--noise-std', type=float, default=0.0,
                    help='Gaussian exploration noise on commands, m/s (data collection)')

@@ -38,12 +38,25 @@ def check_actions(action, n: int) -> np.ndarray:
     return a
 
 
+def add_sensor_noise(r: Readings, rng: np.random.Generator, velocity_std: float,
+                     vorticity_std: float) -> Readings:
+    """Readings with Gaussian noise of these stds on flow velocity (m/s) and vorticity (1/s);
+    the same readings (and no draw) where a std is 0."""
+    if velocity_std > 0:
+        r = r._replace(velocity=r.velocity + rng.normal(0.0, velocity_std, r.velocity.shape))
+    if vorticity_std > 0:
+        r = r._replace(vorticity=r.vorticity + rng.normal(0.0, vorticity_std,
+                                                          r.vorticity.shape))
+    return r
+
+
 class NavigationCore:
     """State and physics of N episodes that step together (all arrays float64)."""
 
     def __init__(self, n: int, spec: ObservationSpec, preset: Preset, dt: float = dynamics.DT,
                  horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
-                 delta: float = DELTA, u_max: float = dynamics.U_MAX) -> None:
+                 delta: float = DELTA, u_max: float = dynamics.U_MAX,
+                 sensor_noise: tuple[float, float] = (0.0, 0.0), noise_seed: int = 0) -> None:
         if integrator not in dynamics.INTEGRATORS:
             raise ValueError(f'unknown integrator {integrator!r}; '
                              f'choose one of {dynamics.INTEGRATORS}')
@@ -53,6 +66,10 @@ class NavigationCore:
             raise ValueError(f'horizon must be >= 1 step, got {horizon}')
         if not u_max > 0:
             raise ValueError(f'u_max must be > 0, got {u_max}')
+        if not (sensor_noise[0] >= 0 and sensor_noise[1] >= 0):
+            raise ValueError(f'sensor noise std must be >= 0, got {sensor_noise}')
+        self.sensor_noise = (float(sensor_noise[0]), float(sensor_noise[1]))
+        self.noise_rng = np.random.default_rng([noise_seed, 0x6E6F6973])
         self.n, self.spec, self.preset = n, spec, preset
         self.dt, self.horizon, self.integrator = float(dt), int(horizon), integrator
         self.alpha, self.delta, self.u_max = float(alpha), float(delta), float(u_max)
@@ -79,6 +96,10 @@ class NavigationCore:
         return Readings(t, self.position, ep.goal, np.stack([ff.vx, ff.vy], axis=1),
                         ff.vorticity, ep.A, ep.eps, ep.omega)
 
+    def sensed(self, r: Readings) -> Readings:
+        """The readings as the sensors report them (the physics keeps the exact ones)."""
+        return add_sensor_noise(r, self.noise_rng, *self.sensor_noise)
+
     def start(self, episodes: Episodes, mask: np.ndarray) -> np.ndarray:
         """Begin `episodes` (one per True in mask) in those slots; returns all observations."""
         for field, new in zip(self.episodes, episodes):
@@ -88,7 +109,7 @@ class NavigationCore:
         self.k[mask] = 0
         self.hits[mask] = 0
         self.last_readings = self.readings()
-        return self.builder.reset(self.last_readings, mask)
+        return self.builder.reset(self.sensed(self.last_readings), mask)
 
     def step(self, action) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Apply (N, 2) commands; returns observations after the step and per-step terms."""
@@ -102,7 +123,7 @@ class NavigationCore:
         terms = reward_terms(self.position, ep.goal, u, self.alpha, self.delta)
         self.hits += terms.bonus.astype(np.int64)
         self.last_readings = self.readings()
-        obs = self.builder.push(self.last_readings)
+        obs = self.builder.push(self.sensed(self.last_readings))
         info = {'reward': terms.reward, 'distance_cost': terms.distance_cost,
                 'control_cost': terms.control_cost, 'hits': self.hits.copy(),
                 'is_success': is_success(self.hits), 'applied_action': u}

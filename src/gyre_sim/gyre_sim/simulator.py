@@ -16,7 +16,7 @@ from gymnasium.utils import seeding
 from gyre_agent.conversions import NS_PER_S, EpisodeInfo
 from gyre_agent.observations import ObservationSpec, Readings
 from gyre_sim import dynamics
-from gyre_sim.env import NavigationCore, check_actions
+from gyre_sim.env import NavigationCore, add_sensor_noise, check_actions
 from gyre_sim.episodes import HORIZON, PIN_KEYS, draw_episode, get_preset
 
 MODES = ('lockstep', 'realtime')
@@ -150,15 +150,8 @@ class Simulator:
 
     def readings(self) -> Readings:
         """Readings at the current step, with sensor noise where configured."""
-        r = self.core.last_readings
-        cfg = self.cfg
-        if cfg.velocity_noise_std > 0:
-            r = r._replace(velocity=r.velocity + self.noise_rng.normal(
-                0.0, cfg.velocity_noise_std, r.velocity.shape))
-        if cfg.vorticity_noise_std > 0:
-            r = r._replace(vorticity=r.vorticity + self.noise_rng.normal(
-                0.0, cfg.vorticity_noise_std, r.vorticity.shape))
-        return r
+        return add_sensor_noise(self.core.last_readings, self.noise_rng,
+                                self.cfg.velocity_noise_std, self.cfg.vorticity_noise_std)
 
     def ground_velocity(self) -> np.ndarray:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""

@@ -2,6 +2,7 @@
 
   ros2 launch gyre_sim closed_loop.launch.py ckpt:=/ws/checkpoints/velhist.pt episodes:=3
   ros2 launch gyre_sim closed_loop.launch.py controller:=flow_compensating mode:=realtime
+  ros2 launch gyre_sim closed_loop.launch.py viz:=true viz_sink:=spawn   # live rerun view
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -17,6 +18,9 @@ ARGS = {
     'preset': ('paper', 'paper or paper-literal'),
     'real_time_factor': ('1.0', 'realtime mode speed-up'),
     'namespace': ('', 'robot namespace, e.g. robot1'),
+    'viz': ('false', 'also run viz_node (rerun)'),
+    'viz_sink': ('auto', 'viz_node sink: auto, save, spawn, connect, serve'),
+    'viz_target': ('gyre_viz.rrd', 'viz_node target: .rrd path (save) or viewer url'),
 }
 
 
@@ -25,13 +29,18 @@ def _nodes(context):
     ckpt = get('ckpt')
     policy_args = ['--ckpt', ckpt] if ckpt else ['--controller', get('controller')]
     ns = get('namespace')
-    return [
+    viz = get('viz').lower() in ('true', '1', 'yes')
+    extra = [Node(package='gyre_sim', executable='viz_node', namespace=ns, output='screen',
+                  parameters=[{'sink': get('viz_sink'), 'target': get('viz_target')}])] \
+        if viz else []
+    return extra + [
         Node(package='gyre_agent', executable='policy_node', namespace=ns,
              arguments=policy_args, output='screen'),
         Node(package='gyre_sim', executable='sim_node', namespace=ns, output='screen',
              parameters=[{'mode': get('mode'), 'episodes': int(get('episodes')),
                           'seed': int(get('seed')), 'preset': get('preset'),
-                          'real_time_factor': float(get('real_time_factor'))}]),
+                          'real_time_factor': float(get('real_time_factor')),
+                          'wait_subscribers': 2 if viz else 1}]),
     ]
 
 

@@ -114,6 +114,23 @@ def cmd_plot(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- experiment
+def cmd_experiment(args) -> int:
+    from gyre_agent.policy import CheckpointError
+    from gyre_trainer.experiment import Experiment
+    try:
+        exp = Experiment(args.budget, args.out, args.preset, _command_line(), args.threads)
+        t0 = time.perf_counter()
+        results = exp.run()
+    except (CheckpointError, FileNotFoundError, ValueError) as e:
+        raise _fail(str(e)) from None
+    from gyre_trainer.report import results_table
+    print(results_table(results))
+    print(f'# {len(exp.agents)} agents; wall {time.perf_counter() - t0:.0f} s; report: '
+          f'{exp.out / "report.md"}')
+    return 0
+
+
 # ----------------------------------------------------------------------------- viz
 def cmd_viz(args) -> int:
     """Replay recorded bag(s) into a rerun recording (no ROS graph needed)."""
@@ -308,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser('eval', help='evaluate checkpoints and controllers on fixed episodes')
     e.add_argument('--ckpt', action='append', help='policy checkpoint (repeatable)')
-    e.add_argument('--controller', action='append', help='straight | flow_compensating')
+    e.add_argument('--controller', action='append', help='straight | flow_compensating | oracle | random (repeatable)')
     e.add_argument('--episodes', type=int, default=1000)
     e.add_argument('--seed', type=int, default=None,
                    help='evaluate on episodes of envs seeded seed+i instead of the held-out set')
@@ -333,6 +350,15 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument('--window', type=int, default=200, help='curves: smoothing window')
     pl.add_argument('--out', required=True, help='the .png file to write')
     pl.set_defaults(func=cmd_plot)
+
+    x = sub.add_parser('experiment', help="the paper's agent grid, baselines, robustness, "
+                       'report (resumable)')
+    x.add_argument('grid', choices=['paper'])
+    x.add_argument('--budget', choices=['paper', 'cpu', 'smoke'], default='cpu')
+    x.add_argument('--preset', choices=sorted(PRESETS), default='paper')
+    x.add_argument('--out', required=True, help='results folder, e.g. results/cpu-paper')
+    x.add_argument('--threads', type=int, default=0, help='torch threads (0: default)')
+    x.set_defaults(func=cmd_experiment)
 
     v = sub.add_parser('viz', help='replay recorded bags into a rerun .rrd')
     v.add_argument('bags', nargs='+', help='rosbag2 directories or .mcap files')

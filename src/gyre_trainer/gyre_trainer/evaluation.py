@@ -82,18 +82,26 @@ def seeded_episodes(preset: str | Preset, n: int, seed: int) -> Episodes:
 
 def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAULT_EPISODES,
              seed: int | None = None, name: str = 'policy', keep_trace: bool = False,
-             pinned: Episodes | None = None, integrator: str = 'rk4') -> EvalResult:
+             pinned: Episodes | None = None, integrator: str = 'rk4',
+             sensor_noise: tuple[float, float] = (0.0, 0.0), action_delay: int = 0,
+             noise_seed: int = 0) -> EvalResult:
     """Roll out `actor` deterministically on a fixed set of episodes, all at once.
 
     pinned given: exactly those episodes; else seed None: the first `episodes` of the
     held-out set; else the first episodes of envs seeded seed + i, as training envs are.
+    Robustness: sensor_noise = (velocity std m/s, vorticity std 1/s) on the readings the
+    actor sees; action_delay = steps between a decision and its application (zero command
+    until the first decision arrives).
     """
+    if action_delay < 0:
+        raise ValueError(f'action_delay must be >= 0 steps, got {action_delay}')
     preset = get_preset(preset)
     if pinned is None:
         pinned = heldout_episodes(episodes, preset) if seed is None else \
             seeded_episodes(preset, episodes, seed)
     n = len(pinned)
-    core = NavigationCore(n, actor.spec, preset, integrator=integrator)
+    core = NavigationCore(n, actor.spec, preset, integrator=integrator,
+                          sensor_noise=sensor_noise, noise_seed=noise_seed)
     obs = core.start(pinned, np.ones(n, dtype=bool))
     if hasattr(actor, 'reset'):
         actor.reset()
@@ -101,8 +109,15 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
     dist = np.zeros(n)
     ctrl = np.zeros(n)
     positions, flows, commands = [core.position], [core.last_readings.velocity], []
+    on_readings = getattr(actor, 'uses_readings', False)  # the oracle
+    queue = [np.zeros((n, 2))] * action_delay
     for _ in range(core.horizon):
-        obs, info = core.step(actor.act(obs.astype(np.float32)))
+        u = actor.act_readings(core.sensed(core.last_readings)) if on_readings else \
+            actor.act(obs.astype(np.float32))
+        if action_delay:
+            queue.append(u)
+            u = queue.pop(0)
+        obs, info = core.step(u)
         returns += info['reward']
         dist += info['distance_cost']
         ctrl += info['control_cost']
