@@ -62,6 +62,15 @@ def cmd_eval(args) -> int:
         s['preset'] = args.preset
         s['set'] = 'heldout:test' if args.seed is None else f'seed:{args.seed}'
     print(format_table(summaries))
+    if args.store:
+        if args.seed is not None:
+            raise _fail('--store records held-out results only (leave out --seed)')
+        from gyre_agent.policy import Policy
+        for path, s in zip(args.ckpt or [], summaries):
+            policy = Policy.load(path)
+            policy.metadata['evaluation'] = {'heldout_test': s, 'command': _command_line()}
+            policy.save(path)
+            print(f'# stored the held-out result in {path}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(summaries, f, indent=2)
@@ -331,6 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='evaluate on episodes of envs seeded seed+i instead of the held-out set')
     e.add_argument('--preset', choices=sorted(PRESETS), default='paper')
     e.add_argument('--json', help='also write the summaries as JSON to this file')
+    e.add_argument('--store', action='store_true',
+                   help="write each checkpoint's held-out result into its metadata")
     e.add_argument('--rerun', metavar='OUT.rrd',
                    help='log the first episodes of every policy side by side to this file')
     e.add_argument('--rerun-episodes', type=int, default=4, help='episodes to log (--rerun)')
