@@ -31,7 +31,7 @@ import rerun.blueprint as rrb
 
 from gyre_agent.assembler import Step
 from gyre_agent.conversions import EpisodeInfo
-from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, fields, sample_grid
+from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, fields, sample_grid, velocity
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
 SIM_TIME = 'sim_time'
@@ -247,7 +247,8 @@ class Track:
         self.commands[k] = np.asarray(u, dtype=np.float64).reshape(2)
 
     def step(self, k: int, position: np.ndarray, flow: np.ndarray | None = None) -> None:
-        """Step k's reading: the position (and the local flow where sensed)."""
+        """Step k's reading: the position, and the sensed local flow if there is one (else
+        the arrow shows the flow model's value at the robot)."""
         position = np.asarray(position, dtype=np.float64).reshape(2)
         self._row[k] = len(self.positions)
         self.positions.append(position)
@@ -272,13 +273,17 @@ class Track:
                 positions=pos, radii=[0.012] * len(ks), colors=[self.colour] * len(ks)))
             rec.send_columns(f'{self.metrics}/distance', t, rr.Scalars.columns(
                 scalars=np.linalg.norm(pos - self.goal, axis=1)))
-            fk = [k for k in ks if k in self.flows]
-            if fk:
-                origins = np.array([self.positions[self._row[k]] for k in fk])
-                vec = np.array([self.flows[k] for k in fk]) * self.scene.cfg.arrow_seconds
-                rec.send_columns(f'{self.path}/flow_here',
-                                 [rr.TimeColumn(SIM_TIME, duration=self._ns(fk))],
-                                 rr.Arrows2D.columns(origins=origins, vectors=vec))
+            # The local flow: the reading where one was given, else the flow model's value
+            # at the robot (what a noise-free sensor reads), for all rows at once.
+            info = self.scene.info
+            vel = velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt_ns * 1e-9, info.A,
+                           info.eps, info.omega)
+            vec = np.stack(vel, 1)
+            for i, k in enumerate(ks):
+                if k in self.flows:
+                    vec[i] = self.flows.pop(k)
+            rec.send_columns(f'{self.path}/flow_here', t, rr.Arrows2D.columns(
+                origins=pos, vectors=vec * self.scene.cfg.arrow_seconds))
             self._sent = len(self.positions)
         # Commands of rows already sent. A command follows its reading, but over DDS it can
         # arrive after the next readings (different topics): take every one still pending.
@@ -341,8 +346,12 @@ class StreamLogger:
     episode: the live viz_node and the bag replay of `gyre viz` share this."""
 
     def __init__(self, rec: rr.RecordingStream, namespace: str = '',
-                 config: VizConfig = VizConfig(), blueprint: bool = True) -> None:
+                 config: VizConfig = VizConfig(), blueprint: bool = True,
+                 sensed_flow: bool = False) -> None:
+        """sensed_flow: draw the flow/velocity readings (steps must carry them) instead of
+        the model's flow at the robot."""
         self.rec, self.namespace, self.config = rec, namespace.strip('/'), config
+        self.sensed_flow = sensed_flow
         self.blueprint = blueprint
         self.track: Track | None = None
         self.roots: list[str] = []
@@ -363,7 +372,8 @@ class StreamLogger:
                 track.command(step.episode.step_of(ns), self.pending.pop(ns))
         if track.ks and step.k <= track.ks[-1]:
             return  # a lockstep resend of readings already drawn
-        track.step(step.k, step.readings.position[0], step.readings.velocity[0])
+        track.step(step.k, step.readings.position[0],
+                   step.readings.velocity[0] if self.sensed_flow else None)
         self.steps += 1
 
     def on_applied(self, stamp_ns: int, command: np.ndarray) -> None:

@@ -2,11 +2,12 @@
 
   ros2 run gyre_sim viz_node [--ros-args -p sink:=save -p target:=run.rrd -r __ns:=/robot1]
 
-Subscribes episode, goal_pose, odom, flow/velocity and cmd_vel/applied (the command as the
-simulator applied it), assembles the readings of each stamp with the same ReadingAssembler as
+Subscribes episode, goal_pose, odom and cmd_vel/applied (the command as the simulator
+applied it), assembles the readings of each stamp with the same ReadingAssembler as
 policy_node and the bag dataset builder, and draws each episode with gyre_sim.viz: vorticity
 background computed from the episode's flow parameters, flow arrows, trajectory coloured by
-time, position, goal and target circle, command and local flow arrows, and the scalars
+time, position, goal and target circle, command and local flow arrows (the flow model at the
+robot), and the scalars
 distance, control effort, cumulative reward and hits. One subtree per episode under the node's
 namespace. sink: spawn a viewer, connect to a running one (target = url), serve the web
 viewer, or save an .rrd (target = path; the default where there is no display).
@@ -16,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -60,15 +61,16 @@ class VizNode(Node):
         ns = self.get_namespace().strip('/')
         self.namespace = ns
         self.rec = viz.open_recording('gyre', self.config.sink, self.config.target)
-        self.assembler = ReadingAssembler(frozenset({'velocity'}))
+        # odom alone completes a step: the local-flow arrow comes from the flow model (one
+        # subscription less per step than reading flow/velocity; the sensed values differ
+        # only by the sensor noise, default 0)
+        self.assembler = ReadingAssembler(frozenset())
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
         self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
         # The per-step topics come serialized and are read with struct (fast_decode): no
         # message objects, so the node costs the lockstep loop little CPU.
         for msg_type, topic, sink in ((Odometry, 'odom', self.assembler.on_odom),
-                                      (Vector3Stamped, 'flow/velocity',
-                                       self.assembler.on_velocity),
                                       (TwistStamped, 'cmd_vel/applied', self.logger.on_applied)):
             self.create_subscription(msg_type, topic,
                                      lambda data, t=topic, m=msg_type, f=sink:

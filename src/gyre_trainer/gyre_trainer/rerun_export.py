@@ -29,7 +29,7 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
     steps, roots = {}, []
     for ns in spaces:
         logger = viz.StreamLogger(rec, ns, config, blueprint=False)
-        for event in recorded_steps(read_messages(paths), frozenset({'velocity'}), ns):
+        for event in recorded_steps(read_messages(paths), frozenset(), ns):
             if isinstance(event, Applied):
                 logger.on_applied(event.stamp_ns, event.command)
             else:

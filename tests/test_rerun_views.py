@@ -39,18 +39,21 @@ def live(tmp_path_factory):
     return tmp, bag, rrd, rows
 
 
-def recorded_positions(bag):
-    """Positions per episode index from the bag, as the dataset builder reads them."""
-    out: dict[int, list] = {}
+def recorded_readings(bag):
+    """Positions and flow readings per episode index, as the dataset builder reads them."""
+    pos: dict[int, list] = {}
+    flow: dict[int, list] = {}
     for ev in recorded_steps(read_messages([bag]), frozenset({'velocity'})):
         if not isinstance(ev, Applied):
-            out.setdefault(ev.episode.index, []).append(ev.readings.position[0])
-    return {k: np.array(v) for k, v in out.items()}
+            pos.setdefault(ev.episode.index, []).append(ev.readings.position[0])
+            flow.setdefault(ev.episode.index, []).append(ev.readings.velocity[0])
+    return ({k: np.array(v) for k, v in pos.items()},
+            {k: np.array(v) for k, v in flow.items()})
 
 
 def check_episodes(rrd, bag, rows, track='robot'):
     paths = viz.entity_paths(str(rrd))
-    positions = recorded_positions(bag)
+    positions, flows = recorded_readings(bag)
     assert sorted(positions) == [r['episode'] for r in rows]
     for r in rows:
         root = viz.episode_root(r['episode'])
@@ -68,6 +71,10 @@ def check_episodes(rrd, bag, rows, track='robot'):
         assert np.all(np.diff(t) == 100_000_000)
         np.testing.assert_array_equal(np.array([p[0] for p in pos]),
                                       ref.astype(np.float32))
+        # the local-flow arrow (flow model at the robot) equals the noise-free reading
+        _, vec = viz.read_entity(str(rrd), f'{root}/map/{track}/flow_here', 'Arrows2D:vectors')
+        np.testing.assert_allclose(np.array([v[0] for v in vec]), flows[r['episode']],
+                                   atol=1e-6)
         # the last trajectory strip holds the whole path
         _, strips = viz.read_entity(str(rrd), f'{root}/map/{track}/trajectory',
                                     'LineStrips2D:strips')
