@@ -166,7 +166,8 @@ def test_realtime_rate_timeout_nan_and_saturation(tmp_path, ros_domain, listener
 
 def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     _, env = ros_domain
-    run = lambda cmd: subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60)  # noqa
+    run = lambda cmd: subprocess.run(cmd, env=env, capture_output=True, text=True,  # noqa
+                                     timeout=60)
     r = run(node_command('gyre_sim.sim_node', params={'mode': 'fast'}))
     assert r.returncode == 2 and "mode 'fast' is not one of" in r.stderr
     r = run(node_command('gyre_sim.sim_node', params={'ranges.A': [0.5, 0.1]}))

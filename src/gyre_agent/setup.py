@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='gyre developers',
     maintainer_email='dev@gyre.invalid',
-    description='Observation builders, TD3 actor checkpoints, classical controllers and policy_node.',
+    description='Observation builders, TD3 actor checkpoints, classical controllers and '
+                'policy_node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='gyre developers',
     maintainer_email='dev@gyre.invalid',
-    description='Double-gyre flow model, robot dynamics, episodes, gymnasium envs, sim_node and rerun viz.',
+    description='Double-gyre flow model, robot dynamics, episodes, gymnasium envs, sim_node '
+                'and rerun viz.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='gyre developers',
     maintainer_email='dev@gyre.invalid',
-    description='TD3 training, replay, evaluation, recorder_node, bag datasets and the gyre command.',
+    description='TD3 training, replay, evaluation, recorder_node, bag datasets, rerun exports, '
+                'experiments and the gyre command.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

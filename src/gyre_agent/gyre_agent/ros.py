@@ -1,7 +1,8 @@
-"""QoS profiles of the topic contract and the one main() of every gyre node (the ros2/demos idiom for Jazzy, written once).
+"""QoS profiles of the topic contract and the one main() of every gyre node.
 
-rclpy.init(args=...), the node created before `try:`, spin, KeyboardInterrupt and
-ExternalShutdownException end it quietly, `finally:` destroys the node and try_shutdown().
+The main() is the ros2/demos idiom for Jazzy, written once: rclpy.init(args=...), the node
+created before `try:`, spin, KeyboardInterrupt and ExternalShutdownException end it quietly,
+`finally:` destroys the node and try_shutdown().
 A SIGINT can land while the node starts or while a callback runs and then surfaces as an
 RCLError from an invalidated context: that is a shutdown too, not an error.
 """

@@ -7,15 +7,16 @@ applied it), assembles the readings of each stamp with the same ReadingAssembler
 policy_node and the bag dataset builder, and draws each episode with gyre_sim.viz: vorticity
 background computed from the episode's flow parameters, flow arrows, trajectory coloured by
 time, position, goal and target circle, command and local flow arrows (the flow model at the
-robot), and the scalars
-distance, control effort, cumulative reward and hits. One subtree per episode under the node's
-namespace. sink: spawn a viewer, connect to a running one (target = url), serve the web
-viewer, or save an .rrd (target = path; the default where there is no display).
+robot), and the scalars distance, control effort, cumulative reward and hits. One subtree per
+episode under the node's namespace. sink: spawn a viewer, connect to a running one
+(target = url), serve the web viewer, or save an .rrd (target = path; the default where there
+is no display).
 """
 from __future__ import annotations
 
 import dataclasses
 import sys
+import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
@@ -34,7 +35,8 @@ PARAMETERS = [
     # name, default, description
     ('sink', 'auto', 'rerun sink: auto (spawn with a display, else save), save, spawn, '
                      'connect, serve'),
-    ('target', 'gyre_viz.rrd', 'save: the .rrd path; connect: the viewer url (empty: default)'),
+    ('target', '', 'save: the .rrd path (empty: gyre_viz.rrd); connect: the viewer url (empty: '
+                   'the default one)'),
     ('field_nx', viz.VizConfig.field_nx, 'columns of the vorticity image'),
     ('field_period', viz.VizConfig.field_period, 'sim seconds between field refreshes'),
     ('arrows_nx', viz.VizConfig.arrows_nx, 'flow arrows per row'),
@@ -66,6 +68,7 @@ class VizNode(Node):
         # only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
+        self.cpu0 = time.process_time()
         self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
         # The per-step topics come serialized and are read with struct (fast_decode): no
@@ -86,7 +89,8 @@ class VizNode(Node):
                             arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
                             flush_seconds=float(p['flush_seconds']),
                             arrow_seconds=float(p['arrow_seconds']))
-        return VizNodeConfig(p['sink'], p['target'], cfg)
+        target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
+        return VizNodeConfig(p['sink'], target, cfg)
 
     # ---------------------------------------------------------------- topics
     def _on_episode(self, msg: String) -> None:
@@ -118,8 +122,10 @@ class VizNode(Node):
         self.logger.finish()
         self.rec.flush()
         self.rec.disconnect()
+        cpu_ms = 1e3 * (time.process_time() - self.cpu0) / max(self.logger.steps, 1)
         self.get_logger().info(f'logged {self.logger.steps} steps of '
-                               f'{len(self.logger.roots)} episodes')
+                               f'{len(self.logger.roots)} episodes; {cpu_ms:.3f} ms CPU per '
+                               'step')
 
 
 def main(args: list[str] | None = None) -> int:

@@ -181,7 +181,6 @@ def read_messages(paths: Iterable[str | pathlib.Path]) -> Iterator[BagMessage]:
         yield from read_mcap(path)
 
 
-# ----------------------------------------------------------------------------- fast CDR
 # ----------------------------------------------------------------------------- transitions
 @dataclasses.dataclass
 class Transitions:

@@ -4,6 +4,7 @@ beside the in-process rollout of the same policy, in the same run."""
 from __future__ import annotations
 
 import pathlib
+import re
 import tempfile
 import time
 
@@ -67,10 +68,15 @@ def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: 
                 extra = [node_command('gyre_sim.viz_node', params={
                     'sink': 'save', 'target': str(work / f'round{r}.rrd')})]
                 params = {'wait_subscribers': 2}
-            rows = run_closed_loop(args, episodes, seed, sim_params=params,
-                                   workdir=str(work / f'{label[:4]}{r}'), extra=extra)
+            rows = run_closed_loop(args, episodes, seed, sim_params=params, extra=extra,
+                                   workdir=str(work / f'{"viz" if extra else "plain"}{r}'))
             steady = rows[1:] if len(rows) > 1 else rows
             rates[label] += [800 / x['wall_s'] for x in steady]
+    cpu = []
+    for log in work.glob('viz*/logs/*viz_node*.log'):
+        m = re.search(r'([0-9.]+) ms CPU per step', log.read_text())
+        if m:
+            cpu.append(float(m.group(1)))
     med = {k: float(np.median(v)) for k, v in rates.items()}
     ratio = med['with viz_node'] / med['without viz_node']
     print(f'policy {args[1]}; {rounds} interleaved rounds of {episodes} lockstep episodes '
@@ -78,4 +84,7 @@ def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: 
     for k, v in med.items():
         print(f'{k:<34}{v:>10,.0f} steps/s (median of {len(rates[k])})')
     print(f'with / without: {ratio:.3f} (slowdown {100 * (1 - ratio):.1f}%)')
-    return {'steps_per_s': med, 'ratio': ratio}
+    cpu_ms = float(np.median(cpu)) if cpu else float('nan')
+    print(f'viz_node CPU per step: {cpu_ms:.3f} ms (median of {len(cpu)} runs) against '
+          f'{1e3 / med["without viz_node"]:.3f} ms of wall time per lockstep step')
+    return {'steps_per_s': med, 'ratio': ratio, 'viz_cpu_ms_per_step': cpu_ms}

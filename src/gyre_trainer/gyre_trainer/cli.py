@@ -52,6 +52,8 @@ def cmd_eval(args) -> int:
           f'preset {args.preset}', flush=True)
     if args.rerun:
         _check_rrd_path(args.rerun)
+        if args.rerun_episodes < 1:
+            raise _fail(f'--rerun-episodes must be >= 1, got {args.rerun_episodes}')
     summaries, results = [], []
     for actor in actors:
         res = evaluate(actor, args.preset, args.episodes, args.seed,
@@ -189,10 +191,10 @@ def cmd_train(args) -> int:
     from gyre_trainer.train import RunConfig, Trainer
     try:
         agents = _agents_from(args)
-        cfg = TD3Config(hidden=args.hidden, episodes=args.episodes, warmup_episodes=args.warmup_episodes,
-                        updates_per_step=args.utd, envs_per_agent=args.envs_per_agent,
-                        bf16=args.bf16, buffer_size=args.buffer_size,
-                        batch_size=args.batch_size)
+        cfg = TD3Config(hidden=args.hidden, episodes=args.episodes,
+                        warmup_episodes=args.warmup_episodes, updates_per_step=args.utd,
+                        envs_per_agent=args.envs_per_agent, bf16=args.bf16,
+                        buffer_size=args.buffer_size, batch_size=args.batch_size)
         run = RunConfig(out=args.out, preset=args.preset, eval_every=args.eval_every,
                         eval_episodes=args.eval_episodes,
                         checkpoint_minutes=args.checkpoint_minutes,
@@ -334,7 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser('eval', help='evaluate checkpoints and controllers on fixed episodes')
     e.add_argument('--ckpt', action='append', help='policy checkpoint (repeatable)')
-    e.add_argument('--controller', action='append', help='straight | flow_compensating | oracle | random (repeatable)')
+    e.add_argument('--controller', action='append',
+                   help='straight | flow_compensating | oracle | random (repeatable)')
     e.add_argument('--episodes', type=int, default=1000)
     e.add_argument('--seed', type=int, default=None,
                    help='evaluate on episodes of envs seeded seed+i instead of the held-out set')

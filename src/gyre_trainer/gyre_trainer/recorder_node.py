@@ -37,7 +37,8 @@ def _msg_class(msgtype: str):
 class BagSink:
     """rosbags Writer with splitting by size or duration (pure; no ROS)."""
 
-    def __init__(self, out: pathlib.Path, split_bytes: int = 0, split_seconds: float = 0.0) -> None:
+    def __init__(self, out: pathlib.Path, split_bytes: int = 0,
+                 split_seconds: float = 0.0) -> None:
         if out.exists():
             raise FileExistsError(f'{out} exists already; recorder_node never overwrites')
         self.out = out

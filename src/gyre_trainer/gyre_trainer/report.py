@@ -68,8 +68,9 @@ def findings(results: dict) -> list[str]:
         b, p = _row(results, kind, None, False), _row(results, kind, None, True)
         if b and p:
             hurt = p['success_rate'] < b['success_rate']
+            helps = p['success_rate'] > b['success_rate'] + 0.02
             out.append(f'- "Global parameters do not help {LABELS[kind]}": '
-                       f'{"confirmed" if not p["success_rate"] > b["success_rate"] + 0.02 else "contradicted"} '  # noqa: E501
+                       f'{"contradicted" if helps else "confirmed"} '
                        f'(blind {b["success_rate"]:.3f}, with params {p["success_rate"]:.3f}'
                        f'{", lower" if hurt else ""}).')
     oracle = results['baselines']['oracle']['success_rate']

@@ -122,8 +122,8 @@ def test_updates_change_only_their_own_agent():
 def test_replay_ring_wraps_and_state_round_trips():
     buf = ReplayBuffer(2, 5, 3)
     for i in range(4):
-        buf.add(torch.full((2, 2, 3), float(i)), torch.zeros(2, 2, 2), torch.full((2, 2), float(i)),
-                torch.zeros(2, 2, 3), torch.zeros(2, 2))
+        buf.add(torch.full((2, 2, 3), float(i)), torch.zeros(2, 2, 2),
+                torch.full((2, 2), float(i)), torch.zeros(2, 2, 3), torch.zeros(2, 2))
     assert buf.size == 5 and buf.pos == 3
     assert buf.reward[0].tolist() == [2.0, 3.0, 3.0, 1.0, 2.0]
     other = ReplayBuffer(2, 5, 3)
