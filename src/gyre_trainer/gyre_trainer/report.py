@@ -9,6 +9,7 @@ import numpy as np
 from gyre_agent.policy import Policy
 from gyre_trainer import plots
 from gyre_trainer.evaluation import evaluate
+from gyre_trainer.experiment import PAPER_SUCCESS
 
 LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
           'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}
@@ -79,6 +80,12 @@ def findings(results: dict) -> list[str]:
                f'straight steering {results["baselines"]["straight"]["success_rate"]:.3f}, '
                f'flow compensation '
                f'{results["baselines"]["flow_compensating"]["success_rate"]:.3f}.')
+    best_paper = max(v for v in PAPER_SUCCESS.values())
+    verdict = ('can' if oracle >= best_paper else 'cannot')
+    out.append(f'- Preset `{results["preset"]}`: the oracle reaches {oracle:.3f}; the paper\'s '
+               f'best agent reached {best_paper:.2f}, so this preset {verdict} be the one behind '
+               'the paper\'s numbers (no blind agent can beat a controller that knows the '
+               'whole flow by a wide margin).')
     return out
 
 
