@@ -27,7 +27,7 @@ from gyre_agent.assembler import ReadingAssembler
 from gyre_agent.controllers import CONTROLLER_NAMES, make_controller
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
-from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
+from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node, subscribe_readings
 
 
 
@@ -51,14 +51,13 @@ class PolicyNode(Node):
         self.pub_stamped = self.create_publisher(TwistStamped, 'cmd_vel/stamped', READINGS_QOS)
         self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odom, READINGS_QOS)
+        # per-step readings serialized, read straight from CDR (no message objects)
+        subscribe_readings(self, Odometry, 'odom', self._on_odom)
         needs = self.spec.needs
         if 'velocity' in needs:
-            self.create_subscription(Vector3Stamped, 'flow/velocity', self._on_velocity,
-                                     READINGS_QOS)
+            subscribe_readings(self, Vector3Stamped, 'flow/velocity', self._on_velocity)
         if 'vorticity' in needs:
-            self.create_subscription(Vector3Stamped, 'flow/vorticity', self._on_vorticity,
-                                     READINGS_QOS)
+            subscribe_readings(self, Vector3Stamped, 'flow/vorticity', self._on_vorticity)
         if 'params' in needs:
             self.create_subscription(Float64MultiArray, 'flow/params', self._on_params,
                                      LATCHED_QOS)
@@ -86,23 +85,21 @@ class PolicyNode(Node):
             return
         self._drain()
 
-    def _on_velocity(self, msg: Vector3Stamped) -> None:
-        self.assembler.on_velocity(conv.stamp_to_ns(msg.header.stamp), conv.flow_velocity(msg))
+    def _on_velocity(self, stamp_ns: int, velocity: np.ndarray) -> None:
+        self.assembler.on_velocity(stamp_ns, velocity)
         self._drain()
 
-    def _on_vorticity(self, msg: Vector3Stamped) -> None:
-        self.assembler.on_vorticity(conv.stamp_to_ns(msg.header.stamp),
-                                    conv.flow_vorticity(msg))
+    def _on_vorticity(self, stamp_ns: int, vorticity: float) -> None:
+        self.assembler.on_vorticity(stamp_ns, vorticity)
         self._drain()
 
-    def _on_odom(self, msg: Odometry) -> None:
-        ns = conv.stamp_to_ns(msg.header.stamp)
+    def _on_odom(self, ns: int, position: np.ndarray) -> None:
         if ns <= self.last_stamp:
             # A resend of readings already answered: repeat the same command (idempotent).
             if self.last_command is not None and self.last_command[0] == ns:
                 self._publish(ns, self.last_command[1])
             return
-        self.assembler.on_odom(ns, conv.odom_position(msg))
+        self.assembler.on_odom(ns, position)
         self._drain()
 
     def _drain(self) -> None:

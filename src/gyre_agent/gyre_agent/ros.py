@@ -9,14 +9,17 @@ RCLError from an invalidated context: that is a shutdown too, not an error.
 from __future__ import annotations
 
 import sys
-from typing import Callable, TypeVar
+from typing import Any, Callable, TypeVar
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+
+from gyre_agent import conversions as conv
 
 N = TypeVar('N', bound=Node)
 
@@ -27,6 +30,22 @@ READINGS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST)
+
+
+def subscribe_readings(node: Node, msg_type, topic: str,
+                       sink: Callable[[int, Any], None]) -> None:
+    """Subscribe a per-step topic (odom, flow/velocity, flow/vorticity, cmd_vel/applied)
+    serialized and hand sink(stamp_ns, value) the value conversions.fast_decode reads
+    straight from the CDR bytes: no Python message objects on the hot path (an Odometry
+    costs tens of microseconds to build). Other encodings take the message-object path."""
+    def on_data(data: bytes) -> None:
+        decoded = conv.fast_decode(topic, data)
+        if decoded is None:
+            msg = deserialize_message(data, msg_type)
+            decoded = (conv.stamp_to_ns(msg.header.stamp), conv.DECODERS[topic](msg))
+        sink(*decoded)
+
+    node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)
 
 
 def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,

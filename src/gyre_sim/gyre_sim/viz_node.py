@@ -23,12 +23,11 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from gyre_agent import conversions as conv
 from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
+from gyre_agent.ros import LATCHED_QOS, spin_node, subscribe_readings
 from gyre_sim import viz
 
 PARAMETERS = [
@@ -71,13 +70,8 @@ class VizNode(Node):
         self.cpu0 = time.process_time()
         self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
-        # The per-step topics come serialized and are read with struct (fast_decode): no
-        # message objects, so the node costs the lockstep loop little CPU.
-        for msg_type, topic, sink in ((Odometry, 'odom', self.assembler.on_odom),
-                                      (TwistStamped, 'cmd_vel/applied', self.logger.on_applied)):
-            self.create_subscription(msg_type, topic,
-                                     lambda data, t=topic, m=msg_type, f=sink:
-                                     self._on_raw(t, m, f, data), READINGS_QOS, raw=True)
+        subscribe_readings(self, Odometry, 'odom', self._on_odom)
+        subscribe_readings(self, TwistStamped, 'cmd_vel/applied', self.logger.on_applied)
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
@@ -105,14 +99,9 @@ class VizNode(Node):
         self.assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
         self._drain()
 
-    def _on_raw(self, topic: str, msg_type, sink, data: bytes) -> None:
-        decoded = conv.fast_decode(topic, data)
-        if decoded is None:  # not little-endian CDR: take the slow path
-            msg = deserialize_message(data, msg_type)
-            decoded = (conv.stamp_to_ns(msg.header.stamp), conv.DECODERS[topic](msg))
-        sink(*decoded)
-        if sink is not self.logger.on_applied:
-            self._drain()
+    def _on_odom(self, stamp_ns: int, position) -> None:
+        self.assembler.on_odom(stamp_ns, position)
+        self._drain()
 
     def _drain(self) -> None:
         for step in self.assembler.pop_ready():
