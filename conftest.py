@@ -5,6 +5,7 @@ import os
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')
+os.environ.setdefault('TELEMETRY_ENABLED', 'false')
 
 import torch  # noqa: E402
 

@@ -14,7 +14,8 @@ FROM ros:jazzy
 
 ENV DEBIAN_FRONTEND=noninteractive \
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
-    RERUN_TELEMETRY_ENABLED=false
+    RERUN_TELEMETRY_ENABLED=false \
+    TELEMETRY_ENABLED=false
 
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-venv ros-jazzy-rosbag2-storage-mcap \

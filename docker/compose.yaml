@@ -13,6 +13,7 @@ x-gyre: &gyre
     ROS_DOMAIN_ID: "${ROS_DOMAIN_ID:-42}"
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
     RERUN_TELEMETRY_ENABLED: "false"
+    TELEMETRY_ENABLED: "false"
 
 services:
   sim:

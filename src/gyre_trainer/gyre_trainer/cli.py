@@ -474,7 +474,8 @@ TD3_DEFAULTS = _td3_defaults()
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')
+    os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')  # as gyre_sim.viz.disable_analytics
+    os.environ.setdefault('TELEMETRY_ENABLED', 'false')
     args = build_parser().parse_args(argv)
     return args.func(args)
 

@@ -26,6 +26,7 @@ def ros_env(domain_id: int | None = None) -> dict[str, str]:
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['RERUN_TELEMETRY_ENABLED'] = 'false'
+    env['TELEMETRY_ENABLED'] = 'false'
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('OMP_NUM_THREADS', '1')
     return env
