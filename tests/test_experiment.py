@@ -57,6 +57,13 @@ def test_smoke_grid_runs_every_stage_and_resumes(tmp_path):
     assert other.returncode == 2 and 'another budget, preset' in other.stderr
 
 
+def test_estimate_projects_the_training_time(tmp_path):
+    r = gyre('experiment', 'paper', '--budget', 'smoke', '--estimate', '--out', tmp_path / 'x')
+    assert r.returncode == 0, r.stderr
+    assert 'budget smoke: 12 agents' in r.stdout and 'h of training' in r.stdout
+    assert not (tmp_path / 'x').exists()  # measuring writes nothing
+
+
 class Recording:
     """Wraps the oracle and keeps every command it decides."""
 

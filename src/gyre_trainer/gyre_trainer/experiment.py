@@ -65,8 +65,9 @@ class Budget:
 
 BUDGETS = {
     'paper': Budget('paper', 8000, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 500),
-    # About 4 h of training for the 42 agents on the 2-core CPU (0.25 updates per step, bf16,
-    # measured 3 ms per agent-update in a batch of 8); a smaller buffer keeps 42 in memory.
+    # Largest budget that fits a few hours here: `gyre experiment paper --budget cpu
+    # --estimate` measured 3.5 ms per agent-update (K = 42, bf16, one thread) -> about 3.4 h
+    # of training (the paper budget: about 69 h); a smaller buffer keeps 42 agents in memory.
     'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 200, 200,
                   buffer_size=250_000),
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
@@ -253,6 +254,47 @@ class Experiment:
                    'stage_wall_s': self.timings, 'command': self.command}
         _write_json(self.out / 'results.json', results)
         return results
+
+
+def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
+                       steps: int = 50) -> dict:
+    """Time a few batched updates and env steps of the budget's whole grid and project the
+    training wall time (updates dominate: 8 envs x 800 steps x utd updates per round)."""
+    import torch  # noqa: PLC0415
+    b = BUDGETS[budget]
+    agents = grid_agents(b, preset)
+    cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes, hidden=b.hidden,
+                    batch_size=b.batch_size, buffer_size=max(b.batch_size, 10_000),
+                    updates_per_step=b.utd, bf16=b.bf16)
+    tr = Trainer(agents, cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
+                                        progress=False))
+    tr.buffer.size = tr.buffer.capacity  # zeros are as fast to learn from as data
+    idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, updates + 1)
+    noise = tr.td3.smoothing_noise(cfg.batch_size, updates + 1)
+    tr.td3.update(tr.buffer.gather(idx[0]), noise[0])  # warm-up of the kernels
+    t0 = time.perf_counter()
+    for u in range(1, updates + 1):
+        tr.td3.update(tr.buffer.gather(idx[u]), noise[u])
+    per_update = (time.perf_counter() - t0) / updates
+    for a, env in zip(agents, tr.envs):
+        env.reset(seed=[a.seed] * cfg.envs_per_agent)
+    obs = tr._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
+                         for env in tr.envs])
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        with torch.no_grad():
+            acts = tr.td3.act(obs).numpy()
+        outs = [env.step(acts[i] * 0.2) for i, env in enumerate(tr.envs)]
+        obs = tr._normalise([o[0] for o in outs])
+    per_step = (time.perf_counter() - t0) / steps
+    rounds = b.episodes // cfg.envs_per_agent
+    train_rounds = rounds - b.warmup_episodes // cfg.envs_per_agent
+    steps_per_round = 800
+    hours = (rounds * steps_per_round * per_step + train_rounds * steps_per_round *
+             cfg.envs_per_agent * b.utd * per_update) / 3600
+    return {'agents': len(agents), 'ms_per_batched_update': 1e3 * per_update,
+            'ms_per_agent_update': 1e3 * per_update / len(agents),
+            'ms_per_env_step_all_agents': 1e3 * per_step, 'training_hours': hours}
 
 
 def trainer_finished(run_dir: pathlib.Path, agents: Sequence[AgentSpec], episodes: int) -> bool:
