@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import struct
 import subprocess
 import sys
@@ -116,6 +117,25 @@ def test_gyre_viz_bad_input(tmp_path):
     assert not (tmp_path / 'x.rrd').exists() and not list(tmp_path.glob('*.partial.rrd'))
     r = gyre('viz', tmp_path, '--out', tmp_path / 'x.png', check=False)
     assert r.returncode == 2 and '.rrd' in r.stderr
+
+
+SERVE = """
+import os, sys, time, urllib.request
+from gyre_sim import viz
+import rerun as rr
+rec = viz.open_recording('t', 'serve', sys.argv[1])
+rec.log('x', rr.Points2D([[0.0, 0.0]]))
+time.sleep(0.5)
+print(urllib.request.urlopen('http://localhost:9090', timeout=10).status)
+"""
+
+
+def test_serve_sink_serves_the_web_viewer():
+    port = 20000 + os.getpid() % 20000
+    r = subprocess.run([sys.executable, '-c', SERVE, str(port)], capture_output=True, text=True,
+                       env=ros_env(), timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().endswith('200') and f':{port}' in r.stdout
 
 
 def test_viz_node_rejects_a_bad_sink():

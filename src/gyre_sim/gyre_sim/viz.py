@@ -76,8 +76,9 @@ def disable_analytics() -> None:
 def open_recording(application_id: str, sink: str = 'auto', target: str = '',
                    recording_id: str | None = None) -> rr.RecordingStream:
     """A recording stream with its sink: save (target = .rrd path), spawn a viewer, connect
-    to a running one (target = grpc url, '' for the default), serve the web viewer, or auto
-    (spawn where there is a display, else save to target)."""
+    to a running one (target = grpc url, '' for the default), serve the web viewer (target =
+    gRPC port, '' for the default 9876; the page is on port 9090), or auto (spawn where there
+    is a display, else save to target)."""
     disable_analytics()
     if sink not in SINKS:
         raise ValueError(f'rerun sink {sink!r} is not one of {SINKS}')
@@ -97,8 +98,10 @@ def open_recording(application_id: str, sink: str = 'auto', target: str = '',
         rec.spawn()
     elif sink == 'connect':
         rec.connect_grpc(target or None)
-    else:
-        rec.serve_web_viewer(connect_to=rec.serve_grpc())
+    else:  # serve: a gRPC server for viewers and the web viewer pointed at it
+        url = rec.serve_grpc(grpc_port=int(target) if target else None)
+        rr.serve_web_viewer(connect_to=url, open_browser=False)
+        print(f'rerun: web viewer on http://localhost:9090 (data at {url})', flush=True)
     return rec
 
 

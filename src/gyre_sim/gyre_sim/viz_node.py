@@ -35,7 +35,7 @@ PARAMETERS = [
     ('sink', 'auto', 'rerun sink: auto (spawn with a display, else save), save, spawn, '
                      'connect, serve'),
     ('target', '', 'save: the .rrd path (empty: gyre_viz.rrd); connect: the viewer url (empty: '
-                   'the default one)'),
+                   'the default one); serve: the gRPC port (empty: 9876; web page on 9090)'),
     ('field_nx', viz.VizConfig.field_nx, 'columns of the vorticity image'),
     ('field_period', viz.VizConfig.field_period, 'sim seconds between field refreshes'),
     ('arrows_nx', viz.VizConfig.arrows_nx, 'flow arrows per row'),
