@@ -400,7 +400,8 @@ def episode_blueprint(roots: Sequence[str], tracks: Sequence[str] = ('robot',),
     tabs = []
     for root in roots:
         tabs.append(rrb.Horizontal(
-            rrb.Spatial2DView(origin=f'{root}/map', name=f'{root} map',
+            # origin above the map, so the map's own y-flip transform applies (y up)
+            rrb.Spatial2DView(origin=root, contents=f'{root}/map/**', name=f'{root} map',
                               visual_bounds=rrb.VisualBounds2D(x_range=[0, DOMAIN_X],
                                                                y_range=[0, DOMAIN_Y])),
             rrb.Vertical(
