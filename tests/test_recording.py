@@ -203,9 +203,9 @@ def test_gyre_loop_two_iterations(tmp_path):
 
 
 def test_fast_cdr_decoder_equals_rosbags(recorded):
-    from gyre_agent.conversions import (flow_velocity, flow_vorticity, odom_position,
-                                        stamp_to_ns, twist_command)
-    from gyre_agent.conversions import fast_decode
+    from gyre_agent.conversions import (fast_decode, flow_velocity, flow_vorticity,
+                                        odom_ground_velocity, odom_position, stamp_to_ns,
+                                        twist_command)
     from gyre_trainer.bags import typestore
     bag, _ = recorded
     ts = typestore()
@@ -218,5 +218,9 @@ def test_fast_cdr_decoder_equals_rosbags(recorded):
             msg = ts.deserialize_cdr(m.data, m.msgtype)
             assert ns == stamp_to_ns(msg.header.stamp)
             assert np.array_equal(value, slow[m.topic](msg))
+            if m.topic == '/odom':
+                _, (pos, ground) = fast_decode('odom/state', m.data)
+                assert np.array_equal(pos, value)
+                assert np.array_equal(ground, odom_ground_velocity(msg))
             checked[m.topic] += 1
     assert set(checked) == set(slow)

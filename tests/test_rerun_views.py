@@ -41,20 +41,24 @@ def live(tmp_path_factory):
 
 
 def recorded_readings(bag):
-    """Positions and flow readings per episode index, as the dataset builder reads them."""
+    """Positions, flow readings and applied commands per episode index, as the dataset
+    builder reads them."""
     pos: dict[int, list] = {}
     flow: dict[int, list] = {}
+    applied: dict[int, np.ndarray] = {}
     for ev in recorded_steps(read_messages([bag]), frozenset({'velocity'})):
-        if not isinstance(ev, Applied):
+        if isinstance(ev, Applied):
+            applied[ev.stamp_ns] = ev.command
+        else:
             pos.setdefault(ev.episode.index, []).append(ev.readings.position[0])
             flow.setdefault(ev.episode.index, []).append(ev.readings.velocity[0])
     return ({k: np.array(v) for k, v in pos.items()},
-            {k: np.array(v) for k, v in flow.items()})
+            {k: np.array(v) for k, v in flow.items()}, applied)
 
 
 def check_episodes(rrd, bag, rows, track='robot'):
     paths = viz.entity_paths(str(rrd))
-    positions, flows = recorded_readings(bag)
+    positions, flows, applied = recorded_readings(bag)
     assert sorted(positions) == [r['episode'] for r in rows]
     for r in rows:
         root = viz.episode_root(r['episode'])
@@ -76,6 +80,12 @@ def check_episodes(rrd, bag, rows, track='robot'):
         _, vec = viz.read_entity(str(rrd), f'{root}/map/{track}/flow_here', 'Arrows2D:vectors')
         np.testing.assert_allclose(np.array([v[0] for v in vec]), flows[r['episode']],
                                    atol=1e-6)
+        # command arrows: the applied commands (viz_node derives them from odom's ground
+        # velocity, the replay reads cmd_vel/applied)
+        tc, cmd = viz.read_entity(str(rrd), f'{root}/map/{track}/command', 'Arrows2D:vectors')
+        assert len(tc) == HORIZON
+        np.testing.assert_allclose(np.array([c[0] for c in cmd]),
+                                   np.array([applied[int(ns)] for ns in tc]), atol=1e-6)
         # the last trajectory strip holds the whole path
         _, strips = viz.read_entity(str(rrd), f'{root}/map/{track}/trajectory',
                                     'LineStrips2D:strips')

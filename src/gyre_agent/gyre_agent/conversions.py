@@ -154,15 +154,19 @@ def fast_decode(base: str, data: bytes):
     """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
     struct read at computed offsets, no message objects), or None to use rosbags instead.
     odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
-    cmd_vel/applied -> linear (x, y)."""
+    cmd_vel/applied -> linear (x, y); 'odom/state' (the odom topic read for both) ->
+    (position, ground velocity twist.linear (x, y))."""
     if len(data) < 16 or data[1] != 1:  # not CDR little endian
         return None
     sec, nsec = _STAMP.unpack_from(data, 4)
     off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
-    if base == 'odom':
+    if base in ('odom', 'odom/state'):
         off = _align(off, 4)
         off = _align(off + 4 + _U32.unpack_from(data, off)[0], 8)  # after child_frame_id
         value = np.array(_XY.unpack_from(data, off))
+        if base == 'odom/state':
+            # after pose.position (3), orientation (4) and the 6 x 6 covariance: twist.linear
+            value = (value, np.array(_XY.unpack_from(data, off + 8 * (3 + 4 + 36))))
     elif base in ('flow/velocity', 'cmd_vel/applied'):
         value = np.array(_XY.unpack_from(data, _align(off, 8)))
     elif base == 'flow/vorticity':
@@ -173,5 +177,6 @@ def fast_decode(base: str, data: bytes):
 
 
 DECODERS = {'odom': odom_position, 'flow/velocity': flow_velocity,
-            'flow/vorticity': flow_vorticity, 'cmd_vel/applied': twist_command}
+            'flow/vorticity': flow_vorticity, 'cmd_vel/applied': twist_command,
+            'odom/state': lambda m: (odom_position(m), odom_ground_velocity(m))}
 """The value fast_decode reads, from a message object (the slow path of the same topics)."""

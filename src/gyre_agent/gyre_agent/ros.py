@@ -32,17 +32,20 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
 
 
-def subscribe_readings(node: Node, msg_type, topic: str,
-                       sink: Callable[[int, Any], None]) -> None:
+def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, Any], None],
+                       read_as: str | None = None) -> None:
     """Subscribe a per-step topic (odom, flow/velocity, flow/vorticity, cmd_vel/applied)
     serialized and hand sink(stamp_ns, value) the value conversions.fast_decode reads
     straight from the CDR bytes: no Python message objects on the hot path (an Odometry
-    costs tens of microseconds to build). Other encodings take the message-object path."""
+    costs tens of microseconds to build). Other encodings take the message-object path.
+    read_as: the fast_decode key when it is not the topic ('odom/state')."""
+    key = read_as or topic
+
     def on_data(data: bytes) -> None:
-        decoded = conv.fast_decode(topic, data)
+        decoded = conv.fast_decode(key, data)
         if decoded is None:
             msg = deserialize_message(data, msg_type)
-            decoded = (conv.stamp_to_ns(msg.header.stamp), conv.DECODERS[topic](msg))
+            decoded = (conv.stamp_to_ns(msg.header.stamp), conv.DECODERS[key](msg))
         sink(*decoded)
 
     node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)

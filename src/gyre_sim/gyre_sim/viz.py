@@ -249,10 +249,18 @@ class Track:
         """The command applied at step k (m/s, after saturation)."""
         self.commands[k] = np.asarray(u, dtype=np.float64).reshape(2)
 
-    def step(self, k: int, position: np.ndarray, flow: np.ndarray | None = None) -> None:
+    def step(self, k: int, position: np.ndarray, flow: np.ndarray | None = None,
+             ground_velocity: np.ndarray | None = None) -> None:
         """Step k's reading: the position, and the sensed local flow if there is one (else
-        the arrow shows the flow model's value at the robot)."""
+        the arrow shows the flow model's value at the robot). ground_velocity, odom's
+        twist.linear = flow at the robot + the command held over the step before, gives that
+        command: u_{k-1} = ground_velocity - v(x_k, t_k) (no cmd_vel subscription needed)."""
         position = np.asarray(position, dtype=np.float64).reshape(2)
+        if ground_velocity is not None and k > 0 and self.ks and self.ks[-1] == k - 1 \
+                and (k - 1) not in self.commands:
+            info = self.scene.info
+            v = velocity(position[0], position[1], k * info.dt, info.A, info.eps, info.omega)
+            self.commands[k - 1] = np.asarray(ground_velocity, dtype=np.float64) - np.array(v)
         self._row[k] = len(self.positions)
         self.positions.append(position)
         self.ks.append(k)
@@ -361,7 +369,7 @@ class StreamLogger:
         self.steps = 0
         self.pending: dict[int, np.ndarray] = {}  # commands ahead of their episode
 
-    def on_step(self, step: Step) -> None:
+    def on_step(self, step: Step, ground_velocity: np.ndarray | None = None) -> None:
         track = self.track
         if track is None or track.scene.info.start_ns != step.episode.start_ns:
             if track is not None:
@@ -376,7 +384,7 @@ class StreamLogger:
         if track.ks and step.k <= track.ks[-1]:
             return  # a lockstep resend of readings already drawn
         track.step(step.k, step.readings.position[0],
-                   step.readings.velocity[0] if self.sensed_flow else None)
+                   step.readings.velocity[0] if self.sensed_flow else None, ground_velocity)
         self.steps += 1
 
     def on_applied(self, stamp_ns: int, command: np.ndarray) -> None:

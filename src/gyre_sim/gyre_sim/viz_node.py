@@ -2,9 +2,10 @@
 
   ros2 run gyre_sim viz_node [--ros-args -p sink:=save -p target:=run.rrd -r __ns:=/robot1]
 
-Subscribes episode, goal_pose, odom and cmd_vel/applied (the command as the simulator
-applied it), assembles the readings of each stamp with the same ReadingAssembler as
-policy_node and the bag dataset builder, and draws each episode with gyre_sim.viz: vorticity
+Subscribes episode, goal_pose and odom (whose twist.linear, the ground velocity, gives the
+command the simulator applied: u = twist - flow at the robot), assembles the readings of each
+stamp with the same ReadingAssembler as policy_node and the bag dataset builder, and draws
+each episode with gyre_sim.viz: vorticity
 background computed from the episode's flow parameters, flow arrows, trajectory coloured by
 time, position, goal and target circle, command and local flow arrows (the flow model at the
 robot), and the scalars distance, control effort, cumulative reward and hits. One subtree per
@@ -18,7 +19,8 @@ import dataclasses
 import sys
 import time
 
-from geometry_msgs.msg import PoseStamped, TwistStamped
+import numpy as np
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -62,16 +64,18 @@ class VizNode(Node):
         ns = self.get_namespace().strip('/')
         self.namespace = ns
         self.rec = viz.open_recording('gyre', self.config.sink, self.config.target)
-        # odom alone completes a step: the local-flow arrow comes from the flow model (one
-        # subscription less per step than reading flow/velocity; the sensed values differ
-        # only by the sensor noise, default 0)
+        # odom alone completes a step: the local-flow arrow comes from the flow model (the
+        # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
         self.cpu0 = time.process_time()
         self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
-        subscribe_readings(self, Odometry, 'odom', self._on_odom)
-        subscribe_readings(self, TwistStamped, 'cmd_vel/applied', self.logger.on_applied)
+        # odom alone carries what is drawn per step: position, and in twist.linear the ground
+        # velocity, which gives the command held over the step before (one message per step
+        # instead of two: the node takes half the CPU)
+        self.ground: dict[int, np.ndarray] = {}
+        subscribe_readings(self, Odometry, 'odom', self._on_odom, read_as='odom/state')
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
@@ -99,13 +103,18 @@ class VizNode(Node):
         self.assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
         self._drain()
 
-    def _on_odom(self, stamp_ns: int, position) -> None:
+    def _on_odom(self, stamp_ns: int, state) -> None:
+        position, ground_velocity = state
         self.assembler.on_odom(stamp_ns, position)
+        self.ground[stamp_ns] = ground_velocity
         self._drain()
 
     def _drain(self) -> None:
         for step in self.assembler.pop_ready():
-            self.logger.on_step(step)
+            self.logger.on_step(step, self.ground.pop(step.stamp_ns, None))
+        if len(self.ground) > 1000:  # readings that never completed (no episode message)
+            for ns in sorted(self.ground)[:-1000]:
+                del self.ground[ns]
 
     def close(self) -> None:
         self.logger.finish()
