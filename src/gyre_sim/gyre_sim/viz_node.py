@@ -68,7 +68,7 @@ class VizNode(Node):
         # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
-        self.cpu0 = time.process_time()
+        self.cpu0, self.main0 = time.process_time(), time.thread_time()
         self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
         # odom alone carries what is drawn per step: position, and in twist.linear the ground
@@ -120,10 +120,13 @@ class VizNode(Node):
         self.logger.finish()
         self.rec.flush()
         self.rec.disconnect()
-        cpu_ms = 1e3 * (time.process_time() - self.cpu0) / max(self.logger.steps, 1)
+        steps = max(self.logger.steps, 1)
+        cpu_ms = 1e3 * (time.process_time() - self.cpu0) / steps
+        main_ms = 1e3 * (time.thread_time() - self.main0) / steps
         self.get_logger().info(f'logged {self.logger.steps} steps of '
                                f'{len(self.logger.roots)} episodes; {cpu_ms:.3f} ms CPU per '
-                               'step')
+                               f'step ({main_ms:.3f} ms in the node thread, the rest in '
+                               "rerun's encoder and writer threads)")
 
 
 def main(args: list[str] | None = None) -> int:
