@@ -7,6 +7,7 @@ import os
 import struct
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -205,3 +206,53 @@ def test_gyre_plot_writes_pngs_of_the_declared_size(tmp_path):
     bad = gyre('plot', 'trajectory', '--controller', 'straight', '--episode', 5,
                '--out', tmp_path / 'nodir' / 't.png', check=False)
     assert bad.returncode == 2 and 'does not exist' in bad.stderr
+
+
+def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
+    """Per robot namespace: a live viz_node each, and one `gyre viz` over both bags."""
+    from gyre_trainer.closed_loop import processes
+    env = ros_env()
+    cmds, bags = [], []
+    for i, ns in enumerate(('robot1', 'robot2')):
+        remap = ['-r', f'__ns:=/{ns}']
+        bags.append(tmp_path / f'bag_{ns}')
+        cmds += [node_command('gyre_agent.policy_node', ['--controller', 'straight'],
+                              ros_args=remap),
+                 node_command('gyre_trainer.recorder_node', ['--out', str(bags[-1])],
+                              ros_args=remap),
+                 node_command('gyre_sim.viz_node', params={
+                     'sink': 'save', 'target': str(tmp_path / f'live_{ns}.rrd')},
+                     ros_args=remap),
+                 node_command('gyre_sim.sim_node', params={
+                     'episodes': 1, 'seed': 20 + i, 'horizon': 120, 'wait_subscribers': 3},
+                     ros_args=remap)]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        sims = [procs[3], procs[7]]
+        deadline = time.monotonic() + 120
+        while any(p.poll() is None for p in sims) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert all(p.returncode == 0 for p in sims)
+        time.sleep(1.0)  # the recorders and viz_nodes take the last messages
+    out = tmp_path / 'both.rrd'
+    gyre('viz', *bags, '--out', out)
+    paths = viz.entity_paths(str(out))
+    for ns, bag in zip(('robot1', 'robot2'), bags):
+        live = tmp_path / f'live_{ns}.rrd'
+        assert not any(p.startswith('robot2' if ns == 'robot1' else 'robot1')
+                       for p in viz.entity_paths(str(live)))
+        (ref,) = recorded_namespace_positions(bag, ns)
+        for rrd in (out, live):
+            assert f'{ns}/episode_0000/map/robot/position' in viz.entity_paths(str(rrd))
+            _, pos = viz.read_entity(str(rrd), f'{ns}/episode_0000/map/robot/position',
+                                     'Points2D:positions')
+            np.testing.assert_array_equal(np.array([p[0] for p in pos]),
+                                          ref.astype(np.float32))
+    assert {p.split('/')[0] for p in paths if 'episode_' in p} == {'robot1', 'robot2'}
+
+
+def recorded_namespace_positions(bag, ns):
+    out: dict[int, list] = {}
+    for ev in recorded_steps(read_messages([bag]), frozenset(), ns):
+        if not isinstance(ev, Applied):
+            out.setdefault(ev.episode.index, []).append(ev.readings.position[0])
+    return [np.array(v) for _, v in sorted(out.items())]

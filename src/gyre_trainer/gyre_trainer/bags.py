@@ -230,7 +230,7 @@ def recorded_steps(messages: Iterable[BagMessage], needs: frozenset[str], namesp
     recorded message stream. Raises BagError for a corrupt message, an episode message of
     another contract version, or a recording without the needed topics."""
     ts = typestore()
-    prefix = namespace.rstrip('/') + '/' if namespace else '/'
+    prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
     assembler = ReadingAssembler(needs)
     needed_topics = list(NEEDED_TOPICS) + [f'flow/{n}' for n in sorted(needs)]
     report = {} if report is None else report
