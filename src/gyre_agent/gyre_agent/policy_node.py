@@ -15,19 +15,20 @@ import argparse
 import sys
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from gyre_agent import conversions as conv
 from gyre_agent.assembler import ReadingAssembler
 from gyre_agent.controllers import CONTROLLER_NAMES, make_controller
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
-from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node, subscribe_readings
+from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, spin_node, subscribe_episode,
+                            subscribe_readings)
 
 
 
@@ -49,8 +50,7 @@ class PolicyNode(Node):
         self.gaps = 0
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', READINGS_QOS)
         self.pub_stamped = self.create_publisher(TwistStamped, 'cmd_vel/stamped', READINGS_QOS)
-        self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
-        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
+        subscribe_episode(self, self.assembler, self._drain)
         # per-step readings serialized, read straight from CDR (no message objects)
         subscribe_readings(self, Odometry, 'odom', self._on_odom)
         needs = self.spec.needs
@@ -64,18 +64,6 @@ class PolicyNode(Node):
         s = self.spec
         self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
                                f'with_params={s.with_params}; reads {sorted(needs)}')
-
-    def _on_episode(self, msg: String) -> None:
-        try:
-            self.assembler.on_episode(conv.EpisodeInfo.from_json(msg.data))
-        except ValueError as e:
-            self.get_logger().error(f'ignoring episode message: {e}')
-            return
-        self._drain()
-
-    def _on_goal(self, msg: PoseStamped) -> None:
-        self.assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
-        self._drain()
 
     def _on_params(self, msg: Float64MultiArray) -> None:
         try:

@@ -12,14 +12,17 @@ import sys
 from typing import Any, Callable, TypeVar
 
 import rclpy
+from geometry_msgs.msg import PoseStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from std_msgs.msg import String
 
 from gyre_agent import conversions as conv
+from gyre_agent.assembler import ReadingAssembler
 
 N = TypeVar('N', bound=Node)
 
@@ -30,6 +33,26 @@ READINGS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST)
+
+
+def subscribe_episode(node: Node, assembler: ReadingAssembler,
+                      then: Callable[[], None]) -> None:
+    """The latched episode and goal_pose topics into a ReadingAssembler, then() after each
+    (a bad episode message, e.g. of another contract version, is logged and ignored)."""
+    def on_episode(msg: String) -> None:
+        try:
+            assembler.on_episode(conv.EpisodeInfo.from_json(msg.data))
+        except ValueError as e:
+            node.get_logger().error(f'ignoring episode message: {e}')
+            return
+        then()
+
+    def on_goal(msg: PoseStamped) -> None:
+        assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
+        then()
+
+    node.create_subscription(String, 'episode', on_episode, LATCHED_QOS)
+    node.create_subscription(PoseStamped, 'goal_pose', on_goal, LATCHED_QOS)
 
 
 def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, Any], None],

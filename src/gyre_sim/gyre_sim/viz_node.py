@@ -20,16 +20,13 @@ import sys
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
 
-from gyre_agent import conversions as conv
 from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.ros import LATCHED_QOS, spin_node, subscribe_readings
+from gyre_agent.ros import spin_node, subscribe_episode, subscribe_readings
 from gyre_sim import viz
 
 PARAMETERS = [
@@ -69,8 +66,7 @@ class VizNode(Node):
         self.assembler = ReadingAssembler(frozenset())
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
         self.cpu0, self.main0 = time.process_time(), time.thread_time()
-        self.create_subscription(String, 'episode', self._on_episode, LATCHED_QOS)
-        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
+        subscribe_episode(self, self.assembler, self._drain)
         # odom alone carries what is drawn per step: position, and in twist.linear the ground
         # velocity, which gives the command held over the step before (one message per step
         # instead of two: the node takes half the CPU)
@@ -91,18 +87,6 @@ class VizNode(Node):
         return VizNodeConfig(p['sink'], target, cfg)
 
     # ---------------------------------------------------------------- topics
-    def _on_episode(self, msg: String) -> None:
-        try:
-            self.assembler.on_episode(conv.EpisodeInfo.from_json(msg.data))
-        except ValueError as e:
-            self.get_logger().error(f'ignoring episode message: {e}')
-            return
-        self._drain()
-
-    def _on_goal(self, msg: PoseStamped) -> None:
-        self.assembler.on_goal(conv.stamp_to_ns(msg.header.stamp), conv.goal_position(msg))
-        self._drain()
-
     def _on_odom(self, stamp_ns: int, state) -> None:
         position, ground_velocity = state
         self.assembler.on_odom(stamp_ns, position)
