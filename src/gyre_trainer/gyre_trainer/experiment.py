@@ -146,11 +146,11 @@ class Experiment:
         cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes,
                         hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.buffer_size,
                         updates_per_step=b.utd, bf16=b.bf16)
-        trainer = Trainer(self.agents, cfg, run, self.command)
         resume = (self.out / 'train' / 'train_state.pt').exists()
         if resume and trainer_finished(self.out / 'train', self.agents, b.episodes):
             _log('train: done before, skipped')
             return
+        trainer = Trainer(self.agents, cfg, run, self.command)  # allocates the replay rings
         _log(f'train: {len(self.agents)} agents x {b.episodes} episodes'
              f'{" (resumed)" if resume else ""}')
         trainer.train(resume=resume)
