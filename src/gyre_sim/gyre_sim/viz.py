@@ -187,7 +187,7 @@ class EpisodeScene:
 
     def advance(self, k: int) -> None:
         """Refresh the background for step k when its period is due."""
-        t = k * self.info.dt_ns * 1e-9
+        t = k * self.info.dt  # episode time as the simulator computes it
         if t + 1e-9 < self.next_field_t:
             return
         self.next_field_t = t + self.cfg.field_period
@@ -287,7 +287,7 @@ class Track:
             # The local flow: the reading where one was given, else the flow model's value
             # at the robot (what a noise-free sensor reads), for all rows at once.
             info = self.scene.info
-            vel = velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt_ns * 1e-9, info.A,
+            vel = velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt, info.A,
                            info.eps, info.omega)
             vec = np.stack(vel, 1)
             for i, k in enumerate(ks):
