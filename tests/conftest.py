@@ -68,6 +68,17 @@ class Listener:
         with self.lock:
             self.episodes[ns][info.index] = info
 
+    def wait_for_odom(self, ns: str, count: int, timeout: float = 15.0) -> int:
+        """Block until `count` odom messages of `ns` arrived (a loaded listener lags)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                have = len(self.odom[ns])
+            if have >= count:
+                return have
+            time.sleep(0.05)
+        return have
+
     def publisher(self, msg_type, topic):
         return self.node.create_publisher(msg_type, topic, READINGS_QOS)
 

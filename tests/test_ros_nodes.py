@@ -79,7 +79,7 @@ def test_lockstep_loop_equals_in_process_rollout(which, tmp_path, ros_domain,
     listener = listener_factory()
     rows = run_closed_loop(args, episodes, seed, sim_params={'wait_subscribers': 2},
                            workdir=str(tmp_path), domain_id=domain, timeout=240)
-    time.sleep(0.5)
+    listener.wait_for_odom('', episodes * 801)
     ros = ros_trajectories(listener, '', episodes)
     ref, rets = in_process(actor, seed, episodes)
     assert not np.isnan(ros).any(), 'a step is missing from odom'
@@ -117,11 +117,13 @@ def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listene
         for name, typ in want.items():
             assert topics.get(f'{ns}/{name}') == [typ], (ns, name, topics.get(f'{ns}/{name}'))
     assert '/odom' not in topics and '/cmd_vel' not in topics
-    time.sleep(0.3)
+    for ns in ('/robot1', '/robot2'):
+        listener.wait_for_odom(ns, 201)
     straight = make_controller('straight')
     for i, ns in enumerate(('/robot1', '/robot2')):
         ros = ros_trajectories(listener, ns, 1, horizon=200)
         ref, _ = in_process(straight, 10 + i, 1, horizon=200)
+        assert not np.isnan(ros).any(), f'{ns}: a step is missing from odom'
         assert np.max(np.abs(ros - ref)) <= 1e-9, ns  # no cross-talk between the robots
 
 

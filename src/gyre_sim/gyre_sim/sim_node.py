@@ -23,6 +23,7 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -233,12 +234,28 @@ class SimNode(Node):
         if self.sim.all_done:
             self.waiting = False
             self.timer.cancel()
+            self._drain()
             if not self.done.done():
                 self.done.set_result(True)
             return
         self._publish_episode()
         self._publish_readings()
         self.waiting = self.cfg.mode == 'lockstep'
+
+    def _drain(self, timeout_s: float = 5.0) -> None:
+        """Wait until every reliable subscriber acknowledged what was published.
+
+        Without it an exiting node can take its last readings with it: a recorder or a
+        listener slower than the policy misses the tail of the final episode.
+        """
+        deadline = time.monotonic() + timeout_s
+        for pub in (self.pub_clock, self.pub_vel, self.pub_vort, self.pub_odom,
+                    self.pub_applied, self.pub_goal, self.pub_params, self.pub_episode):
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.get_logger().warning(
+                    f'{pub.topic_name}: not every subscriber acknowledged the last messages '
+                    f'within {timeout_s:g} s')
 
     # ------------------------------------------------------------------ lockstep
     def _peers_ready(self) -> bool:

@@ -130,13 +130,15 @@ def cmd_experiment(args) -> int:
     from gyre_agent.policy import CheckpointError
     from gyre_trainer.experiment import Experiment, estimate_wall_time
     if args.estimate:
-        e = estimate_wall_time(args.budget, args.preset)
+        e = estimate_wall_time(args.budget, args.preset, threads=args.threads)
         print(f"# budget {args.budget}: {e['agents']} agents; "
               f"{e['ms_per_batched_update']:.1f} ms per batched update "
               f"({e['ms_per_agent_update']:.2f} ms per agent), "
               f"{e['ms_per_env_step_all_agents']:.1f} ms per env step of all agents -> "
               f"about {e['training_hours']:.1f} h of training on this machine")
         return 0
+    if args.out is None:
+        raise _fail('--out is required (the results folder, e.g. results/cpu-paper)')
     try:
         exp = Experiment(args.budget, args.out, args.preset, _command_line(), args.threads)
         t0 = time.perf_counter()
@@ -378,7 +380,8 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument('grid', choices=['paper'])
     x.add_argument('--budget', choices=['paper', 'cpu', 'smoke'], default='cpu')
     x.add_argument('--preset', choices=sorted(PRESETS), default='paper')
-    x.add_argument('--out', required=True, help='results folder, e.g. results/cpu-paper')
+    x.add_argument('--out', help='results folder, e.g. results/cpu-paper (not needed with '
+                   '--estimate)')
     x.add_argument('--threads', type=int, default=0, help='torch threads (0: default)')
     x.add_argument('--estimate', action='store_true',
                    help='only measure a few updates and project the training wall time')

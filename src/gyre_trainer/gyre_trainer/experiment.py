@@ -65,11 +65,12 @@ class Budget:
 
 BUDGETS = {
     'paper': Budget('paper', 8000, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 500),
-    # Largest budget that fits a few hours here: `gyre experiment paper --budget cpu
-    # --estimate` measured 3.5 ms per agent-update (K = 42, bf16, one thread) -> about 3.4 h
-    # of training (the paper budget: about 69 h); a smaller buffer keeps 42 agents in memory.
-    'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 200, 200,
-                  buffer_size=250_000),
+    # What fits about two hours here, all stages: `gyre experiment paper --budget cpu
+    # --estimate` measured 2.4-3.2 ms per agent-update (K = 42, bf16, one thread), so 600
+    # episodes at UTD 1/4 would train for 2.4-3.1 h and UTD 1/8 halves that (the paper budget
+    # at 1/4: about 69 h). A smaller buffer keeps 42 agents' rings in memory.
+    'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 200,
+                  buffer_size=250_000, utd=0.125),
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
                     buffer_size=20_000, bf16=False, velocity_noise=(0.0, 0.05),
                     vorticity_noise=(0.0, 0.25),
@@ -257,10 +258,12 @@ class Experiment:
 
 
 def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
-                       steps: int = 50) -> dict:
+                       steps: int = 50, threads: int = 0) -> dict:
     """Time a few batched updates and env steps of the budget's whole grid and project the
     training wall time (updates dominate: 8 envs x 800 steps x utd updates per round)."""
     import torch  # noqa: PLC0415
+    if threads:
+        torch.set_num_threads(threads)
     b = BUDGETS[budget]
     agents = grid_agents(b, preset)
     cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes, hidden=b.hidden,
