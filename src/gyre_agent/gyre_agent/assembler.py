@@ -91,6 +91,9 @@ class ReadingAssembler:
 
     def pop_ready(self) -> list[Step]:
         """Complete steps in stamp order (each released once)."""
+        if not self.odom:  # the common case between two odom messages: nothing to release
+            self._forget_old()
+            return []
         out = []
         for ns in sorted(self.odom):
             step = self._complete(ns)

@@ -147,21 +147,45 @@ class ObservationBuilder:
 
     def observe(self, r: Readings) -> np.ndarray:
         """Observation vectors (N, dim) of the current memory and readings r."""
-        spec, n = self.spec, self.n
-        out = np.empty((n, spec.dim))
-        d = np.asarray(r.position, dtype=np.float64).reshape(n, 2) - np.asarray(
-            r.goal, dtype=np.float64).reshape(n, 2)
-        col = 0
-        if spec.kind == 'naive':
-            out[:, 0] = r.t
-            col = 1
-        out[:, col:col + 2] = d
-        col += 2
-        if spec.channels:
-            width = spec.channels * spec.memory
-            out[:, col:col + width] = self._ring[:, self._p:self._p + spec.memory].reshape(n, -1)
-            col += width
-        if spec.with_params:
-            out[:, col] = r.A if spec.varied == 'A' else r.eps
-            out[:, col + 1] = r.omega
-        return out
+        m = self.spec.memory
+        window = self._ring[:, self._p:self._p + m] if self.spec.channels else None
+        return _layout(self.spec, r, window)
+
+
+def episode_observations(spec: ObservationSpec, readings: Readings) -> np.ndarray:
+    """Observations (T, dim) of one robot's readings stacked over an episode's T steps: what
+    an ObservationBuilder reset at the first reading and pushed each later one returns, in
+    one vectorised pass (the bag dataset builder)."""
+    window = None
+    if spec.channels:
+        n = len(readings.t)
+        flow = (np.asarray(readings.velocity, dtype=np.float64).reshape(n, 2)
+                if spec.channels == 2 else
+                np.asarray(readings.vorticity, dtype=np.float64).reshape(n, 1))
+        # newest first; before the first reading the memory holds the first reading (reset)
+        lags = np.maximum(np.arange(n)[:, None] - np.arange(spec.memory)[None, :], 0)
+        window = flow[lags]
+    return _layout(spec, readings, window)
+
+
+def _layout(spec: ObservationSpec, r: Readings, window: np.ndarray | None) -> np.ndarray:
+    """The paper's vector layout for N robots from readings r and the newest-first flow memory
+    window (N, M, channels)."""
+    d = np.asarray(r.position, dtype=np.float64).reshape(-1, 2) - np.asarray(
+        r.goal, dtype=np.float64).reshape(-1, 2)
+    n = len(d)
+    out = np.empty((n, spec.dim))
+    col = 0
+    if spec.kind == 'naive':
+        out[:, 0] = r.t
+        col = 1
+    out[:, col:col + 2] = d
+    col += 2
+    if spec.channels:
+        width = spec.channels * spec.memory
+        out[:, col:col + width] = window.reshape(n, width)
+        col += width
+    if spec.with_params:
+        out[:, col] = r.A if spec.varied == 'A' else r.eps
+        out[:, col + 1] = r.omega
+    return out

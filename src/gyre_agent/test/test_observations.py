@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from gyre_agent.observations import KINDS, ObservationBuilder, ObservationSpec, Readings
+from gyre_agent.observations import (KINDS, ObservationBuilder, ObservationSpec, Readings,
+                                    episode_observations)
 
 
 def readings(n, k, rng=None):
@@ -57,6 +58,23 @@ def test_layout_and_padding(kind, memory, with_params, varied):
             np.testing.assert_array_equal(obs[:, col + 1], 1.5)
             col += 2
         assert col == spec.dim
+
+
+@pytest.mark.parametrize('kind', KINDS)
+@pytest.mark.parametrize('memory', [1, 10, 15])
+@pytest.mark.parametrize('with_params', [False, True])
+def test_episode_observations_equal_the_incremental_builder(kind, memory, with_params):
+    """The bag builder's one-pass observations are the env's, bit for bit."""
+    spec = ObservationSpec(kind, memory, with_params, 'A')
+    rng = np.random.default_rng(3)
+    steps = [Readings(t=np.array([0.1 * k]), position=rng.normal(size=(1, 2)),
+                      goal=np.array([[0.5, 0.25]]), velocity=rng.normal(size=(1, 2)),
+                      vorticity=rng.normal(size=1), A=np.array([0.3]), eps=np.array([0.2]),
+                      omega=np.array([1.1])) for k in range(25)]
+    b = ObservationBuilder(spec, 1)
+    want = np.concatenate([b.reset(r) if k == 0 else b.push(r) for k, r in enumerate(steps)])
+    got = episode_observations(spec, Readings(*map(np.concatenate, zip(*steps))))
+    np.testing.assert_array_equal(got, want)
 
 
 def test_partial_reset_pads_only_masked_robots():

@@ -4,7 +4,8 @@ read_messages() streams (topic, log time, message) from rosbag2 MCAP bags, recor
 so a recording larger than memory converts; it tolerates a file cut short by a killed
 recorder (the complete chunks are read, a warning names what was lost). build_transitions()
 turns the stream into transitions for any number of observation specs at once, with the same
-ReadingAssembler as policy_node, the env's ObservationBuilder and the env's reward function.
+ReadingAssembler as policy_node, the env's observation layout (episode_observations, one pass
+per completed episode) and the env's reward function.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from gyre_agent.assembler import ReadingAssembler, Step
 from gyre_agent.conversions import (EpisodeInfo, fast_decode, flow_params, flow_velocity,
                                     flow_vorticity, goal_position, odom_position, stamp_to_ns,
                                     twist_command)
-from gyre_agent.observations import ObservationBuilder, ObservationSpec
+from gyre_agent.observations import ObservationSpec, Readings, episode_observations
 from gyre_sim.reward import reward_terms
 
 TOPICS = {
@@ -208,12 +209,10 @@ class Transitions:
 
 
 class _EpisodeBuffer:
-    """Per-spec rows of the episode being read."""
+    """The steps of the episode being read (observations are built when it is complete)."""
 
-    def __init__(self, specs: Sequence[ObservationSpec]) -> None:
-        self.builders = [ObservationBuilder(s, 1) for s in specs]
-        self.obs: list[list[np.ndarray]] = [[] for _ in specs]
-        self.positions: list[np.ndarray] = []
+    def __init__(self) -> None:
+        self.readings: list[Readings] = []
         self.ks: list[int] = []
 
 
@@ -253,23 +252,28 @@ def recorded_steps(messages: Iterable[BagMessage], needs: frozenset[str], namesp
                   'flow/vorticity': assembler.on_vorticity,
                   'cmd_vel/applied': lambda ns, u: applied.append(Applied(ns, u))}
     seen_odom: set[int] = set()
+    routes: dict[str, tuple] = {}  # topic -> (base name, decoder, fast sink): one lookup each
+    count = 0
     for msg in messages:
-        if not msg.topic.startswith(prefix):
-            continue
-        base = msg.topic[len(prefix):]
-        topics.add(base)
-        dec = decoders.get(base)
+        try:
+            base, dec, sink = routes[msg.topic]
+        except KeyError:
+            base = msg.topic[len(prefix):] if msg.topic.startswith(prefix) else None
+            if base is not None:
+                topics.add(base)
+            base, dec, sink = routes[msg.topic] = (base, decoders.get(base),
+                                                   fast_sinks.get(base))
         if dec is None:
             continue
-        report['messages'] += 1
-        fast = fast_decode(base, msg.data) if base in fast_sinks else None
+        count += 1
+        fast = fast_decode(base, msg.data) if sink is not None else None
         if fast is not None:
             ns, value = fast
             if base == 'odom':
                 if ns in seen_odom:
                     continue  # a lockstep resend of the same readings
                 seen_odom.add(ns)
-            fast_sinks[base](ns, value)
+            sink(ns, value)
         else:
             try:
                 m = ts.deserialize_cdr(msg.data, msg.msgtype)
@@ -289,6 +293,7 @@ def recorded_steps(messages: Iterable[BagMessage], needs: frozenset[str], namesp
             yield from applied
             applied.clear()
         yield from assembler.pop_ready()
+    report['messages'] += count
     missing = [t for t in needed_topics if t not in topics]
     if missing:
         raise BagError(f'recording lacks the topics {missing} (under namespace '
@@ -326,13 +331,14 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
             report['skipped'].append({'episode': info.index, 'reason': reason})
             warnings.warn(f'episode {info.index} skipped: {reason}', stacklevel=3)
             return
-        pos = np.array(buf.positions)
+        readings = Readings(*map(np.concatenate, zip(*buf.readings)))
+        pos = readings.position
         acts = np.array([applied.pop(info.start_ns + k * info.dt_ns)
                          for k in range(info.horizon)])
         goal = np.array(info.goal)[None]
         terms = reward_terms(pos[1:], np.repeat(goal, info.horizon, 0), acts)
-        for i in range(len(specs)):
-            ob = np.array(buf.obs[i], dtype=np.float64)
+        for i, spec in enumerate(specs):
+            ob = episode_observations(spec, readings)
             rows[i].append({'obs': ob[:-1].astype(np.float32), 'next_obs':
                             ob[1:].astype(np.float32), 'action': acts, 'reward': terms.reward,
                             'episode': np.full(info.horizon, info.index),
@@ -344,7 +350,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
         if info is None or step.episode.start_ns != info.start_ns:
             finish(current['info'], current['buf'])
             current['info'] = step.episode
-            current['buf'] = _EpisodeBuffer(specs)
+            current['buf'] = _EpisodeBuffer()
             if step.k != 0:
                 current['buf'] = None
                 report['skipped'].append({'episode': step.episode.index,
@@ -356,10 +362,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
         if buf is None:
             return
         buf.ks.append(step.k)
-        buf.positions.append(step.readings.position[0].copy())
-        for i, b in enumerate(buf.builders):
-            obs = b.reset(step.readings) if step.k == 0 else b.push(step.readings)
-            buf.obs[i].append(obs[0].copy())
+        buf.readings.append(step.readings)
 
     for event in recorded_steps(messages, needs, namespace, report):
         if isinstance(event, Applied):
