@@ -131,10 +131,17 @@ class Experiment:
                                  'or grid; choose another --out')
         else:
             _write_json(meta, {**spec, 'command': self.command})
-        for stage in (self.train, self.evaluate_agents, self.baselines, self.robustness):
+        # wall time spent in each stage, summed over resumed invocations (a skipped stage adds 0)
+        timings_path = self.out / 'stage_wall_s.json'
+        self.timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+        for stage in (self.train, self.evaluate_agents, self.baselines, self.other_preset,
+                      self.robustness):
             t0 = time.perf_counter()
             stage()
-            self.timings[stage.__name__] = round(time.perf_counter() - t0, 1)
+            name = stage.__name__
+            self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t0,
+                                       1)
+            _write_json(timings_path, self.timings)
         results = self.collect()
         from gyre_trainer.report import write_outputs  # noqa: PLC0415 - matplotlib
         write_outputs(self, results)
@@ -183,6 +190,22 @@ class Experiment:
             s['wall_s'] = round(time.perf_counter() - t0, 1)
             _write_json(path, s)
         _log('baselines: ' + ', '.join(BASELINES))
+
+    @property
+    def other(self) -> str:
+        """The preset the grid is not run under: its baselines say which preset matches the
+        paper's numbers (an oracle that knows the flow bounds what any agent can reach)."""
+        return 'paper-literal' if self.preset == 'paper' else 'paper'
+
+    def other_preset(self) -> None:
+        for name in BASELINES:
+            path = self.out / 'baselines' / f'{name}@{self.other}.json'
+            if path.exists():
+                continue
+            n = self.budget.oracle_episodes if name == 'oracle' else self.budget.eval_episodes
+            s = evaluate(make_controller(name), self.other, n, name=name).summary()
+            _write_json(path, {**s, 'preset': self.other})
+        _log(f'baselines under preset {self.other}: ' + ', '.join(BASELINES))
 
     def conditions(self) -> list[tuple[str, dict]]:
         """(label, evaluate() keyword arguments) of every robustness condition."""
@@ -248,10 +271,14 @@ class Experiment:
                          kind not in HISTORY or memory == 10 else None})
         baselines = {n: json.loads((self.out / 'baselines' / f'{n}.json').read_text())
                      for n in BASELINES}
+        other = {n: json.loads((self.out / 'baselines' / f'{n}@{self.other}.json').read_text())
+                 for n in BASELINES}
         robust = {p.stem: json.loads(p.read_text())
                   for p in sorted((self.out / 'robustness').glob('*.json'))}
         results = {'budget': self.budget.name, 'preset': self.preset, 'agents': rows,
-                   'per_agent': evals, 'baselines': baselines, 'robustness': robust,
+                   'per_agent': evals, 'baselines': baselines,
+                   'other_preset': {'preset': self.other, 'baselines': other},
+                   'robustness': robust, 'budget_spec': dataclasses.asdict(self.budget),
                    'stage_wall_s': self.timings, 'command': self.command}
         _write_json(self.out / 'results.json', results)
         return results

@@ -48,44 +48,81 @@ def _row(results: dict, kind: str, memory: int | None = None, params: bool = Fal
     return None
 
 
+def _versus(a: dict, b: dict) -> str:
+    """'higher', 'lower' or 'not separated': a's pooled 95% interval against b's."""
+    if a['success_ci95'][0] > b['success_ci95'][1]:
+        return 'higher'
+    if a['success_ci95'][1] < b['success_ci95'][0]:
+        return 'lower'
+    return 'not separated'
+
+
+def judge_claim(text: str, a: dict, b: dict, want: str) -> str:
+    """One paper claim 'a is `want` than b' (want: higher | not higher), judged on the
+    intervals: confirmed, contradicted, or not resolved when they overlap."""
+    rel = _versus(a, b)
+    if want == 'higher':
+        verdict = {'higher': 'confirmed', 'lower': 'contradicted'}.get(rel, 'not resolved')
+    else:
+        verdict = 'contradicted' if rel == 'higher' else 'confirmed'
+    seeds = (lambda r: ', '.join(f'{x:.3f}' for x in r['per_seed_success']))
+    return (f'- "{text}": **{verdict}** ({_name(a)} {a["success_rate"]:.3f} '
+            f'[{a["success_ci95"][0]:.3f}, {a["success_ci95"][1]:.3f}], seeds {seeds(a)}; '
+            f'{_name(b)} {b["success_rate"]:.3f} [{b["success_ci95"][0]:.3f}, '
+            f'{b["success_ci95"][1]:.3f}], seeds {seeds(b)}; intervals {rel}).')
+
+
 def findings(results: dict) -> list[str]:
-    """The paper's claims, each checked against our numbers."""
+    """The paper's claims, each checked against our numbers: a claim that one agent beats
+    another is confirmed only where the pooled 95% intervals separate."""
     out = []
     blind = [r for r in results['agents'] if not r['with_params'] and
              ('history' not in r['kind'] or r['memory'] == 10)]
-    best = max(blind, key=lambda r: r['success_rate'])
     vh = _row(results, 'velocity_history', 10)
-    out.append(f'- "Velocity history is the best blind agent": '
-               f'{"confirmed" if best is vh else "contradicted"} (best: {_name(best)} '
-               f'{best["success_rate"]:.3f}; velocity history {vh["success_rate"]:.3f}).')
+    for r in sorted(blind, key=lambda r: -r['success_rate']):
+        if r is not vh:
+            out.append(judge_claim('Velocity history beats every other blind agent', vh, r,
+                              'higher'))
+            break  # against the strongest rival
     v = _row(results, 'velocity', 1)
-    out.append(f'- "Memory helps with velocity sensing" (velocity history > velocity): '
-               f'{"confirmed" if vh["success_rate"] > v["success_rate"] else "contradicted"} '
-               f'({vh["success_rate"]:.3f} vs {v["success_rate"]:.3f}).')
+    out.append(judge_claim('Memory helps with velocity sensing', vh, v, 'higher'))
     zh, z = _row(results, 'vorticity_history', 10), _row(results, 'vorticity', 1)
-    out.append(f'- "Vorticity history is about as good as vorticity alone" (paper 0.60 vs '
-               f'0.58): ours {zh["success_rate"]:.3f} vs {z["success_rate"]:.3f}.')
+    out.append(judge_claim('Memory does not help much with vorticity sensing (0.60 vs 0.58)', zh, z,
+                      'not higher'))
+    n = _row(results, 'naive', 1)
+    out.append(judge_claim('Sensing the flow beats the naive agent (velocity history)', vh, n,
+                      'higher'))
     for kind in ('naive', 'velocity', 'vorticity'):
         b, p = _row(results, kind, None, False), _row(results, kind, None, True)
         if b and p:
-            hurt = p['success_rate'] < b['success_rate']
-            helps = p['success_rate'] > b['success_rate'] + 0.02
-            out.append(f'- "Global parameters do not help {LABELS[kind]}": '
-                       f'{"contradicted" if helps else "confirmed"} '
-                       f'(blind {b["success_rate"]:.3f}, with params {p["success_rate"]:.3f}'
-                       f'{", lower" if hurt else ""}).')
-    oracle = results['baselines']['oracle']['success_rate']
-    out.append(f'- Gap to the oracle (sampling MPC with the flow model): '
-               f'{oracle - vh["success_rate"]:+.3f} for velocity history (oracle {oracle:.3f}); '
-               f'straight steering {results["baselines"]["straight"]["success_rate"]:.3f}, '
-               f'flow compensation '
-               f'{results["baselines"]["flow_compensating"]["success_rate"]:.3f}.')
-    best_paper = max(v for v in PAPER_SUCCESS.values())
-    verdict = ('can' if oracle >= best_paper else 'cannot')
-    out.append(f'- Preset `{results["preset"]}`: the oracle reaches {oracle:.3f}; the paper\'s '
-               f'best agent reached {best_paper:.2f}, so this preset {verdict} be the one behind '
-               'the paper\'s numbers (no blind agent can beat a controller that knows the '
-               'whole flow by a wide margin).')
+            out.append(judge_claim(f'Global parameters do not help {LABELS[kind]}', p, b,
+                              'not higher'))
+    base = results['baselines']
+    oracle = base['oracle']['success_rate']
+    out.append(f'- Gap to the oracle (sampling MPC with the flow model and the episode\'s '
+               f'parameters): {oracle - vh["success_rate"]:+.3f} for velocity history '
+               f'(oracle {oracle:.3f}); straight steering {base["straight"]["success_rate"]:.3f}'
+               f', flow compensation {base["flow_compensating"]["success_rate"]:.3f}.')
+    best_paper = max(PAPER_SUCCESS.values())
+    presets = [(results['preset'], base)]
+    other = results.get('other_preset')
+    if other:
+        presets.append((other['preset'], other['baselines']))
+    for name, bl in presets:
+        o = bl['oracle']
+        verdict = 'can' if o['success_ci95'][1] >= best_paper else 'cannot'
+        out.append(f'- Preset `{name}`: the oracle reaches {o["success_rate"]:.3f} '
+                   f'[{o["success_ci95"][0]:.3f}, {o["success_ci95"][1]:.3f}] '
+                   f'({o["episodes"]} episodes; straight {bl["straight"]["success_rate"]:.3f}, '
+                   f'flow compensation {bl["flow_compensating"]["success_rate"]:.3f}). The '
+                   f'paper\'s best agent reached {best_paper:.2f}, so this preset {verdict} be '
+                   'the one behind its numbers: a blind agent cannot beat a controller that '
+                   'knows the whole flow by a wide margin.')
+    spec = results.get('budget_spec')
+    if spec and spec['episodes'] < 8000:
+        out.append(f'- Budget: {spec["episodes"]} training episodes per agent (the paper: 8000), '
+                   f'UTD {spec["utd"]:g}; every agent is far from converged, so a claim not '
+                   'confirmed here is not refuted by it either.')
     return out
 
 
@@ -147,11 +184,7 @@ def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) 
     """Success against one stress parameter, per agent kind (mean over seeds)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=plots.DPI)
-    by_group: dict[str, list[dict]] = {}
-    for label, conds in results['robustness'].items():
-        key = label.rsplit('_s', 1)[0] if '_s' in label else label
-        by_group.setdefault(key, []).append(conds)
-    for key, runs in sorted(by_group.items()):
+    for key, runs in sorted(_groups(results).items()):
         conds = [c for c in runs[0] if c.startswith(prefix)]
         if not conds:
             continue
@@ -165,6 +198,28 @@ def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     plots._save(fig, out)
+
+
+def _groups(results: dict) -> dict[str, list[dict]]:
+    """Robustness results per policy (seeds of one agent kind together)."""
+    by_group: dict[str, list[dict]] = {}
+    for label, conds in results['robustness'].items():
+        key = label.rsplit('_s', 1)[0] if '_s' in label else label
+        by_group.setdefault(key, []).append(conds)
+    return by_group
+
+
+def robustness_table(results: dict) -> str:
+    """Markdown: held-out success per policy (mean over seeds) under each stress condition."""
+    groups = _groups(results)
+    if not groups:
+        return ''
+    conds = list(next(iter(groups.values()))[0])
+    lines = ['| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
+    for key, runs in sorted(groups.items()):
+        lines.append(f'| {key} | ' + ' | '.join(
+            f'{np.mean([r[c]["success_rate"] for r in runs]):.3f}' for c in conds) + ' |')
+    return '\n'.join(lines) + '\n'
 
 
 def write_outputs(exp: Any, results: dict) -> None:
@@ -195,14 +250,22 @@ def write_outputs(exp: Any, results: dict) -> None:
                      name=first[k].label, keep_trace=True)
             for k in ('velocity_history', 'naive') if k in first]
     plots.plot_trajectories(figs / 'trajectory_velhist_vs_naive.png', traj, 0)
-    delay = {k: v['action_delay=1']['success_rate'] for k, v in results['robustness'].items()}
+    b = exp.budget
+    walls = results['stage_wall_s']
     lines = [f'# Experiment report: preset `{results["preset"]}`, budget `{results["budget"]}`',
              '', f'Command: `{results["command"]}`', '',
-             f'Stage wall times (s): {results["stage_wall_s"]}', '', '## Held-out results', '',
-             table, '## The paper\'s findings against ours', '', *findings(results), '',
-             '## Robustness (held-out success)', '',
-             'One step of actuation delay: ' + ', '.join(f'{k} {v:.3f}'
-                                                          for k, v in sorted(delay.items())),
-             '', 'Figures: ' + ', '.join(f'[{p.name}](figures/{p.name})'
-                                         for p in sorted(figs.glob('*.png'))), '']
+             f'Grid: {len(exp.agents)} agents (five kinds x blind/with params x seeds '
+             f'{", ".join(map(str, b.seeds))}, memory sweep M = '
+             f'{", ".join(map(str, b.memories))} for both history agents), trained as one batch: '
+             f'{b.episodes} episodes each ({b.warmup_episodes} warm-up), UTD {b.utd:g}, '
+             f'{"bf16" if b.bf16 else "fp32"}, replay {b.buffer_size:,} transitions. Held-out '
+             f'evaluation: {b.eval_episodes} episodes per agent and baseline ({b.oracle_episodes} '
+             f'for the oracle), {b.robust_episodes} per robustness condition.', '',
+             f'Wall time: {sum(walls.values()) / 3600:.2f} h in all; per stage (s): '
+             + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items()), '',
+             '## Held-out results', '', table,
+             '## The paper\'s findings against ours', '', *findings(results), '',
+             '## Robustness (held-out success, mean over seeds)', '', robustness_table(results),
+             'Figures: ' + ', '.join(f'[{p.name}](figures/{p.name})'
+                                     for p in sorted(figs.glob('*.png'))), '']
     (out / 'report.md').write_text('\n'.join(lines))
