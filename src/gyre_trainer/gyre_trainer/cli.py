@@ -223,14 +223,19 @@ def cmd_train(args) -> int:
 
 
 # ----------------------------------------------------------------------------- offline
-def cmd_train_offline(args) -> int:
+def _spec_of(args) -> ObservationSpec:
+    """The one observation spec of --observation/--memory/--with-params under --preset."""
     from gyre_sim.episodes import get_preset
+    return ObservationSpec(args.observation, args.memory, args.with_params,
+                           get_preset(args.preset).varied)
+
+
+def cmd_train_offline(args) -> int:
     from gyre_trainer.bags import BagError
     from gyre_trainer.offline import load_transitions, train_offline
     from gyre_trainer.td3 import TD3Config
     try:
-        spec = ObservationSpec(args.observation, args.memory, args.with_params,
-                               get_preset(args.preset).varied)
+        spec = _spec_of(args)
         cfg = TD3Config(hidden=args.hidden, batch_size=args.batch_size,
                         bc_alpha=2.5 if args.algo == 'td3bc' else 0.0)
         data, report = load_transitions(args.bags, spec, args.namespace)
@@ -246,12 +251,10 @@ def cmd_train_offline(args) -> int:
 
 
 def cmd_loop(args) -> int:
-    from gyre_sim.episodes import get_preset
     from gyre_trainer.loop import LoopConfig, run_loop
     from gyre_trainer.td3 import TD3Config
     try:
-        spec = ObservationSpec(args.observation, args.memory, args.with_params,
-                               get_preset(args.preset).varied)
+        spec = _spec_of(args)
         cfg = LoopConfig(args.out, args.iterations, args.episodes_per_iteration, spec,
                          args.updates, args.noise_std, args.eval_episodes, args.seed,
                          args.preset)
