@@ -65,10 +65,12 @@ class Budget:
 
 BUDGETS = {
     'paper': Budget('paper', 8000, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 500),
-    # What fits about two hours here, all stages: `gyre experiment paper --budget cpu
-    # --estimate` measured 2.4-3.2 ms per agent-update (K = 42, bf16, one thread), so 600
-    # episodes at UTD 1/4 would train for 2.4-3.1 h and UTD 1/8 halves that (the paper budget
-    # at 1/4: about 69 h). A smaller buffer keeps 42 agents' rings in memory.
+    # What fits a few hours here, all stages. Measured with `--threads 2` on this 2-core
+    # machine: a round of the 42-agent batch (8 episodes each; 800 batched updates at UTD
+    # 1/8) takes 130-190 s, so 600 episodes train in about 2.2 h and the evaluations add about
+    # 15 min. UTD 1/4 would double the training; the paper budget (8000 episodes, UTD 1/4) is
+    # about three days. `--estimate` (a 10k buffer, warm caches) reads low: 100-130 ms per
+    # batched update against 160-230 ms in the run. A smaller buffer keeps 42 rings in memory.
     'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 200,
                   buffer_size=250_000, utd=0.125),
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
