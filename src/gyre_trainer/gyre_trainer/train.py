@@ -132,6 +132,7 @@ class Trainer:
                              f'({cfg.warmup_episodes}) must be multiples of envs_per_agent ({n})')
         self.rounds = cfg.episodes // n
         self.warmup_rounds = cfg.warmup_episodes // n
+        self.refill_to = 0  # transitions to collect before updating (resume without buffer)
         self.envs = [DoubleGyreNavVectorEnv(n, a.spec, preset=self.preset) for a in agents]
         dims = [a.spec.dim for a in agents]
         self.width = max(dims)
@@ -196,6 +197,14 @@ class Trainer:
             env._started = True
         if s['buffer'] is not None:
             self.buffer.load_state_dict(s['buffer'])
+        else:
+            # an inexact resume: collect as many transitions as warm-up does (with the current
+            # policy) before updating again, rather than fitting the first few batches over and
+            # over; like warm-up steps, these earn no updates
+            self.refill_to = min(self.buffer.capacity,
+                                 self.warmup_rounds * HORIZON * self.cfg.envs_per_agent)
+            print(f'# resumed without a replay buffer: refilling {self.refill_to} transitions '
+                  'per agent before the next update', file=sys.stderr, flush=True)
         torch.set_rng_state(s['torch_rng'])
 
     def save_state(self) -> None:
@@ -308,6 +317,8 @@ class Trainer:
             bar.close()
 
     def _learn(self, n: int) -> None:
+        if self.buffer.size < self.refill_to:
+            return
         self.update_credit += self.cfg.updates_per_step * n
         updates = int(self.update_credit)
         if updates == 0 or self.buffer.size < self.cfg.batch_size:

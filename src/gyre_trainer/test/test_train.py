@@ -107,6 +107,28 @@ def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
     assert evals == [4, 8, 12]
 
 
+def test_resume_without_buffer_refills_before_updating(tmp_path):
+    """A state saved without its replay buffer resumes with a refill of warm-up size, not
+    with updates on the first few transitions."""
+    run = RunConfig(str(tmp_path / 'run'), eval_every=0, progress=False, save_buffer=False,
+                    checkpoint_minutes=0)
+    agent = AgentSpec(ObservationSpec('naive'), 3)
+    cut = tiny_cfg(episodes=4, warmup_episodes=2, envs_per_agent=2, hidden=32, batch_size=32)
+    first = Trainer([agent], cut, run)
+    first.train()
+    updates_at_cut = first.td3.updates
+    assert updates_at_cut > 0
+    resumed = Trainer([agent], tiny_cfg(episodes=8, warmup_episodes=2, envs_per_agent=2,
+                                        hidden=32, batch_size=32), run)
+    resumed.train(resume=True)
+    assert resumed.refill_to == 800 * 2  # one warm-up round of 2 envs x 800 steps
+    recs = [json.loads(x) for x in (tmp_path / 'run' / agent.label / 'metrics.jsonl').open()]
+    assert [r['episode'] for r in recs] == list(range(8))
+    by_episode = {r['episode']: r['updates'] for r in recs}
+    assert by_episode[5] == updates_at_cut  # the refill round made no update
+    assert by_episode[7] > updates_at_cut  # then learning goes on
+
+
 def test_cli_rejects_bad_input(tmp_path):
     p = run_cli('train', '--observation', 'sonar', '--out', str(tmp_path / 'x'))
     out, _ = p.communicate(timeout=60)
