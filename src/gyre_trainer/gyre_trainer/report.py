@@ -121,8 +121,9 @@ def findings(results: dict) -> list[str]:
     spec = results.get('budget_spec')
     if spec and spec['episodes'] < 8000:
         out.append(f'- Budget: {spec["episodes"]} training episodes per agent (the paper: 8000), '
-                   f'UTD {spec["utd"]:g}; every agent is far from converged, so a claim not '
-                   'confirmed here is not refuted by it either.')
+                   f'UTD {spec["utd"]:g}: every agent is far from converged, so these verdicts '
+                   'are about early learning (which agent learns first), not about converged '
+                   'agents; a claim contradicted here is not refuted for the paper budget.')
     return out
 
 
