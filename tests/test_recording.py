@@ -112,6 +112,41 @@ def test_sigkill_leaves_readable_complete_episodes(tmp_path):
     del subprocess
 
 
+def test_sigint_and_sigterm_mid_stream_close_the_bag(tmp_path):
+    """Stopped while messages stream in (a callback may be running), a recorder exits by
+    itself, promptly, with a complete bag: footer, metadata and whole episodes."""
+    from gyre_trainer.closed_loop import processes, ros_env, stop
+    bags = [tmp_path / 'bag_int', tmp_path / 'bag_term']
+    cmds = [node_command('gyre_agent.policy_node', ['--controller', 'straight']),
+            *[node_command('gyre_trainer.recorder_node', ['--out', str(b)]) for b in bags],
+            node_command('gyre_sim.sim_node', params={'episodes': 0, 'horizon': 100,
+                                                      'wait_subscribers': 3})]
+    with processes(cmds, ros_env(), tmp_path / 'logs') as procs:
+        deadline = time.monotonic() + 120
+        # until both have flushed an episode (the first checkpoint after an episode start)
+        while not all(sum(f.stat().st_size for f in b.glob('*.mcap')) for b in bags):
+            assert time.monotonic() < deadline, 'the recorders never wrote an episode'
+            time.sleep(0.1)
+        codes = []
+        for proc, signum in zip(procs[1:3], (signal.SIGINT, signal.SIGTERM)):
+            start = time.monotonic()
+            proc.send_signal(signum)
+            codes.append(stop(proc, timeout=10.0))  # SIGKILL (code -9) only after 10 s
+            assert time.monotonic() - start < 10.0
+        assert procs[3].poll() is None, 'the sim must still be streaming'
+    assert codes == [0, 0]
+    for bag, log in zip(bags, sorted((tmp_path / 'logs').glob('[12]_*.log'))):
+        assert 'closed' in log.read_text() and (bag / 'metadata.yaml').exists()
+        with warnings.catch_warnings(record=True) as warned:
+            warnings.simplefilter('always')
+            trans, report = build_transitions(read_messages([bag]), SPECS[:1])
+        # the episode cut by the stop may be skipped, by name; the file itself is whole
+        assert not [w for w in warned if 'MCAP' in str(w.message) or 'truncated' in
+                    str(w.message)], [str(w.message) for w in warned]
+        assert report['episodes_complete'] >= 1
+        assert len(trans[0]) == 100 * report['episodes_complete']
+
+
 def test_bad_recordings_are_named(tmp_path):
     junk = tmp_path / 'junk.mcap'
     junk.write_bytes(b'this is not an mcap file')

@@ -208,9 +208,6 @@ def test_gyre_plot_writes_pngs_of_the_declared_size(tmp_path):
     assert bad.returncode == 2 and 'does not exist' in bad.stderr
 
 
-# Open bug, seen once in fresh-ci (9748b76): one of the two recorder_nodes did not exit within
-# 10 s of SIGINT, was killed, and left an empty MCAP (its one 120-step chunk never flushed).
-@pytest.mark.flaky(reruns=2)
 def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
     """Per robot namespace: a live viz_node each, and one `gyre viz` over both bags."""
     from gyre_trainer.closed_loop import processes

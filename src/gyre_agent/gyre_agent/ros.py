@@ -2,22 +2,33 @@
 
 The main() is the ros2/demos idiom for Jazzy, written once: rclpy.init(args=...), the node
 created before `try:`, spin, KeyboardInterrupt and ExternalShutdownException end it quietly,
-`finally:` destroys the node and try_shutdown().
-A SIGINT can land while the node starts or while a callback runs and then surfaces as an
-RCLError from an invalidated context: that is a shutdown too, not an error.
+`finally:` runs the node's on_exit (close a bag, save a recording), destroys the node and
+try_shutdown().
+
+One departure, on purpose: SIGINT and SIGTERM only set a flag that the spin loop checks
+(every 0.1 s when idle, after every callback when busy), instead of rclpy's handlers. Those
+shut the context down from the signal thread while a callback may be running and raise
+KeyboardInterrupt at whatever bytecode the main thread is on, for instance in the middle of
+a bag write; a recorder_node stopped that way once missed its 10 s exit window under load and
+was killed with its last chunk unwritten. With the flag, a stop always happens between
+callbacks, and on_exit runs on a consistent node. A second signal interrupts at once (the
+user insists).
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from typing import Any, Callable, TypeVar
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from std_msgs.msg import String
 
@@ -74,15 +85,37 @@ def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, An
     node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)
 
 
+class StopRequest:
+    """SIGINT / SIGTERM as a flag for the spin loop; a second signal raises
+    KeyboardInterrupt. Installed only in the main thread (where Python runs handlers)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+
 def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,
               on_exit: Callable[[N], None] | None = None,
               until: Callable[[N], Future] | None = None) -> int:
-    """Run one node until shutdown (or until the future `until(node)` completes).
+    """Run one node until SIGINT / SIGTERM or shutdown (or until the future `until(node)`
+    completes).
 
     Returns the exit status: 0, or 2 when make_node rejects a parameter (ValueError), with
     the message on stderr.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
     try:
         node = make_node()
     except ValueError as e:
@@ -90,23 +123,28 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
         rclpy.try_shutdown()
         return 2
     except (KeyboardInterrupt, ExternalShutdownException, RCLError):
-        if rclpy.ok():  # not a shutdown racing the start-up: a real error
+        if rclpy.ok() and not stop.requested:  # not a shutdown racing the start-up
             raise
         rclpy.try_shutdown()
         return 0
+    executor = SingleThreadedExecutor()
     try:
-        if until is None:
-            rclpy.spin(node)
-        else:
-            rclpy.spin_until_future_complete(node, until(node))
+        executor.add_node(node)
+        future = until(node) if until is not None else None
+        # the timeout bounds how long an idle node takes to notice the flag
+        while not stop.requested and rclpy.ok() and not (future is not None and future.done()):
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
         if rclpy.ok():
             raise
     finally:
-        if on_exit is not None:
-            on_exit(node)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if on_exit is not None:
+                on_exit(node)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
     return 0

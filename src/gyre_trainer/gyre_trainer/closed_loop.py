@@ -28,6 +28,7 @@ def ros_env(domain_id: int | None = None) -> dict[str, str]:
     env['RERUN_TELEMETRY_ENABLED'] = 'false'
     env['TELEMETRY_ENABLED'] = 'false'
     env['PYTHONUNBUFFERED'] = '1'
+    env['PYTHONFAULTHANDLER'] = '1'  # a node stuck at shutdown dumps its stacks (see stop)
     env.setdefault('OMP_NUM_THREADS', '1')
     return env
 
@@ -54,14 +55,19 @@ def _param_text(v) -> str:
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    """SIGINT, then wait; SIGKILL only if it does not go."""
+    """SIGINT, then wait; if it does not go, SIGABRT (faulthandler writes every thread's
+    stack to its log, to show where it hung), then SIGKILL."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            proc.send_signal(signal.SIGABRT)
+            try:
+                proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
     return proc.returncode
 
 

@@ -6,8 +6,9 @@
 Messages are taken serialized (raw CDR, as `ros2 bag record` stores them) and written with the
 receive time as log time. The output is one standard rosbag2 directory (metadata.yaml + .mcap),
 or with splitting a folder of them (OUT/part-0000, OUT/part-0001, ...). At every episode end
-start the current MCAP chunk is closed and flushed, so after a SIGKILL the episodes before the
-last one or two are on disk; SIGINT closes the bag cleanly.
+start the current MCAP chunk is closed and flushed, and so is whatever arrived before a pause
+of 0.5 s: after a SIGKILL mid-stream the episodes before the last one or two are on disk, after
+the stream stopped everything is. SIGINT or SIGTERM closes the bag cleanly.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ from gyre_trainer.bags import LATCHED_TOPICS, TOPICS
 
 
 CHECKPOINT_DELAY = 10  # odom messages after an episode start
+IDLE_FLUSH_S = 0.5  # flush the open chunk after this long without a message
 
 
 def _msg_class(msgtype: str):
@@ -73,13 +75,17 @@ class BagSink:
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.bytes += len(data)
 
-    def checkpoint(self) -> bool:
-        """Make what was written durable (episode end); split if due. True if it split."""
+    def flush(self) -> None:
+        """Make what was written durable: close the open MCAP chunk and flush the file."""
         storage = getattr(self.writer, 'storage', None)
         if storage is not None and hasattr(storage, 'close_chunk'):
             if storage.chunk.bio.tell():
                 storage.close_chunk()
             storage.bio.flush()
+
+    def checkpoint(self) -> bool:
+        """flush() at an episode end and split if due. True if it split."""
+        self.flush()
         due = (self.split_bytes and self.bytes >= self.split_bytes) or \
             (self.split_seconds and time.monotonic() - self.opened >= self.split_seconds)
         if due:
@@ -108,10 +114,21 @@ class RecorderNode(Node):
                                      lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b,
                                                                                        data),
                                      qos, raw=True)
+        self._unflushed = False
+        self._last_write = 0.0
+        self.create_timer(IDLE_FLUSH_S / 2, self._flush_when_idle)
         self.get_logger().info(f'recording {len(topics)} topics to {sink.out}')
+
+    def _flush_when_idle(self) -> None:
+        # When the stream pauses (the run ended, the sim waits) make the tail durable, so
+        # even a SIGKILL then loses no message, only the footer.
+        if self._unflushed and time.monotonic() - self._last_write >= IDLE_FLUSH_S:
+            self.sink.flush()
+            self._unflushed = False
 
     def _on(self, name: str, msgtype: str, base: str, data: bytes) -> None:
         self.sink.write(name, msgtype, time.time_ns(), data)
+        self._unflushed, self._last_write = True, time.monotonic()
         if base in LATCHED_TOPICS:
             self.latched_cache[name] = (msgtype, data)
         if base == 'episode' and self.sink.counts.get(name, 0) > 1:
