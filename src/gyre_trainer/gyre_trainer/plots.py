@@ -98,19 +98,25 @@ def read_metrics(path: str | pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def metrics_files(paths: Sequence[str | pathlib.Path]) -> dict[str, pathlib.Path]:
-    """label -> metrics.jsonl for run folders (every agent in them), agent folders or files."""
-    out: dict[str, pathlib.Path] = {}
+    """label -> metrics.jsonl for run folders (every agent in them), agent folders or files.
+    The label is the agent folder's name, prefixed with its run folder's where two runs hold
+    agents of the same name (runs that differ in a setting, say)."""
+    found: list[pathlib.Path] = []
     for p in map(pathlib.Path, paths):
         if p.is_file():
-            out[p.parent.name or str(p)] = p
+            found.append(p)
         elif (p / 'metrics.jsonl').exists():
-            out[p.name] = p / 'metrics.jsonl'
+            found.append(p / 'metrics.jsonl')
         elif p.is_dir() and sorted(p.glob('*/metrics.jsonl')):
-            for f in sorted(p.glob('*/metrics.jsonl')):
-                out[f.parent.name] = f
+            found.extend(sorted(p.glob('*/metrics.jsonl')))
         else:
             raise FileNotFoundError(f'{p}: no metrics.jsonl here (a run folder, an agent '
                                     'folder or a metrics file)')
+    names = [f.parent.name or str(f) for f in found]
+    out: dict[str, pathlib.Path] = {}
+    for f, name in zip(found, names):
+        label = f'{f.parent.parent.name}/{name}' if names.count(name) > 1 else name
+        out[label if label not in out else str(f)] = f
     return out
 
 
