@@ -57,7 +57,7 @@ def recorded_readings(bag):
             {k: np.array(v) for k, v in flow.items()}, applied)
 
 
-def check_episodes(rrd, bag, rows, track='robot'):
+def check_episodes(rrd, bag, rows, track='robot', live=False):
     paths = viz.entity_paths(str(rrd))
     positions, flows, applied = recorded_readings(bag)
     assert sorted(positions) == [r['episode'] for r in rows]
@@ -101,15 +101,19 @@ def check_episodes(rrd, bag, rows, track='robot'):
         assert ret[-1][0] == pytest.approx(r['return'], rel=1e-9, abs=1e-9)
         _, fmt = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:format')
         assert (fmt[0][0]['width'], fmt[0][0]['height']) == (120, 60)
-        _, buf = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:buffer')
+        tf, buf = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:buffer')
         assert len(buf[0][0]) == 120 * 60 * 3
-        assert len(buf) == 1 + int(HORIZON * 0.1 / 0.5 + 1e-9)  # refreshed every 0.5 s
+        grid = [int(t[0]) + k * 500_000_000 for k in range(int(HORIZON * 0.1 / 0.5) + 1)]
+        if live:  # at most 10 refreshes per wall second: gaps of 0.5 s or more, first at t = 0
+            assert tf[0] == grid[0] and len(tf) >= 2 and np.all(np.diff(tf) >= 500_000_000)
+        else:  # a replay draws every refresh: every 0.5 s of simulation time
+            assert list(tf) == grid
 
 
 def test_viz_node_logs_live_episodes(live):
     tmp, bag, rrd, rows = live
     assert rrd.exists()
-    check_episodes(rrd, bag, rows)
+    check_episodes(rrd, bag, rows, live=True)
 
 
 def test_gyre_viz_replays_a_bag_into_the_same_views(live):

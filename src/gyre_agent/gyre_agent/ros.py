@@ -23,6 +23,8 @@ from typing import Any, Callable, TypeVar
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -66,13 +68,33 @@ def subscribe_episode(node: Node, assembler: ReadingAssembler,
     node.create_subscription(PoseStamped, 'goal_pose', on_goal, LATCHED_QOS)
 
 
+class PolledGroup(CallbackGroup):
+    """A callback group the executor never waits on nor runs: the owner of its
+    subscriptions takes their messages in batches (see subscribe_readings' poll_period)."""
+
+    def can_execute(self, entity: object) -> bool:
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        return False
+
+    def ending_execution(self, entity: object) -> None:
+        pass
+
+
 def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, Any], None],
-                       read_as: str | None = None) -> None:
+                       read_as: str | None = None,
+                       poll_period: float = 0.0) -> Callable[[], int] | None:
     """Subscribe a per-step topic (odom, flow/velocity, flow/vorticity, cmd_vel/applied)
     serialized and hand sink(stamp_ns, value) the value conversions.fast_decode reads
     straight from the CDR bytes: no Python message objects on the hot path (an Odometry
     costs tens of microseconds to build). Other encodings take the message-object path.
-    read_as: the fast_decode key when it is not the topic ('odom/state')."""
+    read_as: the fast_decode key when it is not the topic ('odom/state').
+
+    poll_period > 0 (for a node that wants throughput, not latency: a live viewer): instead
+    of one executor wake-up per message (rclpy's executor spends about half a millisecond on
+    each), a timer takes everything queued every poll_period seconds. Returns that drain
+    function (call it once more before closing, for the last messages), else None."""
     key = read_as or topic
 
     def on_data(data: bytes) -> None:
@@ -82,7 +104,23 @@ def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, An
             decoded = (conv.stamp_to_ns(msg.header.stamp), conv.DECODERS[key](msg))
         sink(*decoded)
 
-    node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)
+    if poll_period <= 0:
+        node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)
+        return None
+    sub = node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True,
+                                   callback_group=PolledGroup())
+
+    def drain() -> int:
+        taken = 0
+        with sub.handle:
+            while (msg_info := sub.handle.take_message(msg_type, True)) is not None:
+                on_data(msg_info[0])
+                taken += 1
+        return taken
+
+    # wall time, also under use_sim_time (a lockstep sim runs its clock 50x faster)
+    node.create_timer(poll_period, drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return drain
 
 
 class StopRequest:

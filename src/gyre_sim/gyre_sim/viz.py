@@ -56,6 +56,11 @@ class VizConfig:
     0.5 ms whatever its size)."""
     arrow_seconds: float = 1.0
     """Arrows show a velocity as the distance it covers in this many seconds."""
+    field_max_hz: float = 0.0
+    """Live views: most field refreshes per wall second (0: no cap). A lockstep loop runs
+    the simulation 30-50x faster than real time, so field_period alone would redraw the
+    field 60-100 times per second, more than a viewer shows and most of the live logger's
+    CPU; the cap skips refreshes that come too soon (the first of an episode never)."""
 
     def __post_init__(self) -> None:
         for name in ('field_nx', 'arrows_nx', 'flush_every'):
@@ -64,6 +69,8 @@ class VizConfig:
         for name in ('field_period', 'arrow_seconds', 'flush_seconds'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'VizConfig.{name} = {getattr(self, name)} must be positive')
+        if not self.field_max_hz >= 0:
+            raise ValueError(f'VizConfig.field_max_hz = {self.field_max_hz} must be >= 0')
 
 
 def disable_analytics() -> None:
@@ -154,6 +161,7 @@ class EpisodeScene:
         self.map = f'{self.root}/map'
         self.offset_ns = info.start_ns if time_offset_ns is None else time_offset_ns
         self.next_field_t = 0.0
+        self._refreshed_at = -np.inf
         self.limit = vorticity_limit(info.A, info.eps, info.omega)
         nx = config.field_nx
         ny = max(nx * int(DOMAIN_Y) // int(DOMAIN_X), 2)
@@ -190,6 +198,11 @@ class EpisodeScene:
         t = k * self.info.dt  # episode time as the simulator computes it
         if t + 1e-9 < self.next_field_t:
             return
+        now = time.monotonic()
+        if self.cfg.field_max_hz and self.next_field_t > 0 and \
+                now - self._refreshed_at < 1.0 / self.cfg.field_max_hz:
+            return  # too soon in wall time: a later step refreshes
+        self._refreshed_at = now
         self.next_field_t = t + self.cfg.field_period
         info, (ny, nx) = self.info, self.shape
         _time(self.rec, self.offset_ns + k * info.dt_ns)
@@ -222,6 +235,7 @@ class Track:
         self.ks: list[int] = []
         self._row: dict[int, int] = {}  # step -> row
         self.commands: dict[int, np.ndarray] = {}
+        self._ground: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # k -> (x_k, ground v)
         self.flows: dict[int, np.ndarray] = {}
         self.cumulative_reward = 0.0
         self.hits = 0
@@ -256,11 +270,9 @@ class Track:
         twist.linear = flow at the robot + the command held over the step before, gives that
         command: u_{k-1} = ground_velocity - v(x_k, t_k) (no cmd_vel subscription needed)."""
         position = np.asarray(position, dtype=np.float64).reshape(2)
-        if ground_velocity is not None and k > 0 and self.ks and self.ks[-1] == k - 1 \
-                and (k - 1) not in self.commands:
-            info = self.scene.info
-            v = velocity(position[0], position[1], k * info.dt, info.A, info.eps, info.omega)
-            self.commands[k - 1] = np.asarray(ground_velocity, dtype=np.float64) - np.array(v)
+        if ground_velocity is not None and k > 0 and self.ks and self.ks[-1] == k - 1:
+            # the command is derived at the next flush, for all buffered rows at once
+            self._ground[k] = (position, np.asarray(ground_velocity, dtype=np.float64))
         self._row[k] = len(self.positions)
         self.positions.append(position)
         self.ks.append(k)
@@ -272,8 +284,21 @@ class Track:
                 time.monotonic() - self._flushed_at >= cfg.flush_seconds:
             self.flush()
 
+    def _derive_commands(self) -> None:
+        """u_{k-1} = ground velocity at k - v(x_k, t_k), for the rows with no command given."""
+        ks = [k for k in self._ground if (k - 1) not in self.commands]
+        if ks:
+            info = self.scene.info
+            pos = np.array([self._ground[k][0] for k in ks])
+            vx, vy = velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt, info.A,
+                              info.eps, info.omega)
+            for i, k in enumerate(ks):
+                self.commands[k - 1] = self._ground[k][1] - np.array([vx[i], vy[i]])
+        self._ground.clear()
+
     def flush(self) -> None:
         """Send the buffered rows and the path so far."""
+        self._derive_commands()
         rec, lo = self.rec, self._sent
         self._flushed_at = time.monotonic()
         ks = self.ks[lo:]
@@ -313,28 +338,33 @@ class Track:
 
     def _send_rewards(self) -> None:
         """Cumulative reward and hits of the rows whose previous command is known (the
-        reward of step k needs the position k + 1 and the command k; one implementation)."""
-        ks, rewards, hits = [], [], []
-        while self._scored < len(self.ks):
-            i = self._scored
-            k = self.ks[i]
-            if i > 0:
-                prev = self.ks[i - 1]
-                if prev != k - 1 or prev not in self.commands:
-                    break  # a missing step, or its command has not arrived (yet)
-                r = reward_terms(self.positions[i][None], self.goal[None],
-                                 self.commands[prev][None])
-                self.cumulative_reward += float(r.reward[0])
-                self.hits += int(r.bonus[0])
-            ks.append(k)
-            rewards.append(self.cumulative_reward)
-            hits.append(float(self.hits))
-            self._scored += 1
-        if ks:
-            t = [rr.TimeColumn(SIM_TIME, duration=self._ns(ks))]
-            self.rec.send_columns(f'{self.metrics}/cumulative_reward', t,
-                                  rr.Scalars.columns(scalars=rewards))
-            self.rec.send_columns(f'{self.metrics}/hits', t, rr.Scalars.columns(scalars=hits))
+        reward of step k needs the position k + 1 and the command k; one implementation),
+        for all such rows in one reward_terms call."""
+        lo, n = self._scored, len(self.ks)
+        hi = max(lo, 1) if n else lo  # row 0 has no reward: it is scored at once
+        while hi < n:
+            prev = self.ks[hi - 1]
+            if prev != self.ks[hi] - 1 or prev not in self.commands:
+                break  # a missing step, or its command has not arrived (yet)
+            hi += 1
+        if hi == lo:
+            return
+        first = max(lo, 1)  # rows [first, hi) earn a reward
+        rewards = np.full(hi - lo, self.cumulative_reward)
+        hits = np.full(hi - lo, float(self.hits))
+        if hi > first:
+            r = reward_terms(np.array(self.positions[first:hi]), self.goal[None],
+                             np.array([self.commands[self.ks[i - 1]] for i in range(first, hi)]))
+            # sequential sums from the running totals (as adding row by row would)
+            cum = np.cumsum(np.concatenate([[self.cumulative_reward], r.reward]))[1:]
+            cum_hits = np.cumsum(np.concatenate([[float(self.hits)], r.bonus]))[1:]
+            rewards[first - lo:], hits[first - lo:] = cum, cum_hits
+            self.cumulative_reward, self.hits = float(cum[-1]), int(cum_hits[-1])
+        self._scored = hi
+        t = [rr.TimeColumn(SIM_TIME, duration=self._ns(self.ks[lo:hi]))]
+        self.rec.send_columns(f'{self.metrics}/cumulative_reward', t,
+                              rr.Scalars.columns(scalars=rewards))
+        self.rec.send_columns(f'{self.metrics}/hits', t, rr.Scalars.columns(scalars=hits))
 
     def log_trajectory(self) -> None:
         """The path so far as segments coloured by time (dark: early, bright: late)."""

@@ -23,7 +23,6 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from gyre_agent.assembler import ReadingAssembler
 from gyre_agent.ros import spin_node, subscribe_episode, subscribe_readings
@@ -41,6 +40,9 @@ PARAMETERS = [
     ('flush_every', viz.VizConfig.flush_every, 'most steps buffered before they are sent'),
     ('flush_seconds', viz.VizConfig.flush_seconds, 'wall seconds after which they are sent'),
     ('arrow_seconds', viz.VizConfig.arrow_seconds, 'arrows: velocity times this many seconds'),
+    ('field_max_hz', 10.0, 'most field refreshes per wall second (0: every field_period)'),
+    ('poll_period', 0.1, 'wall seconds between takes of the queued odom messages (0: one '
+                         'callback per message, which costs the loop more CPU)'),
 ]
 
 
@@ -49,12 +51,12 @@ class VizNodeConfig:
     sink: str
     target: str
     viz: viz.VizConfig
+    poll_period: float = 0.1
 
 
 class VizNode(Node):
     def __init__(self) -> None:
         super().__init__('viz_node')
-        self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
         for name, default, description in PARAMETERS:
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self.config = self._read_config()
@@ -71,7 +73,11 @@ class VizNode(Node):
         # velocity, which gives the command held over the step before (one message per step
         # instead of two: the node takes half the CPU)
         self.ground: dict[int, np.ndarray] = {}
-        subscribe_readings(self, Odometry, 'odom', self._on_odom, read_as='odom/state')
+        # taken in batches (poll_period): one wake-up per message would cost the lockstep
+        # loop, which shares the CPU, a third of its speed
+        self.drain_odom = subscribe_readings(self, Odometry, 'odom', self._on_odom,
+                                             read_as='odom/state',
+                                             poll_period=self.config.poll_period)
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
@@ -82,9 +88,13 @@ class VizNode(Node):
         cfg = viz.VizConfig(field_nx=int(p['field_nx']), field_period=float(p['field_period']),
                             arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
                             flush_seconds=float(p['flush_seconds']),
-                            arrow_seconds=float(p['arrow_seconds']))
+                            arrow_seconds=float(p['arrow_seconds']),
+                            field_max_hz=float(p['field_max_hz']))
         target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
-        return VizNodeConfig(p['sink'], target, cfg)
+        poll = float(p['poll_period'])
+        if not 0 <= poll <= 1:
+            raise ValueError(f'poll_period = {poll} must be in [0, 1] s')
+        return VizNodeConfig(p['sink'], target, cfg, poll)
 
     # ---------------------------------------------------------------- topics
     def _on_odom(self, stamp_ns: int, state) -> None:
@@ -101,6 +111,9 @@ class VizNode(Node):
                 del self.ground[ns]
 
     def close(self) -> None:
+        if self.drain_odom is not None:
+            self.drain_odom()  # what arrived since the last take
+            self._drain()
         self.logger.finish()
         self.rec.flush()
         self.rec.disconnect()

@@ -78,3 +78,21 @@ def test_track_scores_every_step_even_with_late_commands(tmp_path, late):
     np.testing.assert_allclose([r[0] for r in ret][1:], np.cumsum(terms.reward), rtol=1e-12)
     t, _ = viz.read_entity(path, f'{root}/map/robot/command', 'Arrows2D:vectors')
     assert len(t) == INFO.horizon
+
+
+def test_field_max_hz_skips_refreshes_that_come_too_soon(tmp_path):
+    """Live views cap field redraws per wall second; the first of an episode always comes."""
+    counts = {}
+    for hz in (0.0, 1.0):
+        rec = viz.open_recording('t', 'save', str(tmp_path / f'hz{hz}.rrd'))
+        scene = viz.EpisodeScene(rec, INFO, '', viz.VizConfig(field_max_hz=hz))
+        for k in range(INFO.horizon + 1):  # a whole episode in far less than a second
+            scene.advance(k)
+        rec.flush()
+        rec.disconnect()
+        t, _ = viz.read_entity(str(tmp_path / f'hz{hz}.rrd'),
+                               f'{viz.episode_root(INFO.index)}/map/field', 'Image:format')
+        counts[hz] = len(t)
+    assert counts == {0.0: 1 + int(INFO.horizon * INFO.dt / 0.5 + 1e-9), 1.0: 1}
+    with pytest.raises(ValueError, match='field_max_hz'):
+        viz.VizConfig(field_max_hz=-1.0)
