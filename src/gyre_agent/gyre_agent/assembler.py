@@ -31,7 +31,9 @@ class ReadingAssembler:
         self.keep = keep
         self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info
         self.goals: dict[int, np.ndarray] = {}  # start_ns -> goal
-        self.params: tuple[float, float, float] | None = None  # (A, eps, omega)
+        # flow/params values received, newest last (a few: the next episode's can arrive
+        # before the last readings of the current one)
+        self.params: dict[tuple[float, float, float], None] = {}
         self.odom: dict[int, np.ndarray] = {}
         self.velocity: dict[int, np.ndarray] = {}
         self.vorticity: dict[int, float] = {}
@@ -44,7 +46,10 @@ class ReadingAssembler:
         self.goals[stamp_ns] = goal
 
     def on_params(self, A: float, eps: float, omega: float) -> None:
-        self.params = (A, eps, omega)
+        self.params.pop((A, eps, omega), None)
+        self.params[(A, eps, omega)] = None
+        while len(self.params) > 8:
+            del self.params[next(iter(self.params))]
 
     def on_odom(self, stamp_ns: int, position: np.ndarray) -> None:
         self.odom[stamp_ns] = position
@@ -78,7 +83,7 @@ class ReadingAssembler:
             return None
         A, eps, omega = info.A, info.eps, info.omega
         if 'params' in needs:
-            if self.params != (A, eps, omega):
+            if (A, eps, omega) not in self.params:
                 return None  # flow/params of this episode not received yet
         k = info.step_of(ns)
         zero2 = np.zeros(2)

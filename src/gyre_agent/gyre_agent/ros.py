@@ -82,6 +82,32 @@ class PolledGroup(CallbackGroup):
         pass
 
 
+def polled_subscription(node: Node, msg_type, topic: str, callback: Callable[[Any], None],
+                        qos: QoSProfile, raw: bool = True) -> Callable[[], int]:
+    """A subscription the executor leaves alone; the returned drain() hands every queued
+    message to callback and returns how many. The owner calls it from a timer: one wake-up
+    per period instead of one per message (rclpy's executor spends about half a millisecond
+    on each wake-up, more than a recorder or a viewer spends on the message)."""
+    sub = node.create_subscription(msg_type, topic, callback, qos, raw=raw,
+                                   callback_group=PolledGroup())
+
+    def drain() -> int:
+        taken = 0
+        with sub.handle:
+            while (msg_info := sub.handle.take_message(msg_type, raw)) is not None:
+                callback(msg_info[0])
+                taken += 1
+        return taken
+
+    return drain
+
+
+def steady_timer(node: Node, period: float, callback: Callable[[], Any]):
+    """A timer on wall time, also under use_sim_time (a lockstep sim runs its clock 50x
+    faster than the wall)."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, Any], None],
                        read_as: str | None = None,
                        poll_period: float = 0.0) -> Callable[[], int] | None:
@@ -91,9 +117,8 @@ def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, An
     costs tens of microseconds to build). Other encodings take the message-object path.
     read_as: the fast_decode key when it is not the topic ('odom/state').
 
-    poll_period > 0 (for a node that wants throughput, not latency: a live viewer): instead
-    of one executor wake-up per message (rclpy's executor spends about half a millisecond on
-    each), a timer takes everything queued every poll_period seconds. Returns that drain
+    poll_period > 0 (for a node that wants throughput, not latency: a live viewer): a
+    polled_subscription drained every poll_period seconds of wall time. Returns its drain
     function (call it once more before closing, for the last messages), else None."""
     key = read_as or topic
 
@@ -107,19 +132,8 @@ def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, An
     if poll_period <= 0:
         node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)
         return None
-    sub = node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True,
-                                   callback_group=PolledGroup())
-
-    def drain() -> int:
-        taken = 0
-        with sub.handle:
-            while (msg_info := sub.handle.take_message(msg_type, True)) is not None:
-                on_data(msg_info[0])
-                taken += 1
-        return taken
-
-    # wall time, also under use_sim_time (a lockstep sim runs its clock 50x faster)
-    node.create_timer(poll_period, drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    drain = polled_subscription(node, msg_type, topic, on_data, READINGS_QOS)
+    steady_timer(node, poll_period, drain)
     return drain
 
 

@@ -1,5 +1,6 @@
 """`gyre bench bag`: messages/s recorded at the lockstep rate (and whether recorder_node kept
-up: every published message in the bag), and the dataset builder's read-back rate."""
+up: every published message in the bag), what recording costs the loop (steps/s with and
+without recorder_node, interleaved rounds), and the dataset builder's read-back rate."""
 from __future__ import annotations
 
 import collections
@@ -9,13 +10,14 @@ import time
 
 from gyre_agent.observations import ObservationSpec
 from gyre_trainer.bags import build_transitions, read_messages, typestore
+from gyre_trainer.bench_ros import print_cost, rates_with_and_without
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
 PER_COMMAND = ('/cmd_vel', '/cmd_vel/stamped', '/cmd_vel/applied')  # horizon per episode
 
 
-def bench_bag(episodes: int = 3, controller: str = 'flow_compensating') -> dict:
+def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: int = 3) -> dict:
     work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-bag-'))
     bag = work / 'bag'
     rows = run_closed_loop(['--controller', controller], episodes, 0,
@@ -45,6 +47,10 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating') -> dict:
     print(f'read back: {len(msgs) / t_read:,.0f} messages/s (MCAP parse); dataset builder '
           f'{n_in / t_build:,.0f} messages/s, {sum(len(t) for t in trans) / t_build:,.0f} '
           f'transitions/s for 3 observation kinds at once')
+    args = ['--controller', controller]
+    rates, cpu = rates_with_and_without(args, episodes, rounds, 0, 'recorder_node', lambda w, r: [
+        node_command('gyre_trainer.recorder_node', ['--out', str(w / f'round{r}')])])
+    cost = print_cost('recorder_node', args, episodes, rounds, rates, cpu)
     return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
             'parse_messages_per_s': len(msgs) / t_read,
-            'builder_messages_per_s': n_in / t_build}
+            'builder_messages_per_s': n_in / t_build, 'recording_cost': cost}

@@ -53,38 +53,50 @@ def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: 
             'latency_p99_ms': p99}
 
 
-def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,
-              rounds: int = 3, seed: int = 0) -> dict:
-    """Lockstep steps/s with and without a live viz_node (saving an .rrd), interleaved
-    rounds on the same machine; the ratio of the medians is the cost of live logging."""
-    from gyre_trainer.closed_loop import node_command
-    args = ['--ckpt', ckpt] if ckpt else ['--controller', controller or 'flow_compensating']
-    work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-viz-'))
-    rates: dict[str, list[float]] = {'without viz_node': [], 'with viz_node': []}
+def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: int,
+                           name: str, make_extra) -> tuple[dict[str, list[float]], list[float]]:
+    """Lockstep steps/s without and with extra nodes, in interleaved rounds on the same
+    machine (the ratio of the medians is their cost). make_extra(work, round) -> the extra
+    node commands. Also returns the CPU per step that each extra node's log reports."""
+    work = pathlib.Path(tempfile.mkdtemp(prefix=f'gyre-bench-{name}-'))
+    rates: dict[str, list[float]] = {f'without {name}': [], f'with {name}': []}
     for r in range(rounds):
         for label in rates:
-            extra, params = [], {}
-            if label == 'with viz_node':
-                extra = [node_command('gyre_sim.viz_node', params={
-                    'sink': 'save', 'target': str(work / f'round{r}.rrd')})]
-                params = {'wait_subscribers': 2}
+            extra = make_extra(work, r) if label.startswith('with ') else []
+            params = {'wait_subscribers': 1 + len(extra)}
             rows = run_closed_loop(args, episodes, seed, sim_params=params, extra=extra,
-                                   workdir=str(work / f'{"viz" if extra else "plain"}{r}'))
+                                   workdir=str(work / f'{"with" if extra else "plain"}{r}'))
             steady = rows[1:] if len(rows) > 1 else rows
             rates[label] += [800 / x['wall_s'] for x in steady]
     cpu = []
-    for log in work.glob('viz*/logs/*viz_node*.log'):
+    for log in work.glob('with*/logs/*.log'):
         m = re.search(r'([0-9.]+) ms CPU per step', log.read_text())
         if m:
             cpu.append(float(m.group(1)))
+    return rates, cpu
+
+
+def print_cost(name: str, args: list[str], episodes: int, rounds: int,
+               rates: dict[str, list[float]], cpu: list[float]) -> dict:
     med = {k: float(np.median(v)) for k, v in rates.items()}
-    ratio = med['with viz_node'] / med['without viz_node']
+    ratio = med[f'with {name}'] / med[f'without {name}']
     print(f'policy {args[1]}; {rounds} interleaved rounds of {episodes} lockstep episodes '
           '(first of each left out)')
     for k, v in med.items():
         print(f'{k:<34}{v:>10,.0f} steps/s (median of {len(rates[k])})')
     print(f'with / without: {ratio:.3f} (slowdown {100 * (1 - ratio):.1f}%)')
     cpu_ms = float(np.median(cpu)) if cpu else float('nan')
-    print(f'viz_node CPU per step: {cpu_ms:.3f} ms (median of {len(cpu)} runs) against '
-          f'{1e3 / med["without viz_node"]:.3f} ms of wall time per lockstep step')
-    return {'steps_per_s': med, 'ratio': ratio, 'viz_cpu_ms_per_step': cpu_ms}
+    print(f'{name} CPU per step: {cpu_ms:.3f} ms (median of {len(cpu)} runs) against '
+          f'{1e3 / med[f"without {name}"]:.3f} ms of wall time per lockstep step')
+    return {'steps_per_s': med, 'ratio': ratio, 'cpu_ms_per_step': cpu_ms}
+
+
+def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,
+              rounds: int = 3, seed: int = 0) -> dict:
+    """Lockstep steps/s with and without a live viz_node (saving an .rrd)."""
+    from gyre_trainer.closed_loop import node_command
+    args = ['--ckpt', ckpt] if ckpt else ['--controller', controller or 'flow_compensating']
+    rates, cpu = rates_with_and_without(args, episodes, rounds, seed, 'viz_node', lambda w, r: [
+        node_command('gyre_sim.viz_node', params={'sink': 'save',
+                                                  'target': str(w / f'round{r}.rrd')})])
+    return print_cost('viz_node', args, episodes, rounds, rates, cpu)

@@ -4,7 +4,10 @@
       [--split-duration 600] [--ros-args -r __ns:=/robot1]
 
 Messages are taken serialized (raw CDR, as `ros2 bag record` stores them) and written with the
-receive time as log time. The output is one standard rosbag2 directory (metadata.yaml + .mcap),
+time they are taken as log time: every --poll-period (0.05 s) a timer takes all queued
+messages, topic by topic, latched topics first (one executor wake-up per batch instead of one
+per message: 0.40 instead of 2.5 ms of CPU per lockstep step, `gyre bench bag`). Readers order
+by the header stamps, not by the log time. The output is one standard rosbag2 directory (metadata.yaml + .mcap),
 or with splitting a folder of them (OUT/part-0000, OUT/part-0001, ...). At every episode end
 start the current MCAP chunk is closed and flushed, and so is whatever arrived before a pause
 of 0.5 s: after a SIGKILL mid-stream the episodes before the last one or two are on disk, after
@@ -23,7 +26,8 @@ from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
+from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, polled_subscription, spin_node,
+                            steady_timer)
 from gyre_trainer.bags import LATCHED_TOPICS, TOPICS
 
 
@@ -101,23 +105,39 @@ class BagSink:
 
 
 class RecorderNode(Node):
-    def __init__(self, sink: BagSink, topics: list[str]) -> None:
+    def __init__(self, sink: BagSink, topics: list[str], poll_period: float = 0.05) -> None:
         super().__init__('recorder_node')
         self.sink = sink
         self.latched_cache: dict[str, tuple[str, bytes]] = {}
         self._checkpoint_in = 0
-        for topic in topics:
+        self._checkpoint_due = False
+        self._unflushed = False
+        self._last_write = 0.0
+        self.drains: list = []
+        # latched topics first: in a batch, an episode message is written before its steps
+        for topic in sorted(topics, key=lambda t: t not in LATCHED_TOPICS):
             msgtype = TOPICS[topic]
             qos = LATCHED_QOS if topic in LATCHED_TOPICS else READINGS_QOS
             name = self.resolve_topic_name(topic)
-            self.create_subscription(_msg_class(msgtype), topic,
-                                     lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b,
-                                                                                       data),
-                                     qos, raw=True)
-        self._unflushed = False
-        self._last_write = 0.0
-        self.create_timer(IDLE_FLUSH_S / 2, self._flush_when_idle)
+            on_data = (lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b, data))
+            if poll_period > 0:
+                self.drains.append(polled_subscription(self, _msg_class(msgtype), topic,
+                                                       on_data, qos))
+            else:
+                self.create_subscription(_msg_class(msgtype), topic,
+                                         lambda data, f=on_data: (f(data), self._after_batch()),
+                                         qos, raw=True)
+        if self.drains:
+            steady_timer(self, poll_period, self.drain)
+        steady_timer(self, IDLE_FLUSH_S / 2, self._flush_when_idle)
+        self.cpu0 = time.process_time()
         self.get_logger().info(f'recording {len(topics)} topics to {sink.out}')
+
+    def drain(self) -> None:
+        """Take every queued message, topic by topic (polled mode)."""
+        for drain in self.drains:
+            drain()
+        self._after_batch()
 
     def _flush_when_idle(self) -> None:
         # When the stream pauses (the run ended, the sim waits) make the tail durable, so
@@ -134,14 +154,31 @@ class RecorderNode(Node):
         if base == 'episode' and self.sink.counts.get(name, 0) > 1:
             # A new episode began. The last readings of the previous one can still arrive
             # on other topics just after this message, so make the data durable a few odom
-            # messages later, when the previous episode is surely complete.
+            # messages later (after the batch they are in), when the previous episode is
+            # surely complete.
             self._checkpoint_in = CHECKPOINT_DELAY
         elif base == 'odom' and self._checkpoint_in > 0:
             self._checkpoint_in -= 1
-            if self._checkpoint_in == 0 and self.sink.checkpoint():
+            self._checkpoint_due = self._checkpoint_in == 0
+
+    def _after_batch(self) -> None:
+        if self._checkpoint_due:
+            self._checkpoint_due = False
+            if self.sink.checkpoint():
                 # a new part: it starts with the latched messages again
                 for n, (t, d) in self.latched_cache.items():
                     self.sink.write(n, t, time.time_ns(), d)
+
+    def close(self) -> None:
+        if self.drains:
+            self.drain()  # what arrived since the last batch
+        self.sink.close()
+        counts = ', '.join(f'{k} {v}' for k, v in sorted(self.sink.counts.items()))
+        steps = max(max((v for k, v in self.sink.counts.items() if k.endswith('/odom')),
+                        default=0), 1)
+        cpu_ms = 1e3 * (time.process_time() - self.cpu0) / steps
+        print(f'recorder_node: closed {self.sink.out} ({counts}); {cpu_ms:.3f} ms CPU per '
+              f'step', file=sys.stderr)
 
 
 def main(args: list[str] | None = None) -> int:
@@ -151,7 +188,12 @@ def main(args: list[str] | None = None) -> int:
     p.add_argument('--split-size-mb', type=float, default=0.0, help='split at this size')
     p.add_argument('--split-duration', type=float, default=0.0, help='split after seconds')
     p.add_argument('--topics', nargs='+', default=sorted(TOPICS), choices=sorted(TOPICS))
+    p.add_argument('--poll-period', type=float, default=0.05,
+                   help='wall seconds between takes of the queued messages (0: a callback per '
+                        'message, which costs more CPU)')
     opts = p.parse_args(argv)
+    if not 0 <= opts.poll_period <= 1:
+        p.error(f'--poll-period {opts.poll_period}: must be in [0, 1] s')
     try:
         sink = BagSink(pathlib.Path(opts.out), int(opts.split_size_mb * 2**20),
                        opts.split_duration)
@@ -161,17 +203,12 @@ def main(args: list[str] | None = None) -> int:
 
     def make_node() -> RecorderNode:
         try:
-            return RecorderNode(sink, opts.topics)
+            return RecorderNode(sink, opts.topics, opts.poll_period)
         except BaseException:
             sink.close()
             raise
 
-    def close(node: RecorderNode) -> None:
-        sink.close()
-        counts = ', '.join(f'{k} {v}' for k, v in sorted(sink.counts.items()))
-        print(f'recorder_node: closed {sink.out} ({counts})', file=sys.stderr)
-
-    return spin_node('recorder_node', make_node, args, on_exit=close)
+    return spin_node('recorder_node', make_node, args, on_exit=lambda node: node.close())
 
 
 if __name__ == '__main__':

@@ -1,0 +1,46 @@
+"""ReadingAssembler: steps come out whole, in stamp order, whatever order the topics arrive in."""
+from __future__ import annotations
+
+import numpy as np
+
+from gyre_agent.assembler import ReadingAssembler
+from gyre_agent.conversions import EpisodeInfo
+
+
+def _episode(index: int, start_ns: int, A: float) -> EpisodeInfo:
+    return EpisodeInfo(index=index, start_ns=start_ns, dt_ns=100_000_000, horizon=3,
+                       start=(0.3, 0.4), goal=(1.5, 0.5), A=A, eps=0.2, omega=1.0,
+                       preset='paper', seed=index)
+
+
+def test_next_episodes_params_before_the_last_readings_of_this_one():
+    """A recorder taking topics in batches (or DDS) can deliver episode 1's flow/params and
+    episode message before episode 0's last odom: episode 0 still completes."""
+    asm = ReadingAssembler(frozenset({'params', 'velocity'}))
+    e0, e1 = _episode(0, 0, 0.1), _episode(1, 400_000_000, 0.15)
+    for e in (e0, e1):
+        asm.on_episode(e)
+        asm.on_goal(e.start_ns, np.array(e.goal))
+    asm.on_params(e0.A, e0.eps, e0.omega)
+    asm.on_params(e1.A, e1.eps, e1.omega)  # before any reading of episode 0
+    steps = []
+    for ns in range(0, 800_000_000, 100_000_000):
+        asm.on_velocity(ns, np.zeros(2))
+        asm.on_odom(ns, np.array([ns * 1e-9, 0.5]))
+        steps += asm.pop_ready()
+    assert [(s.episode.index, s.k) for s in steps] == [(0, k) for k in range(4)] + \
+        [(1, k) for k in range(4)]
+    assert [float(s.readings.A[0]) for s in steps] == [0.1] * 4 + [0.15] * 4
+
+
+def test_a_step_waits_for_its_episodes_params():
+    asm = ReadingAssembler(frozenset({'params'}))
+    e0 = _episode(0, 0, 0.1)
+    asm.on_episode(e0)
+    asm.on_goal(0, np.array(e0.goal))
+    asm.on_odom(0, np.array([0.3, 0.4]))
+    assert asm.pop_ready() == []
+    asm.on_params(0.2, e0.eps, e0.omega)  # another episode's
+    assert asm.pop_ready() == []
+    asm.on_params(e0.A, e0.eps, e0.omega)
+    assert [s.k for s in asm.pop_ready()] == [0]
