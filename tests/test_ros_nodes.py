@@ -65,11 +65,13 @@ def ros_trajectories(listener, ns: str, episodes: int, horizon: int = 800) -> np
     return out
 
 
-@pytest.mark.parametrize('which', ['controller', 'checkpoint'])
+@pytest.mark.parametrize('which', ['controller', 'checkpoint', 'controller, single executor'])
 def test_lockstep_loop_equals_in_process_rollout(which, tmp_path, ros_domain,
-                                                 listener_factory):
+                                                 listener_factory, monkeypatch):
     domain, _ = ros_domain
-    if which == 'controller':
+    if which.endswith('single executor'):  # the fallback of gyre_agent.ros.make_executor
+        monkeypatch.setenv('GYRE_ROS_EXECUTOR', 'single')
+    if which.startswith('controller'):
         actor, args, episodes = make_controller('flow_compensating'), \
             ['--controller', 'flow_compensating'], 2
     else:
@@ -174,6 +176,9 @@ def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     assert r.returncode == 2 and "mode 'fast' is not one of" in r.stderr
     r = run(node_command('gyre_sim.sim_node', params={'ranges.A': [0.5, 0.1]}))
     assert r.returncode == 2 and 'empty' in r.stderr
+    r = subprocess.run(node_command('gyre_sim.sim_node'), env={**env, 'GYRE_ROS_EXECUTOR': 'x'},
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "GYRE_ROS_EXECUTOR = 'x' is not one of" in r.stderr
     r = run(node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'nope.pt')]))
     assert r.returncode == 2 and 'nope.pt: no such file' in r.stderr
     (tmp_path / 'junk.pt').write_text('junk')

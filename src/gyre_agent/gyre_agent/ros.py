@@ -12,10 +12,12 @@ KeyboardInterrupt at whatever bytecode the main thread is on, for instance in th
 a bag write; a recorder_node stopped that way once missed its 10 s exit window under load and
 was killed with its last chunk unwritten. With the flag, a stop always happens between
 callbacks, and on_exit runs on a consistent node. A second signal interrupts at once (the
-user insists).
+user insists). The executor is rclpy's EventsExecutor unless GYRE_ROS_EXECUTOR=single
+(make_executor).
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -23,7 +25,6 @@ from typing import Any, Callable, TypeVar
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -68,28 +69,24 @@ def subscribe_episode(node: Node, assembler: ReadingAssembler,
     node.create_subscription(PoseStamped, 'goal_pose', on_goal, LATCHED_QOS)
 
 
-class PolledGroup(CallbackGroup):
-    """A callback group the executor never waits on nor runs: the owner of its
-    subscriptions takes their messages in batches (see subscribe_readings' poll_period)."""
-
-    def can_execute(self, entity: object) -> bool:
-        return False
-
-    def beginning_execution(self, entity: object) -> bool:
-        return False
-
-    def ending_execution(self, entity: object) -> None:
-        pass
-
-
 def polled_subscription(node: Node, msg_type, topic: str, callback: Callable[[Any], None],
                         qos: QoSProfile, raw: bool = True) -> Callable[[], int]:
-    """A subscription the executor leaves alone; the returned drain() hands every queued
-    message to callback and returns how many. The owner calls it from a timer: one wake-up
-    per period instead of one per message (rclpy's executor spends about half a millisecond
-    on each wake-up, more than a recorder or a viewer spends on the message)."""
-    sub = node.create_subscription(msg_type, topic, callback, qos, raw=raw,
-                                   callback_group=PolledGroup())
+    """A subscription no executor serves; the returned drain() hands every queued message to
+    callback and returns how many. The owner calls it from a timer: one batch per period
+    instead of one executor dispatch per message, which costs more than a recorder or a
+    viewer spends on the message.
+
+    The subscription lives on a hidden helper node (`_<name>_polled`, no parameter services,
+    no rosout) that is never added to an executor, under the topic name as `node` resolves
+    it (namespace and remapping included); destroy_polled() removes it."""
+    helper = getattr(node, '_gyre_polled_node', None)
+    if helper is None:
+        helper = Node(f'_{node.get_name()}_polled', context=node.context,
+                      use_global_arguments=False, enable_rosout=False,
+                      start_parameter_services=False)
+        node._gyre_polled_node = helper  # type: ignore[attr-defined]
+    sub = helper.create_subscription(msg_type, node.resolve_topic_name(topic), callback, qos,
+                                     raw=raw)
 
     def drain() -> int:
         taken = 0
@@ -100,6 +97,14 @@ def polled_subscription(node: Node, msg_type, topic: str, callback: Callable[[An
         return taken
 
     return drain
+
+
+def destroy_polled(node: Node) -> None:
+    """Destroy the helper node of node's polled subscriptions, if it has one."""
+    helper = getattr(node, '_gyre_polled_node', None)
+    if helper is not None:
+        helper.destroy_node()
+        node._gyre_polled_node = None  # type: ignore[attr-defined]
 
 
 def steady_timer(node: Node, period: float, callback: Callable[[], Any]):
@@ -157,6 +162,29 @@ class StopRequest:
         return self.signum is not None
 
 
+EXECUTORS = ('events', 'single')
+
+
+def make_executor():
+    """rclpy's EventsExecutor (C++, rclpy.experimental in Jazzy), or with GYRE_ROS_EXECUTOR=
+    single the SingleThreadedExecutor. The events executor does no per-wake-up Python work
+    (the single-threaded one rebuilds its wait set from every entity of the node each time,
+    about half a millisecond here): the lockstep loop runs about 1.5x faster with it
+    (`GYRE_ROS_EXECUTOR=single gyre bench ros` against `gyre bench ros`)."""
+    choice = os.environ.get('GYRE_ROS_EXECUTOR', 'events')
+    if choice not in EXECUTORS:
+        raise ValueError(f'GYRE_ROS_EXECUTOR = {choice!r} is not one of {EXECUTORS}')
+    if choice == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - only if chosen
+        except ImportError:  # an rclpy older than 7.1 (Jazzy's early releases)
+            print('gyre: rclpy has no EventsExecutor; using the SingleThreadedExecutor',
+                  file=sys.stderr)
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,
               on_exit: Callable[[N], None] | None = None,
               until: Callable[[N], Future] | None = None) -> int:
@@ -169,6 +197,7 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     try:
+        executor = make_executor()
         node = make_node()
     except ValueError as e:
         print(f'{prog}: invalid parameter: {e}', file=sys.stderr)
@@ -179,7 +208,6 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
             raise
         rclpy.try_shutdown()
         return 0
-    executor = SingleThreadedExecutor()
     try:
         executor.add_node(node)
         future = until(node) if until is not None else None
@@ -197,6 +225,7 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
                 on_exit(node)
         finally:
             executor.shutdown()
+            destroy_polled(node)
             node.destroy_node()
             rclpy.try_shutdown()
     return 0
