@@ -99,8 +99,8 @@ def read_metrics(path: str | pathlib.Path) -> dict[str, np.ndarray]:
 
 def metrics_files(paths: Sequence[str | pathlib.Path]) -> dict[str, pathlib.Path]:
     """label -> metrics.jsonl for run folders (every agent in them), agent folders or files.
-    The label is the agent folder's name, prefixed with its run folder's where two runs hold
-    agents of the same name (runs that differ in a setting, say)."""
+    The label is the agent folder's name, prefixed with its run folder's name when the agents
+    come from more than one run (runs that differ in a setting, say)."""
     found: list[pathlib.Path] = []
     for p in map(pathlib.Path, paths):
         if p.is_file():
@@ -112,10 +112,11 @@ def metrics_files(paths: Sequence[str | pathlib.Path]) -> dict[str, pathlib.Path
         else:
             raise FileNotFoundError(f'{p}: no metrics.jsonl here (a run folder, an agent '
                                     'folder or a metrics file)')
-    names = [f.parent.name or str(f) for f in found]
+    several_runs = len({f.parent.parent for f in found}) > 1
     out: dict[str, pathlib.Path] = {}
-    for f, name in zip(found, names):
-        label = f'{f.parent.parent.name}/{name}' if names.count(name) > 1 else name
+    for f in found:
+        name = f.parent.name or str(f)
+        label = f'{f.parent.parent.name}/{name}' if several_runs else name
         out[label if label not in out else str(f)] = f
     return out
 
