@@ -28,6 +28,8 @@ from gyre_agent.assembler import ReadingAssembler
 from gyre_agent.ros import spin_node, subscribe_episode, subscribe_readings
 from gyre_sim import viz
 
+POLL_PERIOD = 0.1
+
 PARAMETERS = [
     # name, default, description
     ('sink', 'auto', 'rerun sink: auto (spawn with a display, else save), save, spawn, '
@@ -41,8 +43,8 @@ PARAMETERS = [
     ('flush_seconds', viz.VizConfig.flush_seconds, 'wall seconds after which they are sent'),
     ('arrow_seconds', viz.VizConfig.arrow_seconds, 'arrows: velocity times this many seconds'),
     ('field_max_hz', 10.0, 'most field refreshes per wall second (0: every field_period)'),
-    ('poll_period', 0.1, 'wall seconds between takes of the queued odom messages (0: one '
-                         'callback per message, which costs the loop more CPU)'),
+    ('poll_period', POLL_PERIOD, 'wall seconds between takes of the queued odom messages '
+                                 '(0: one callback per message, which costs the loop more CPU)'),
 ]
 
 
@@ -51,7 +53,7 @@ class VizNodeConfig:
     sink: str
     target: str
     viz: viz.VizConfig
-    poll_period: float = 0.1
+    poll_period: float = POLL_PERIOD
 
 
 class VizNode(Node):
@@ -112,8 +114,7 @@ class VizNode(Node):
 
     def close(self) -> None:
         if self.drain_odom is not None:
-            self.drain_odom()  # what arrived since the last take
-            self._drain()
+            self.drain_odom()  # what arrived since the last take (each one drains the logger)
         self.logger.finish()
         self.rec.flush()
         self.rec.disconnect()

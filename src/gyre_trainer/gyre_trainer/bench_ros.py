@@ -13,7 +13,7 @@ import numpy as np
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
 from gyre_sim.env import DoubleGyreNavEnv
-from gyre_trainer.closed_loop import run_closed_loop
+from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 
 def in_process_steps_per_s(actor, seed: int, episodes: int) -> float:
@@ -94,7 +94,6 @@ def print_cost(name: str, args: list[str], episodes: int, rounds: int,
 def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,
               rounds: int = 3, seed: int = 0) -> dict:
     """Lockstep steps/s with and without a live viz_node (saving an .rrd)."""
-    from gyre_trainer.closed_loop import node_command
     args = ['--ckpt', ckpt] if ckpt else ['--controller', controller or 'flow_compensating']
     rates, cpu = rates_with_and_without(args, episodes, rounds, seed, 'viz_node', lambda w, r: [
         node_command('gyre_sim.viz_node', params={'sink': 'save',

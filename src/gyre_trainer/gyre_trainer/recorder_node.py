@@ -120,14 +120,15 @@ class RecorderNode(Node):
             msgtype = TOPICS[topic]
             qos = LATCHED_QOS if topic in LATCHED_TOPICS else READINGS_QOS
             name = self.resolve_topic_name(topic)
-            on_data = (lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b, data))
             if poll_period > 0:
+                on_data = (lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b, data))
                 self.drains.append(polled_subscription(self, _msg_class(msgtype), topic,
                                                        on_data, qos))
-            else:
-                self.create_subscription(_msg_class(msgtype), topic,
-                                         lambda data, f=on_data: (f(data), self._after_batch()),
-                                         qos, raw=True)
+            else:  # one message is a batch
+                def on_message(data: bytes, n=name, t=msgtype, b=topic) -> None:
+                    self._on(n, t, b, data)
+                    self._after_batch()
+                self.create_subscription(_msg_class(msgtype), topic, on_message, qos, raw=True)
         if self.drains:
             steady_timer(self, poll_period, self.drain)
         steady_timer(self, IDLE_FLUSH_S / 2, self._flush_when_idle)
