@@ -57,3 +57,37 @@ def test_episode_info_round_trip_and_versions():
         EpisodeInfo.from_json('{oops')
     with pytest.raises(ValueError, match='must hold'):
         dec.flow_params(Float64MultiArray(data=[1.0, 2.0]))
+
+
+def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():
+    rng = np.random.default_rng(1)
+    msgs = {'odom': [], 'flow/velocity': [], 'flow/vorticity': [], 'cmd_vel/applied': []}
+    for i in range(40):
+        ns = int(rng.integers(0, 2**31 * 10**9))
+        pos, vel = rng.uniform(-2, 2, 2), rng.normal(size=2)
+        odom = enc.odom_msg(ns, pos, vel)
+        if i % 7 == 3:  # another frame id: another message length, read as its own group
+            odom.header.frame_id = 'world_frame'
+        msgs['odom'].append(bytes(serialize_message(odom)))
+        msgs['flow/velocity'].append(bytes(serialize_message(enc.flow_velocity_msg(ns, vel))))
+        msgs['flow/vorticity'].append(
+            bytes(serialize_message(enc.flow_vorticity_msg(ns, float(rng.normal())))))
+        msgs['cmd_vel/applied'].append(
+            bytes(serialize_message(enc.applied_msg(ns, rng.uniform(-0.2, 0.2, 2)))))
+    # same length, another frame id length: its layout differs, so it is not read as a row
+    odd = bytearray(msgs['odom'][5])
+    odd[12] += 4
+    msgs['odom'][5] = bytes(odd)
+    msgs['odom'].append(msgs['odom'][0][:40])  # cut short: no layout at all
+    for base, datas in msgs.items():
+        stamps, values, ok = dec.fast_decode_many(base, datas)
+        for i, data in enumerate(datas):
+            if base == 'odom' and i in (5, 40):
+                assert not ok[i]
+                continue
+            assert ok[i], (base, i)
+            ns, value = dec.fast_decode(base, data)
+            assert stamps[i] == ns and np.array_equal(values[i], value), (base, i)
+    assert dec.fast_decode('odom', msgs['odom'][40]) is None
+    with pytest.raises(ValueError, match="no 'goal_pose'"):
+        dec.fast_decode_many('goal_pose', [])

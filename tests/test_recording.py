@@ -78,6 +78,32 @@ def test_recording_is_lossless_for_several_kinds(recorded):
                                rtol=1e-12)
 
 
+def test_builder_batches_replay_and_corrupt_messages(recorded, monkeypatch):
+    """Cut into small decode batches, the columnar builder gives the same transitions; its
+    readings equal the step-by-step replay's (the ReadingAssembler of policy_node); a corrupt
+    per-step message is named."""
+    from gyre_trainer import bags
+    bag, _ = recorded
+    spec = SPECS[1]  # vorticity history with params: every stream the builder reads
+    whole, _ = build_transitions(read_messages([bag]), [spec])
+    monkeypatch.setattr(bags, 'BATCH', 97)
+    parts, report = build_transitions(read_messages([bag]), [spec])
+    assert report['episodes_complete'] == 2 and not report['skipped']
+    for field in ('obs', 'next_obs', 'action', 'reward', 'truncated', 'episode', 'k'):
+        assert np.array_equal(getattr(whole[0], field), getattr(parts[0], field)), field
+    steps = [e for e in bags.recorded_steps(read_messages([bag]), spec.needs)
+             if not isinstance(e, bags.Applied)]
+    from gyre_agent.observations import Readings, episode_observations
+    first = Readings(*map(np.concatenate, zip(*(s.readings for s in steps[:801]))))
+    assert np.array_equal(episode_observations(spec, first)[:-1].astype(np.float32),
+                          whole[0].obs[:800])
+    msgs = list(read_messages([bag]))
+    i = next(j for j, m in enumerate(msgs) if m.topic == '/odom')
+    msgs[i] = msgs[i]._replace(data=msgs[i].data[:30])
+    with pytest.raises(BagError, match=f'corrupt /odom message at log time {msgs[i].log_ns}'):
+        build_transitions(iter(msgs), [spec])
+
+
 def test_sigkill_leaves_readable_complete_episodes(tmp_path):
     import subprocess
     from gyre_trainer.closed_loop import processes, ros_env

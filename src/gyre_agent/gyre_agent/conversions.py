@@ -150,30 +150,92 @@ def _align(off: int, n: int) -> int:
     return 4 + (off - 4 + n - 1) // n * n
 
 
+# odom: twist.linear after pose.position (3), orientation (4) and the 6 x 6 covariance
+_TWIST_AFTER_POSITION = 8 * (3 + 4 + 36)
+
+
+def _value_offset(base: str, data) -> tuple[int, int] | None:
+    """(offset of the (x, y) pair fast_decode reads, offset of the child_frame_id length or
+    0) in a little-endian CDR message of a per-step topic, or None (another encoding or
+    topic, or a message too short to hold its fields)."""
+    if len(data) < 16 or data[1] != 1:  # not CDR little endian
+        return None
+    off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
+    child = 0
+    if base in ('odom', 'odom/state'):
+        child = _align(off, 4)
+        if child + 4 > len(data):
+            return None
+        off = _align(child + 4 + _U32.unpack_from(data, child)[0], 8)  # after child_frame_id
+        end = off + (_TWIST_AFTER_POSITION + 16 if base == 'odom/state' else 16)
+    elif base in ('flow/velocity', 'cmd_vel/applied'):
+        off = _align(off, 8)
+        end = off + 16
+    elif base == 'flow/vorticity':
+        off = _align(off, 8)
+        end = off + 24
+    else:
+        return None
+    return (off, child) if end <= len(data) else None
+
+
 def fast_decode(base: str, data: bytes):
     """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
     struct read at computed offsets, no message objects), or None to use rosbags instead.
     odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
     cmd_vel/applied -> linear (x, y); 'odom/state' (the odom topic read for both) ->
     (position, ground velocity twist.linear (x, y))."""
-    if len(data) < 16 or data[1] != 1:  # not CDR little endian
+    where = _value_offset(base, data)
+    if where is None:
         return None
+    off = where[0]
     sec, nsec = _STAMP.unpack_from(data, 4)
-    off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
-    if base in ('odom', 'odom/state'):
-        off = _align(off, 4)
-        off = _align(off + 4 + _U32.unpack_from(data, off)[0], 8)  # after child_frame_id
+    if base == 'flow/vorticity':
+        value = _XYZ.unpack_from(data, off)[2]
+    else:
         value = np.array(_XY.unpack_from(data, off))
         if base == 'odom/state':
-            # after pose.position (3), orientation (4) and the 6 x 6 covariance: twist.linear
-            value = (value, np.array(_XY.unpack_from(data, off + 8 * (3 + 4 + 36))))
-    elif base in ('flow/velocity', 'cmd_vel/applied'):
-        value = np.array(_XY.unpack_from(data, _align(off, 8)))
-    elif base == 'flow/vorticity':
-        value = _XYZ.unpack_from(data, _align(off, 8))[2]
-    else:
-        return None
+            value = (value, np.array(_XY.unpack_from(data, off + _TWIST_AFTER_POSITION)))
     return sec * 1_000_000_000 + nsec, value
+
+
+def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray]:
+    """fast_decode of many messages of one topic in a few numpy passes (the bag dataset
+    builder): stamps (n,) int64, values (n, 2) (flow/vorticity: (n,)) and ok (n,) bool.
+    Messages of one length whose frame id lengths and encoding equal those of the first of
+    them share its layout and are read as the rows of one byte matrix; ok is False (value 0)
+    for the rest, which the caller decodes one by one."""
+    if base not in ('odom', 'flow/velocity', 'flow/vorticity', 'cmd_vel/applied'):
+        raise ValueError(f'fast_decode_many reads no {base!r}')
+    n = len(datas)
+    stamps = np.zeros(n, np.int64)
+    values = np.zeros(n) if base == 'flow/vorticity' else np.zeros((n, 2))
+    ok = np.zeros(n, bool)
+    lengths = np.fromiter(map(len, datas), np.int64, n)
+    for length in np.unique(lengths):
+        idx = np.flatnonzero(lengths == length)
+        first = datas[idx[0]]
+        where = _value_offset(base, first)
+        if where is None:
+            continue
+        off, child = where
+        rows = np.frombuffer(b''.join([datas[i] for i in idx]), np.uint8).reshape(
+            len(idx), int(length))
+        layout = [0, 1, 12, 13, 14, 15] + ([child, child + 1, child + 2, child + 3]
+                                           if child else [])
+        same = (rows[:, layout] == rows[0, layout]).all(1)
+        good = idx[same]
+        rows = rows[same]
+        stamps[good] = (np.ascontiguousarray(rows[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
+                        * 1_000_000_000
+                        + np.ascontiguousarray(rows[:, 8:12]).view('<u4')[:, 0])
+        if base == 'flow/vorticity':
+            values[good] = np.ascontiguousarray(rows[:, off + 16:off + 24]).view('<f8')[:, 0]
+        else:
+            values[good] = np.ascontiguousarray(rows[:, off:off + 16]).view('<f8')
+        ok[good] = True
+    return stamps, values, ok
 
 
 DECODERS = {'odom': odom_position, 'flow/velocity': flow_velocity,

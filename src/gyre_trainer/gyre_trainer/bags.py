@@ -3,9 +3,11 @@
 read_messages() streams (topic, log time, message) from rosbag2 MCAP bags, record by record,
 so a recording larger than memory converts; it tolerates a file cut short by a killed
 recorder (the complete chunks are read, a warning names what was lost). build_transitions()
-turns the stream into transitions for any number of observation specs at once, with the same
-ReadingAssembler as policy_node, the env's observation layout (episode_observations, one pass
-per completed episode) and the env's reward function.
+turns the stream into transitions for any number of observation specs at once: the per-step
+topics decoded in numpy batches into stamp-sorted columns, each episode cut out of them with
+the env's observation layout (episode_observations, one pass per episode) and the env's
+reward function. recorded_steps() replays the stream step by step through the same
+ReadingAssembler as policy_node (`gyre viz BAG`).
 """
 from __future__ import annotations
 
@@ -20,9 +22,9 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from gyre_agent.assembler import ReadingAssembler, Step
-from gyre_agent.conversions import (EpisodeInfo, fast_decode, flow_params, flow_velocity,
-                                    flow_vorticity, goal_position, odom_position, stamp_to_ns,
-                                    twist_command)
+from gyre_agent.conversions import (DECODERS, EpisodeInfo, fast_decode, fast_decode_many,
+                                    flow_params, flow_velocity, flow_vorticity, goal_position,
+                                    odom_position, stamp_to_ns, twist_command)
 from gyre_agent.observations import ObservationSpec, Readings, episode_observations
 from gyre_sim.reward import reward_terms
 
@@ -148,15 +150,33 @@ def read_mcap(path: pathlib.Path) -> Iterator[BagMessage]:
                 yield from _records(hdr + body, schemas, channels, path)
 
 
+_RECORD = struct.Struct('<BQ')
+_MESSAGE = struct.Struct('<BQHIQ')  # opcode, length, channel, sequence, log time
+
+
 def _records(buf: bytes, schemas, channels, path) -> Iterator[BagMessage]:
-    o = 0
-    mv = memoryview(buf)
-    while o + 9 <= len(buf):
-        op = buf[o]
-        length = struct.unpack_from('<Q', buf, o + 1)[0]
+    o, size = 0, len(buf)
+    record, message = _RECORD.unpack_from, _MESSAGE.unpack_from
+    routes: dict[int, tuple[str, str]] = {}
+    while o + 9 <= size:
+        if buf[o] == 0x05 and o + 31 <= size:  # a message: most records, one unpack
+            _, length, cid, _, log_ns = message(buf, o)
+            e = o + 9 + length
+            if e > size or length < 22:
+                raise BagError(f'{path}: corrupt chunk (message record of {length} bytes)')
+            try:
+                topic, msgtype = routes[cid]
+            except KeyError:
+                if cid not in channels:
+                    raise BagError(f'{path}: message on unknown channel {cid}') from None
+                topic, msgtype = routes[cid] = channels[cid]
+            yield BagMessage(topic, log_ns, msgtype, buf[o + 31:e])
+            o = e
+            continue
+        op, length = record(buf, o)
         s = o + 9
         e = s + length
-        if e > len(buf):
+        if e > size:
             raise BagError(f'{path}: corrupt chunk (record overruns it)')
         if op == 0x03:
             sid, p = _u16(buf, s)
@@ -167,13 +187,9 @@ def _records(buf: bytes, schemas, channels, path) -> Iterator[BagMessage]:
             sid, p = _u16(buf, p)
             topic, p = _str(buf, p)
             channels[cid] = (topic, schemas.get(sid, ''))
-        elif op == 0x05:
-            cid = struct.unpack_from('<H', buf, s)[0]
-            log_ns = struct.unpack_from('<Q', buf, s + 6)[0]
-            if cid not in channels:
-                raise BagError(f'{path}: message on unknown channel {cid}')
-            topic, msgtype = channels[cid]
-            yield BagMessage(topic, log_ns, msgtype, bytes(mv[s + 22:e]))
+            routes.pop(cid, None)
+        elif op == 0x05:  # shorter than its fixed fields
+            raise BagError(f'{path}: corrupt chunk (message record of {length} bytes)')
         o = e
 
 
@@ -206,14 +222,6 @@ class Transitions:
         fields = [f.name for f in dataclasses.fields(Transitions) if f.name != 'spec']
         return Transitions(parts[0].spec, *(np.concatenate([getattr(p, f) for p in parts])
                                             for f in fields))
-
-
-class _EpisodeBuffer:
-    """The steps of the episode being read (observations are built when it is complete)."""
-
-    def __init__(self) -> None:
-        self.readings: list[Readings] = []
-        self.ks: list[int] = []
 
 
 class Applied(NamedTuple):
@@ -300,76 +308,199 @@ def recorded_steps(messages: Iterable[BagMessage], needs: frozenset[str], namesp
                        f'{namespace or "/"})')
 
 
+class _Columns:
+    """Decoded readings of one per-step topic that no finished episode has taken yet."""
+
+    def __init__(self) -> None:
+        self.stamps: list[np.ndarray] = []
+        self.values: list[np.ndarray] = []
+
+    def add(self, stamps: np.ndarray, values: np.ndarray) -> None:
+        if len(stamps):
+            self.stamps.append(stamps)
+            self.values.append(values)
+
+    def sorted(self) -> tuple[np.ndarray, np.ndarray]:
+        """All of them in stamp order, each stamp once (a lockstep resend repeats one)."""
+        if not self.stamps:
+            return np.zeros(0, np.int64), np.zeros(0)
+        stamps, values = np.concatenate(self.stamps), np.concatenate(self.values)
+        stamps, first = np.unique(stamps, return_index=True)
+        return stamps, values[first]
+
+    def keep_after(self, stamps: np.ndarray, values: np.ndarray, end_ns: int) -> None:
+        cut = np.searchsorted(stamps, end_ns, 'right')
+        self.stamps, self.values = [stamps[cut:]], [values[cut:]]
+
+
+def _at(stamps: np.ndarray, values: np.ndarray, want: np.ndarray):
+    """values at the stamps `want`, or (None, index of the first one missing)."""
+    i = np.minimum(np.searchsorted(stamps, want), max(len(stamps) - 1, 0))
+    hit = stamps[i] == want if len(stamps) else np.zeros(len(want), bool)
+    if not hit.all():
+        return None, int(np.argmin(hit))
+    return values[i], -1
+
+
+COLUMN_TOPICS = ('odom', 'flow/velocity', 'flow/vorticity', 'cmd_vel/applied')
+BATCH = 8192
+"""Messages decoded per numpy pass."""
+
+
 def build_transitions(messages: Iterable[BagMessage], specs: Sequence[ObservationSpec],
                       namespace: str = '') -> tuple[list[Transitions], dict]:
     """Transitions for each spec from one recorded message stream (one robot).
 
-    Episodes with a missing step, a missing applied command, or cut short are skipped whole
-    (named in the report and in a warning): never a partial episode treated as whole.
+    Columnar: the per-step topics are decoded BATCH messages at a time (fast_decode_many),
+    kept as stamp-sorted columns, and an episode is cut out of them once the stream is a
+    batch past its last step, so memory holds the decoded columns of about one episode, not
+    the recording. Episodes with a missing step, reading or applied command, or cut short,
+    are skipped whole (named in the report and in a warning): never a partial episode
+    treated as whole.
     """
+    ts = typestore()
     needs = frozenset().union(*(s.needs for s in specs))
-    applied: dict[int, np.ndarray] = {}
+    prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
     rows: list[list[dict]] = [[] for _ in specs]
     report = {'episodes_complete': 0, 'skipped': [], 'messages': 0, 'topics': set()}
-    current: dict = {'info': None, 'buf': None}
+    topics = report['topics']
+    episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info, not yet finished
+    goals: dict[int, np.ndarray] = {}
+    params: set[tuple[float, float, float]] = set()
+    columns = {base: _Columns() for base in COLUMN_TOPICS}
+    pending: dict[str, list[BagMessage]] = {base: [] for base in COLUMN_TOPICS}
+    newest = {'odom': -1, 'before': -1}  # newest odom stamp, and as of the batch before
 
-    def finish(info: EpisodeInfo | None, buf: _EpisodeBuffer | None) -> None:
-        if info is None or buf is None:
-            return
-        reason = ''
-        if buf.ks != list(range(info.horizon + 1)):
-            gap = next((i for i, k in enumerate(buf.ks) if k != i), None)
-            reason = (f'missing step {gap}' if gap is not None and gap < len(buf.ks)
-                      else f'cut short after step {buf.ks[-1] if buf.ks else -1} of '
-                           f'{info.horizon}')
-        else:
-            lacking = [k for k in range(info.horizon)
-                       if info.start_ns + k * info.dt_ns not in applied]
-            if lacking:
-                reason = f'no cmd_vel/applied for step {lacking[0]}'
-        if reason:
-            report['skipped'].append({'episode': info.index, 'reason': reason})
-            warnings.warn(f'episode {info.index} skipped: {reason}', stacklevel=3)
-            return
-        readings = Readings(*map(np.concatenate, zip(*buf.readings)))
-        pos = readings.position
-        acts = np.array([applied.pop(info.start_ns + k * info.dt_ns)
-                         for k in range(info.horizon)])
-        goal = np.array(info.goal)[None]
-        terms = reward_terms(pos[1:], np.repeat(goal, info.horizon, 0), acts)
+    def decode(base: str, msg: BagMessage):
+        try:
+            return ts.deserialize_cdr(msg.data, msg.msgtype)
+        except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
+            raise BagError(f'corrupt {msg.topic} message at log time {msg.log_ns}: '
+                           f'{type(e).__name__}') from None
+
+    def on_latched(base: str, msg: BagMessage) -> None:
+        m = decode(base, msg)
+        try:
+            if base == 'episode':
+                info = EpisodeInfo.from_json(m.data)
+                episodes[info.start_ns] = info
+            elif base == 'goal_pose':
+                goals[stamp_to_ns(m.header.stamp)] = goal_position(m)
+            else:
+                params.add(flow_params(m))
+        except ValueError as e:  # e.g. an episode message of another contract version
+            raise BagError(f'{msg.topic} at log time {msg.log_ns}: {e}') from None
+
+    def decode_pending() -> None:
+        for base, msgs in pending.items():
+            if not msgs:
+                continue
+            stamps, values, ok = fast_decode_many(base, [m.data for m in msgs])
+            for i in np.flatnonzero(~ok):  # another layout: one by one
+                m = decode(base, msgs[i])
+                stamps[i], values[i] = stamp_to_ns(m.header.stamp), DECODERS[base](m)
+            columns[base].add(stamps, values)
+            if base == 'odom':
+                newest['odom'] = max(newest['odom'], int(stamps.max()))
+            msgs.clear()
+
+    def skip(info: EpisodeInfo, reason: str) -> None:
+        report['skipped'].append({'episode': info.index, 'reason': reason})
+        warnings.warn(f'episode {info.index} skipped: {reason}', stacklevel=4)
+
+    def finish(ready: list[EpisodeInfo]) -> None:
+        cols = {base: columns[base].sorted() for base in COLUMN_TOPICS}
+        for info in ready:
+            finish_one(info, cols)
+            del episodes[info.start_ns]
+        end = max(i.start_ns + i.horizon * i.dt_ns for i in ready)
+        for base, (stamps, values) in cols.items():
+            columns[base].keep_after(stamps, values, end)
+
+    def finish_one(info: EpisodeInfo, cols: dict) -> None:
+        horizon, start = info.horizon, info.start_ns
+        stamps, pos = cols['odom']
+        lo, hi = np.searchsorted(stamps, [start, start + horizon * info.dt_ns + 1])
+        off = stamps[lo:hi] - start
+        on_grid = off % info.dt_ns == 0
+        ks, pos = off[on_grid] // info.dt_ns, pos[lo:hi][on_grid]
+        if len(ks) == 0:
+            return skip(info, 'no odom recorded')
+        if ks[0] != 0:
+            return skip(info, f'recording starts at step {ks[0]}')
+        if len(ks) != horizon + 1:
+            gap = np.flatnonzero(ks != np.arange(len(ks)))
+            return skip(info, f'missing step {gap[0]}' if len(gap)
+                        else f'cut short after step {ks[-1]} of {horizon}')
+        if start not in goals:
+            return skip(info, 'no goal_pose')
+        if 'params' in needs and (info.A, info.eps, info.omega) not in params:
+            return skip(info, 'no flow/params')
+        step_ns = start + np.arange(horizon + 1) * info.dt_ns
+        sensed = {}
+        for name in ('velocity', 'vorticity'):
+            if name in needs:
+                sensed[name], missing = _at(*cols[f'flow/{name}'], step_ns)
+                if sensed[name] is None:
+                    return skip(info, f'no flow/{name} for step {missing}')
+        acts, missing = _at(*cols['cmd_vel/applied'], step_ns[:-1])
+        if acts is None:
+            return skip(info, f'no cmd_vel/applied for step {missing}')
+        n = horizon + 1
+        readings = Readings(
+            t=np.arange(n) * info.dt, position=pos, goal=np.repeat(goals[start][None], n, 0),
+            velocity=sensed.get('velocity', np.zeros((n, 2))),
+            vorticity=sensed.get('vorticity', np.zeros(n)), A=np.full(n, info.A),
+            eps=np.full(n, info.eps), omega=np.full(n, info.omega))
+        terms = reward_terms(pos[1:], np.repeat(np.array(info.goal)[None], horizon, 0), acts)
         for i, spec in enumerate(specs):
-            ob = episode_observations(spec, readings)
-            rows[i].append({'obs': ob[:-1].astype(np.float32), 'next_obs':
-                            ob[1:].astype(np.float32), 'action': acts, 'reward': terms.reward,
-                            'episode': np.full(info.horizon, info.index),
-                            'k': np.arange(info.horizon)})
+            ob = episode_observations(spec, readings).astype(np.float32)
+            rows[i].append({'obs': ob[:-1], 'next_obs': ob[1:], 'action': acts,
+                            'reward': terms.reward, 'episode': np.full(horizon, info.index),
+                            'k': np.arange(horizon)})
         report['episodes_complete'] += 1
 
-    def on_step(step) -> None:
-        info = current['info']
-        if info is None or step.episode.start_ns != info.start_ns:
-            finish(current['info'], current['buf'])
-            current['info'] = step.episode
-            current['buf'] = _EpisodeBuffer()
-            if step.k != 0:
-                current['buf'] = None
-                report['skipped'].append({'episode': step.episode.index,
-                                          'reason': f'recording starts at step {step.k}'})
-                warnings.warn(f'episode {step.episode.index} skipped: recording starts at '
-                              f'step {step.k}', stacklevel=3)
-                return
-        buf = current['buf']
-        if buf is None:
-            return
-        buf.ks.append(step.k)
-        buf.readings.append(step.readings)
+    def finish_ready() -> None:
+        # an episode is cut out once a whole batch has gone by since the stream passed its
+        # last step (the readings of one stamp arrive close together, not a batch apart)
+        ready = [episodes[s] for s in sorted(episodes)
+                 if s + episodes[s].horizon * episodes[s].dt_ns < newest['before']]
+        newest['before'] = newest['odom']
+        if ready:
+            finish(ready)
 
-    for event in recorded_steps(messages, needs, namespace, report):
-        if isinstance(event, Applied):
-            applied[event.stamp_ns] = event.command
-        else:
-            on_step(event)
-    finish(current['info'], current['buf'])
+    routes: dict[str, str | None] = {}  # topic -> base name of a topic read here, else None
+    count = queued = 0
+    for msg in messages:
+        try:
+            base = routes[msg.topic]
+        except KeyError:
+            base = msg.topic[len(prefix):] if msg.topic.startswith(prefix) else None
+            if base is not None:
+                topics.add(base)
+            base = routes[msg.topic] = (base if base in COLUMN_TOPICS or base in LATCHED_TOPICS
+                                        else None)
+        if base is None:
+            continue
+        count += 1
+        if base in LATCHED_TOPICS:
+            on_latched(base, msg)
+            continue
+        pending[base].append(msg)
+        queued += 1
+        if queued >= BATCH:
+            decode_pending()
+            finish_ready()
+            queued = 0
+    decode_pending()
+    report['messages'] = count
+    missing = [t for t in list(NEEDED_TOPICS) + [f'flow/{n}' for n in sorted(needs)]
+               if t not in topics]
+    if missing:
+        raise BagError(f'recording lacks the topics {missing} (under namespace '
+                       f'{namespace or "/"})')
+    if episodes:
+        finish([episodes[s] for s in sorted(episodes)])
     out = []
     for i, spec in enumerate(specs):
         r = rows[i]

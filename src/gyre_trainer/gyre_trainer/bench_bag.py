@@ -8,8 +8,10 @@ import pathlib
 import tempfile
 import time
 
+import numpy as np
+
 from gyre_agent.observations import ObservationSpec
-from gyre_trainer.bags import build_transitions, read_messages, typestore
+from gyre_trainer.bags import build_transitions, read_messages, recorded_steps, typestore
 from gyre_trainer.bench_ros import print_cost, rates_with_and_without
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
@@ -30,27 +32,39 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
     missing = {t: want[t] - counts.get(t, 0) for t in want if counts.get(t, 0) != want[t]}
     total = sum(counts.values())
     steps_per_s = episodes * 800 / wall
-    t1 = time.perf_counter()
-    msgs = list(read_messages([bag]))
-    t_read = time.perf_counter() - t1
     specs = [ObservationSpec('velocity_history', 10), ObservationSpec('vorticity_history', 10),
              ObservationSpec('naive')]
-    typestore()  # built once per process; not part of the read rate
-    t2 = time.perf_counter()
-    trans, report = build_transitions(iter(msgs), specs)
-    t_build = time.perf_counter() - t2
-    n_in = report['messages']
+    typestore()  # built once per process; not part of the read rates
+    read = median_time(lambda: collections.deque(read_messages([bag]), 0))
+    build = median_time(lambda: build_transitions(read_messages([bag]), specs))
+    needs = frozenset().union(*(s.needs for s in specs))
+    replay = median_time(lambda: collections.deque(recorded_steps(read_messages([bag]), needs),
+                                                   0))
+    trans, report = build_transitions(read_messages([bag]), specs)
     print(f'{episodes} lockstep episodes recorded: {total} messages in the bag, '
           f'{steps_per_s:,.0f} steps/s -> {total / wall:,.0f} messages/s recorded')
     print('recorder kept up: every published message is in the bag' if not missing
           else f'recorder DROPPED messages: {missing}')
-    print(f'read back: {len(msgs) / t_read:,.0f} messages/s (MCAP parse); dataset builder '
-          f'{n_in / t_build:,.0f} messages/s, {sum(len(t) for t in trans) / t_build:,.0f} '
-          f'transitions/s for 3 observation kinds at once')
+    print(f'read back (median of 5): MCAP parse {total / read:,.0f} messages/s; dataset '
+          f'builder, file to transitions of 3 observation kinds at once, {total / build:,.0f} '
+          f'messages/s ({report["messages"] / build:,.0f} of them decoded, '
+          f'{sum(len(t) for t in trans) / build:,.0f} transitions/s)')
+    print(f'step-by-step replay of the same readings (recorded_steps, the ReadingAssembler '
+          f'path of `gyre viz BAG`): {total / replay:,.0f} messages/s; builder / replay '
+          f'{replay / build:.2f}x')
     args = ['--controller', controller]
     rates, cpu = rates_with_and_without(args, episodes, rounds, 0, 'recorder_node', lambda w, r: [
         node_command('gyre_trainer.recorder_node', ['--out', str(w / f'round{r}')])])
     cost = print_cost('recorder_node', args, episodes, rounds, rates, cpu)
     return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
-            'parse_messages_per_s': len(msgs) / t_read,
-            'builder_messages_per_s': n_in / t_build, 'recording_cost': cost}
+            'parse_messages_per_s': total / read, 'builder_messages_per_s': total / build,
+            'replay_messages_per_s': total / replay, 'recording_cost': cost}
+
+
+def median_time(fn, repeats: int = 5) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
