@@ -91,3 +91,21 @@ def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():
     assert dec.fast_decode('odom', msgs['odom'][40]) is None
     with pytest.raises(ValueError, match="no 'goal_pose'"):
         dec.fast_decode_many('goal_pose', [])
+
+
+def test_raw_cdr_encoders_equal_rclpy_serialization():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        ns = int(rng.integers(0, 2**31 * 10**9))
+        pos, vel, u = rng.uniform(-2, 2, 2), rng.normal(size=2), rng.uniform(-0.2, 0.2, 2)
+        zeta = float(rng.normal())
+        pairs = [(enc.clock_cdr(ns), enc.clock_msg(ns)),
+                 (enc.odom_cdr(ns, pos, vel), enc.odom_msg(ns, pos, vel)),
+                 (enc.flow_velocity_cdr(ns, vel), enc.flow_velocity_msg(ns, vel)),
+                 (enc.flow_vorticity_cdr(ns, zeta), enc.flow_vorticity_msg(ns, zeta)),
+                 (enc.applied_cdr(ns, u), enc.applied_msg(ns, u)),
+                 (dec.twist_cdr(u), dec.fill_twist(Twist(), u))]
+        for raw, msg in pairs:
+            assert raw == bytes(serialize_message(msg)), type(msg).__name__
+    with pytest.raises(ValueError, match='does not fit'):
+        enc.odom_cdr(2**31 * 10**9, pos, vel)

@@ -179,6 +179,9 @@ def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     r = subprocess.run(node_command('gyre_sim.sim_node'), env={**env, 'GYRE_ROS_EXECUTOR': 'x'},
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "GYRE_ROS_EXECUTOR = 'x' is not one of" in r.stderr
+    r = run(node_command('gyre_agent.policy_node', ['--controller', 'straight'],
+                         params={'busy_poll': -0.001}))
+    assert r.returncode == 2 and 'busy_poll = -0.001 must be in [0, 0.1] s' in r.stderr
     r = run(node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'nope.pt')]))
     assert r.returncode == 2 and 'nope.pt: no such file' in r.stderr
     (tmp_path / 'junk.pt').write_text('junk')
@@ -221,6 +224,9 @@ def test_runtime_parameter_validation_and_sigint(tmp_path, ros_domain, listener_
         assert not bad.successful and 'only be set at start' in bad.reason
         good = set_param('noise.velocity_std', 0.01, ParameterType.PARAMETER_DOUBLE)
         assert good.successful
+        bad = set_param('busy_poll', 0.5, ParameterType.PARAMETER_DOUBLE)
+        assert not bad.successful and 'busy_poll = 0.5 must be in [0, 0.1] s' in bad.reason
+        assert set_param('busy_poll', 0.0, ParameterType.PARAMETER_DOUBLE).successful
         time.sleep(1.0)
         codes = [stop(p) for p in reversed(procs)]
     assert codes == [0, 0]

@@ -168,7 +168,7 @@ def _value_offset(base: str, data) -> tuple[int, int] | None:
             return None
         off = _align(child + 4 + _U32.unpack_from(data, child)[0], 8)  # after child_frame_id
         end = off + (_TWIST_AFTER_POSITION + 16 if base == 'odom/state' else 16)
-    elif base in ('flow/velocity', 'cmd_vel/applied'):
+    elif base in ('flow/velocity', 'cmd_vel/applied', 'cmd_vel/stamped'):
         off = _align(off, 8)
         end = off + 16
     elif base == 'flow/vorticity':
@@ -183,7 +183,7 @@ def fast_decode(base: str, data: bytes):
     """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
     struct read at computed offsets, no message objects), or None to use rosbags instead.
     odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
-    cmd_vel/applied -> linear (x, y); 'odom/state' (the odom topic read for both) ->
+    cmd_vel/applied and cmd_vel/stamped -> linear (x, y); 'odom/state' (the odom topic read for both) ->
     (position, ground velocity twist.linear (x, y))."""
     where = _value_offset(base, data)
     if where is None:
@@ -238,7 +238,70 @@ def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndar
     return stamps, values, ok
 
 
+class CdrTemplate:
+    """A serialized message of a fixed layout (frame ids fixed) built once, into which
+    encoders write the stamp and values at known offsets: little-endian CDR bytes equal to
+    what rclpy serializes (tests/test_conversions.py), which a publisher sends as they are,
+    without building a message object (about 20 us for an Odometry)."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b'\x00\x01\x00\x00')  # CDR little endian, no options
+
+    def _align(self, n: int) -> None:
+        self.buf += bytes(_align(len(self.buf), n) - len(self.buf))
+
+    def header(self, frame_id: str) -> 'CdrTemplate':
+        """builtin_interfaces/Time (bytes 4-12: the stamp) and frame_id."""
+        self.buf += bytes(8)
+        return self.string(frame_id)
+
+    def string(self, text: str) -> 'CdrTemplate':
+        self._align(4)
+        data = text.encode() + b'\x00'
+        self.buf += _U32.pack(len(data)) + data
+        return self
+
+    def doubles(self, *values: float) -> int:
+        """Append float64 values; returns the offset of the first."""
+        self._align(8)
+        off = len(self.buf)
+        self.buf += struct.pack(f'<{len(values)}d', *values)
+        return off
+
+    def stamped(self, ns: int) -> bytearray:
+        """A copy with the stamp written (ns must fit builtin_interfaces/Time)."""
+        sec, nanosec = divmod(int(ns), NS_PER_S)
+        if not 0 <= sec < 2**31:
+            raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
+        buf = self.buf[:]
+        _STAMP.pack_into(buf, 4, sec, nanosec)
+        return buf
+
+
+_TWIST = CdrTemplate()
+_TWIST_LINEAR = _TWIST.doubles(0, 0, 0)
+_TWIST.doubles(0, 0, 0)  # angular
+_TWIST_STAMPED = CdrTemplate().header('map')
+_TWIST_STAMPED_LINEAR = _TWIST_STAMPED.doubles(0, 0, 0)
+_TWIST_STAMPED.doubles(0, 0, 0)
+
+
+def twist_cdr(u: np.ndarray) -> bytes:
+    """geometry_msgs/Twist of the command u, serialized (fill_twist's message)."""
+    buf = _TWIST.buf[:]
+    _XY.pack_into(buf, _TWIST_LINEAR, float(u[0]), float(u[1]))
+    return bytes(buf)
+
+
+def twist_stamped_cdr(ns: int, u: np.ndarray) -> bytes:
+    """geometry_msgs/TwistStamped of the command u at stamp ns, frame map, serialized."""
+    buf = _TWIST_STAMPED.stamped(ns)
+    _XY.pack_into(buf, _TWIST_STAMPED_LINEAR, float(u[0]), float(u[1]))
+    return bytes(buf)
+
+
 DECODERS = {'odom': odom_position, 'flow/velocity': flow_velocity,
             'flow/vorticity': flow_vorticity, 'cmd_vel/applied': twist_command,
+            'cmd_vel/stamped': twist_command,
             'odom/state': lambda m: (odom_position(m), odom_ground_velocity(m))}
 """The value fast_decode reads, from a message object (the slow path of the same topics)."""

@@ -27,8 +27,8 @@ from gyre_agent.assembler import ReadingAssembler
 from gyre_agent.controllers import CONTROLLER_NAMES, make_controller
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
-from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, spin_node, subscribe_episode,
-                            subscribe_readings)
+from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, await_reply, declare_busy_poll,
+                            spin_node, subscribe_episode, subscribe_readings)
 
 
 
@@ -36,6 +36,7 @@ class PolicyNode(Node):
     def __init__(self, actor, noise_std: float = 0.0, noise_seed: int = 0) -> None:
         super().__init__('policy_node')
         self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+        declare_busy_poll(self)  # ValueError: reported by spin_node
         self.actor = actor
         self.spec = actor.spec
         self.noise_std = noise_std
@@ -122,12 +123,10 @@ class PolicyNode(Node):
             self._publish(step.stamp_ns, u)
 
     def _publish(self, ns: int, u: np.ndarray) -> None:
-        stamped = TwistStamped()
-        conv.fill_stamp(stamped.header.stamp, ns)
-        stamped.header.frame_id = 'map'
-        conv.fill_twist(stamped, u)
-        self.pub_stamped.publish(stamped)
-        self.pub_cmd.publish(conv.fill_twist(Twist(), u))
+        # serialized straight from u (no message objects): TwistStamped, frame map
+        self.pub_stamped.publish(conv.twist_stamped_cdr(ns, u))
+        self.pub_cmd.publish(conv.twist_cdr(u))
+        await_reply(self)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -21,10 +21,12 @@ import os
 import signal
 import sys
 import threading
+import time
 from typing import Any, Callable, TypeVar
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -114,10 +116,10 @@ def steady_timer(node: Node, period: float, callback: Callable[[], Any]):
 
 
 def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, Any], None],
-                       read_as: str | None = None,
-                       poll_period: float = 0.0) -> Callable[[], int] | None:
-    """Subscribe a per-step topic (odom, flow/velocity, flow/vorticity, cmd_vel/applied)
-    serialized and hand sink(stamp_ns, value) the value conversions.fast_decode reads
+                       read_as: str | None = None, poll_period: float = 0.0,
+                       qos: QoSProfile = READINGS_QOS) -> Callable[[], int] | None:
+    """Subscribe a per-step topic (odom, flow/velocity, flow/vorticity, cmd_vel/applied,
+    cmd_vel/stamped) serialized and hand sink(stamp_ns, value) the value conversions.fast_decode reads
     straight from the CDR bytes: no Python message objects on the hot path (an Odometry
     costs tens of microseconds to build). Other encodings take the message-object path.
     read_as: the fast_decode key when it is not the topic ('odom/state').
@@ -135,9 +137,9 @@ def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, An
         sink(*decoded)
 
     if poll_period <= 0:
-        node.create_subscription(msg_type, topic, on_data, READINGS_QOS, raw=True)
+        node.create_subscription(msg_type, topic, on_data, qos, raw=True)
         return None
-    drain = polled_subscription(node, msg_type, topic, on_data, READINGS_QOS)
+    drain = polled_subscription(node, msg_type, topic, on_data, qos)
     steady_timer(node, poll_period, drain)
     return drain
 
@@ -185,6 +187,45 @@ def make_executor():
     return SingleThreadedExecutor()
 
 
+BUSY_POLL = 0.002
+BUSY_POLL_DESCRIPTION = (
+    'wall seconds to poll for the answer to what the node just published (lockstep) before '
+    'sleeping: polling keeps the CPU awake, so the answer is taken at once instead of '
+    'after the wake-up of an idle CPU (0: always sleep)')
+
+
+def declare_busy_poll(node: Node) -> float:
+    """Declare the node's busy_poll parameter (await_reply uses it), validated at start
+    (ValueError) and when set at runtime."""
+    def check(value: float) -> str:
+        return '' if 0 <= value <= 0.1 else f'busy_poll = {value} must be in [0, 0.1] s'
+
+    def on_set(params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'busy_poll':
+                if reason := check(p.value):
+                    return SetParametersResult(successful=False, reason=reason)
+                node._gyre_busy_poll = p.value  # type: ignore[attr-defined]
+        return SetParametersResult(successful=True)
+
+    value = node.declare_parameter(
+        'busy_poll', BUSY_POLL, ParameterDescriptor(description=BUSY_POLL_DESCRIPTION)).value
+    if reason := check(value):
+        raise ValueError(reason)
+    node._gyre_busy_poll = value  # type: ignore[attr-defined]
+    node.add_on_set_parameters_callback(on_set)
+    return value
+
+
+def await_reply(node: Node) -> None:
+    """The node has published what another node answers within about a millisecond: have
+    spin_node poll for callbacks without sleeping for busy_poll seconds. On this 2-core VM
+    a process that sleeps between the steps of a lockstep loop wakes about 0.3 ms late per
+    step (an idle virtual CPU halts), a third of the step."""
+    node._gyre_poll_until = (  # type: ignore[attr-defined]
+        time.monotonic() + getattr(node, '_gyre_busy_poll', 0.0))
+
+
 def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,
               on_exit: Callable[[N], None] | None = None,
               until: Callable[[N], Future] | None = None) -> int:
@@ -213,7 +254,11 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
         future = until(node) if until is not None else None
         # the timeout bounds how long an idle node takes to notice the flag
         while not stop.requested and rclpy.ok() and not (future is not None and future.done()):
-            executor.spin_once(timeout_sec=0.1)
+            if time.monotonic() < getattr(node, '_gyre_poll_until', 0.0):
+                executor.spin_once(timeout_sec=0.0)  # see await_reply
+                os.sched_yield()  # the CPU stays awake, yet the DDS threads run at once
+            else:
+                executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:

@@ -5,13 +5,16 @@ the round trip of every message.
 """
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from gyre_agent.conversions import EpisodeInfo, fill_stamp, fill_twist
+from gyre_agent.conversions import (_XY, CdrTemplate, EpisodeInfo, fill_stamp, fill_twist,
+                                    twist_stamped_cdr)
 
 MAP_FRAME = 'map'
 BASE_FRAME = 'base_link'
@@ -79,3 +82,44 @@ def applied_msg(ns: int, u: np.ndarray) -> TwistStamped:
     fill_stamp(msg.header.stamp, ns)
     msg.header.frame_id = MAP_FRAME
     return fill_twist(msg, u)
+
+
+# ----------------------------------------------------------------------------- raw CDR
+# The per-step messages serialized straight from the values (what the functions above
+# build, as rclpy serializes it): sim_node publishes these bytes, five per step.
+_CLOCK = CdrTemplate()
+_CLOCK.buf += bytes(8)  # rosgraph_msgs/Clock: the stamp alone, at bytes 4-12
+_VECTOR = CdrTemplate().header(MAP_FRAME)
+_VECTOR_XYZ = _VECTOR.doubles(0, 0, 0)
+_ODOM = CdrTemplate().header(MAP_FRAME).string(BASE_FRAME)
+_ODOM_POSITION = _ODOM.doubles(0, 0, 0, 0, 0, 0, 1.0)  # position, orientation (w = 1)
+_ODOM.doubles(*[0.0] * 36)  # pose covariance
+_ODOM_LINEAR = _ODOM.doubles(*[0.0] * 6)  # twist linear, angular
+_ODOM.doubles(*[0.0] * 36)  # twist covariance
+
+
+def clock_cdr(ns: int) -> bytes:
+    return bytes(_CLOCK.stamped(ns))
+
+
+def odom_cdr(ns: int, position: np.ndarray, ground_velocity: np.ndarray) -> bytes:
+    buf = _ODOM.stamped(ns)
+    _XY.pack_into(buf, _ODOM_POSITION, float(position[0]), float(position[1]))
+    _XY.pack_into(buf, _ODOM_LINEAR, float(ground_velocity[0]), float(ground_velocity[1]))
+    return bytes(buf)
+
+
+def flow_velocity_cdr(ns: int, velocity: np.ndarray) -> bytes:
+    buf = _VECTOR.stamped(ns)
+    _XY.pack_into(buf, _VECTOR_XYZ, float(velocity[0]), float(velocity[1]))
+    return bytes(buf)
+
+
+def flow_vorticity_cdr(ns: int, vorticity: float) -> bytes:
+    buf = _VECTOR.stamped(ns)
+    struct.pack_into('<d', buf, _VECTOR_XYZ + 16, float(vorticity))
+    return bytes(buf)
+
+
+applied_cdr = twist_stamped_cdr
+"""cmd_vel/applied: the applied command u at the stamp of the step it was applied at."""

@@ -31,8 +31,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from gyre_agent.conversions import stamp_to_ns, twist_command
-from gyre_agent.ros import LATCHED_QOS, READINGS_QOS, spin_node
+from gyre_agent.conversions import twist_command
+from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, await_reply, declare_busy_poll,
+                            spin_node, subscribe_readings)
 from gyre_sim import conversions as conv
 from gyre_sim.simulator import RANGE_KEYS, SimConfig, Simulator
 
@@ -119,6 +120,7 @@ class SimNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self.values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
         self.cfg = config_from(self.values)  # raises ValueError: reported by main()
+        declare_busy_poll(self)
         self.sim = Simulator(self.cfg)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -130,9 +132,15 @@ class SimNode(Node):
         self.pub_params = self.create_publisher(Float64MultiArray, 'flow/params', LATCHED_QOS)
         self.pub_episode = self.create_publisher(String, 'episode', LATCHED_QOS)
         self.pub_applied = self.create_publisher(TwistStamped, 'cmd_vel/applied', READINGS_QOS)
-        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, COMMAND_QOS)
-        self.create_subscription(TwistStamped, 'cmd_vel/stamped', self._on_cmd_stamped,
-                                 COMMAND_QOS)
+        # lockstep reads one of the two command topics; a subscription to the other would
+        # cost both nodes a delivery per step for a message that is dropped
+        source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
+        if source != 'stamped':
+            self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+        if source != 'cmd_vel':
+            # read straight from the CDR bytes, like the readings in policy_node
+            subscribe_readings(self, TwistStamped, 'cmd_vel/stamped', self._on_cmd_stamped,
+                               qos=COMMAND_QOS)
         self.create_service(Trigger, 'reset', self._on_reset)
 
         self.done = Future()
@@ -191,10 +199,11 @@ class SimNode(Node):
         sim = self.sim
         ns = sim.stamp_ns
         r = sim.readings()
-        self._last_messages = (conv.clock_msg(ns),
-                               conv.flow_velocity_msg(ns, r.velocity[0]),
-                               conv.flow_vorticity_msg(ns, float(r.vorticity[0])),
-                               conv.odom_msg(ns, r.position[0], sim.ground_velocity()))
+        # serialized straight from the values: no message objects on the per-step path
+        self._last_messages = (conv.clock_cdr(ns),
+                               conv.flow_velocity_cdr(ns, r.velocity[0]),
+                               conv.flow_vorticity_cdr(ns, float(r.vorticity[0])),
+                               conv.odom_cdr(ns, r.position[0], sim.ground_velocity()))
         self._send_last_messages()
 
     def _send_last_messages(self) -> None:
@@ -205,12 +214,14 @@ class SimNode(Node):
         # odom last: a policy that has odom for a stamp has all readings of it
         self.pub_odom.publish(odom)
         self.last_sent = time.monotonic()
+        if self.cfg.mode == 'lockstep':
+            await_reply(self)
 
     def _advance(self, u: np.ndarray) -> None:
         """Apply u to the current step, publish what follows (next step or next episode)."""
         applied_ns = self.sim.stamp_ns
         result = self.sim.step(u)
-        self.pub_applied.publish(conv.applied_msg(applied_ns, result.applied))
+        self.pub_applied.publish(conv.applied_cdr(applied_ns, result.applied))
         self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
         if result.done:
             self._finish_episode()
@@ -304,14 +315,12 @@ class SimNode(Node):
                                   throttle_duration_sec=1.0)
         return False
 
-    def _on_cmd_stamped(self, msg: TwistStamped) -> None:
-        u = twist_command(msg)
+    def _on_cmd_stamped(self, ns: int, u: np.ndarray) -> None:
         if self.cfg.mode == 'realtime':
             self._hold(u)
             return
         if self.values['lockstep_source'] != 'stamped' or not self.started:
             return
-        ns = stamp_to_ns(msg.header.stamp)
         if not self.waiting or ns != self.sim.stamp_ns:
             key = 'duplicate' if ns == self._last_answered else 'stale'
             self.counts[key] += 1

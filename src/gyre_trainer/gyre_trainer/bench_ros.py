@@ -12,6 +12,7 @@ import numpy as np
 
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
+from gyre_agent.ros import BUSY_POLL
 from gyre_sim.env import DoubleGyreNavEnv
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
@@ -29,28 +30,43 @@ def in_process_steps_per_s(actor, seed: int, episodes: int) -> float:
 
 
 def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,
-              seed: int = 0) -> dict:
+              seed: int = 0, rounds: int = 2) -> dict:
+    """Lockstep steps/s and latency with the nodes' default busy_poll and with busy_poll 0
+    (sleep between steps), in interleaved rounds, beside the in-process rollout."""
     if ckpt:
         actor, args, name = Policy.load(ckpt), ['--ckpt', ckpt], ckpt
     else:
         controller = controller or 'flow_compensating'
         actor, args, name = make_controller(controller), ['--controller', controller], controller
     work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-ros-'))
-    rows = run_closed_loop(args, episodes, seed, workdir=str(work))
-    # the first episode includes discovery; the steady state is the rest
-    steady = rows[1:] if len(rows) > 1 else rows
-    ros = float(np.median([800 / r['wall_s'] for r in steady]))
-    p50 = float(np.median([r['latency_p50_ms'] for r in steady]))
-    p99 = float(np.max([r['latency_p99_ms'] for r in steady]))
+    variants = {f'busy_poll {BUSY_POLL * 1e3:g} ms (default)': BUSY_POLL,
+                'busy_poll 0 (sleep)': 0.0}
+    steady: dict[str, list[dict]] = {label: [] for label in variants}
+    for r in range(rounds):
+        for i, (label, poll) in enumerate(variants.items()):
+            rows = run_closed_loop(args + ['--ros-args', '-p', f'busy_poll:={poll}'], episodes,
+                                   seed, sim_params={'busy_poll': poll},
+                                   workdir=str(work / f'{i}_{r}'))
+            # the first episode includes discovery; the steady state is the rest
+            steady[label] += rows[1:] if len(rows) > 1 else rows
     local = in_process_steps_per_s(actor, seed, episodes)
-    print(f'policy {name}; {episodes} lockstep episodes of 800 steps (first one left out)')
-    print(f"{'':<34}{'steps/s':>10}")
-    print(f"{'ROS 2 lockstep (sim_node+policy)':<34}{ros:>10,.0f}")
-    print(f"{'in-process env rollout (N=1)':<34}{local:>10,.0f}")
-    print(f'ratio in-process / ROS: {local / ros:.1f}x;  policy latency p50 {p50:.3f} ms, '
-          f'p99 {p99:.3f} ms (worst episode)')
-    return {'ros_steps_per_s': ros, 'in_process_steps_per_s': local, 'latency_p50_ms': p50,
-            'latency_p99_ms': p99}
+    print(f'policy {name}; {rounds} interleaved rounds of {episodes} lockstep episodes of 800 '
+          'steps (first of each left out); latency: readings published -> command received')
+    print(f"{'':<36}{'steps/s':>9}{'p50 ms':>9}{'p99 ms':>9}{'worst p99':>11}")
+    out = {'in_process_steps_per_s': local}
+    for label, rows in steady.items():
+        rate = float(np.median([800 / x['wall_s'] for x in rows]))
+        p50 = float(np.median([x['latency_p50_ms'] for x in rows]))
+        p99 = float(np.median([x['latency_p99_ms'] for x in rows]))
+        worst = float(np.max([x['latency_p99_ms'] for x in rows]))
+        print(f'{"ROS 2 lockstep, " + label:<36}{rate:>9,.0f}{p50:>9.3f}{p99:>9.3f}{worst:>11.3f}')
+        out[label] = {'steps_per_s': rate, 'latency_p50_ms': p50, 'latency_p99_ms': p99,
+                      'worst_p99_ms': worst}
+    first, second = (out[k]['steps_per_s'] for k in variants)
+    print(f"{'in-process env rollout (N=1)':<36}{local:>9,.0f}")
+    print(f'busy_poll default / 0: {first / second:.2f}x; in-process / ROS (default): '
+          f'{local / first:.1f}x (medians over episodes)')
+    return out
 
 
 def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: int,
