@@ -183,8 +183,8 @@ def fast_decode(base: str, data: bytes):
     """(stamp_ns, value) of the four per-step topics straight from little-endian CDR (a
     struct read at computed offsets, no message objects), or None to use rosbags instead.
     odom -> position (x, y); flow/velocity -> (x, y); flow/vorticity -> z;
-    cmd_vel/applied and cmd_vel/stamped -> linear (x, y); 'odom/state' (the odom topic read for both) ->
-    (position, ground velocity twist.linear (x, y))."""
+    cmd_vel/applied and cmd_vel/stamped -> linear (x, y); 'odom/state' (the odom topic read
+    for both) -> (position, ground velocity twist.linear (x, y))."""
     where = _value_offset(base, data)
     if where is None:
         return None
