@@ -121,8 +121,8 @@ def subscribe_readings(node: Node, msg_type, topic: str, sink: Callable[[int, An
     """Subscribe a per-step topic (odom, flow/velocity, flow/vorticity, cmd_vel/applied,
     cmd_vel/stamped) serialized and hand sink(stamp_ns, value) the value
     conversions.fast_decode reads straight from the CDR bytes: no Python message objects on
-    the hot path (an Odometry costs tens of microseconds to build). Other encodings take the message-object path.
-    read_as: the fast_decode key when it is not the topic ('odom/state').
+    the hot path (an Odometry costs tens of microseconds to build). Other encodings take the
+    message-object path. read_as: the fast_decode key when it is not the topic ('odom/state').
 
     poll_period > 0 (for a node that wants throughput, not latency: a live viewer): a
     polled_subscription drained every poll_period seconds of wall time. Returns its drain

@@ -87,8 +87,8 @@ def findings(results: dict) -> list[str]:
     v = _row(results, 'velocity', 1)
     out.append(judge_claim('Memory helps with velocity sensing', vh, v, 'higher'))
     zh, z = _row(results, 'vorticity_history', 10), _row(results, 'vorticity', 1)
-    out.append(judge_claim('Memory does not help much with vorticity sensing (0.60 vs 0.58)', zh, z,
-                      'not higher'))
+    out.append(judge_claim('Memory does not help much with vorticity sensing (0.60 vs 0.58)',
+                           zh, z, 'not higher'))
     n = _row(results, 'naive', 1)
     out.append(judge_claim('Sensing the flow beats the naive agent (velocity history)', vh, n,
                       'higher'))
