@@ -48,14 +48,18 @@ class VizConfig:
     """Seconds of simulation time between refreshes of the field image and flow arrows."""
     arrows_nx: int = 20
     """Flow arrows per row of the coarse grid (half as many rows)."""
-    flush_every: int = 100
+    flush_every: int = 400
     """Most steps buffered before they are sent (and the trajectory strip is re-logged)."""
-    flush_seconds: float = 0.25
-    """Wall seconds after which buffered steps are sent anyway: a live view lags little in
-    real time, and a fast lockstep loop is sent in few large batches (each send costs about
-    0.5 ms whatever its size)."""
+    flush_seconds: float = 0.5
+    """Wall seconds after which buffered steps are sent anyway: a live view lags at most
+    this much, and a fast lockstep loop is sent in few large batches (a flush costs a few
+    milliseconds whatever its size: at 0.25 s a live viz_node spent a quarter more CPU)."""
     arrow_seconds: float = 1.0
     """Arrows show a velocity as the distance it covers in this many seconds."""
+    blueprint_tabs: int = 10
+    """Most recent episodes with a tab in the blueprint (older ones stay in the recording's
+    entity tree): the blueprint is re-sent at every episode start and its cost grows with
+    the tabs (15 ms for 5, 230 ms for 200), which a long live run would pay per episode."""
     field_max_hz: float = 0.0
     """Live views: most field refreshes per wall second (0: no cap). A lockstep loop runs
     the simulation 30-50x faster than real time, so field_period alone would redraw the
@@ -63,8 +67,8 @@ class VizConfig:
     CPU; the cap skips refreshes that come too soon (the first of an episode never)."""
 
     def __post_init__(self) -> None:
-        for name in ('field_nx', 'arrows_nx', 'flush_every'):
-            if getattr(self, name) < 2 - (name == 'flush_every'):
+        for name in ('field_nx', 'arrows_nx', 'flush_every', 'blueprint_tabs'):
+            if getattr(self, name) < 2 - (name in ('flush_every', 'blueprint_tabs')):
                 raise ValueError(f'VizConfig.{name} = {getattr(self, name)} is too small')
         for name in ('field_period', 'arrow_seconds', 'flush_seconds'):
             if not getattr(self, name) > 0:
@@ -408,7 +412,8 @@ class StreamLogger:
             self.track = track = Track(scene)
             self.roots.append(scene.root)
             if self.blueprint:
-                self.rec.send_blueprint(episode_blueprint(self.roots))
+                self.rec.send_blueprint(
+                    episode_blueprint(self.roots[-self.config.blueprint_tabs:]))
             for ns in [ns for ns in self.pending if step.episode.step_of(ns) is not None]:
                 track.command(step.episode.step_of(ns), self.pending.pop(ns))
         if track.ks and step.k <= track.ks[-1]:

@@ -42,6 +42,8 @@ PARAMETERS = [
     ('flush_every', viz.VizConfig.flush_every, 'most steps buffered before they are sent'),
     ('flush_seconds', viz.VizConfig.flush_seconds, 'wall seconds after which they are sent'),
     ('arrow_seconds', viz.VizConfig.arrow_seconds, 'arrows: velocity times this many seconds'),
+    ('blueprint_tabs', viz.VizConfig.blueprint_tabs, 'most recent episodes with a tab in the '
+                                                      'blueprint (older ones stay recorded)'),
     ('field_max_hz', 10.0, 'most field refreshes per wall second (0: every field_period)'),
     ('poll_period', POLL_PERIOD, 'wall seconds between takes of the queued odom messages '
                                  '(0: one callback per message, which costs the loop more CPU)'),
@@ -91,6 +93,7 @@ class VizNode(Node):
                             arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
                             flush_seconds=float(p['flush_seconds']),
                             arrow_seconds=float(p['arrow_seconds']),
+                            blueprint_tabs=int(p['blueprint_tabs']),
                             field_max_hz=float(p['field_max_hz']))
         target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
         poll = float(p['poll_period'])

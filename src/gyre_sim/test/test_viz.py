@@ -29,7 +29,7 @@ def test_vorticity_limit_bounds_the_field():
 
 
 @pytest.mark.parametrize('bad', [dict(field_nx=1), dict(flush_every=0), dict(field_period=0.0),
-                                 dict(arrow_seconds=-1.0)])
+                                 dict(arrow_seconds=-1.0), dict(blueprint_tabs=0)])
 def test_viz_config_rejects_bad_values(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         viz.VizConfig(**bad)
@@ -96,3 +96,28 @@ def test_field_max_hz_skips_refreshes_that_come_too_soon(tmp_path):
     assert counts == {0.0: 1 + int(INFO.horizon * INFO.dt / 0.5 + 1e-9), 1.0: 1}
     with pytest.raises(ValueError, match='field_max_hz'):
         viz.VizConfig(field_max_hz=-1.0)
+
+
+def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
+    """The blueprint is re-sent at every episode start with at most blueprint_tabs tabs, so
+    a long live run does not pay for all its past episodes each time."""
+    import dataclasses
+    from gyre_agent.assembler import Step
+    from gyre_agent.observations import Readings
+    sent = []
+    real = viz.episode_blueprint
+    monkeypatch.setattr(viz, 'episode_blueprint', lambda roots, *a, **k: (
+        sent.append(list(roots)), real(roots, *a, **k))[1])
+    rec = viz.open_recording('t', 'save', str(tmp_path / 'bp.rrd'))
+    logger = viz.StreamLogger(rec, '', viz.VizConfig(blueprint_tabs=2))
+    z = np.zeros(1)
+    for e in range(4):
+        info = dataclasses.replace(INFO, index=e, start_ns=INFO.start_ns + e * 41 * INFO.dt_ns)
+        for k in range(3):
+            r = Readings(np.array([k * info.dt]), np.array([[0.5, 0.5]]), np.array([info.goal]),
+                         np.zeros((1, 2)), z, z + info.A, z + info.eps, z + info.omega)
+            logger.on_step(Step(info.start_ns + k * info.dt_ns, info, k, r))
+    logger.finish()
+    rec.disconnect()
+    assert sent == [['episode_0000'], ['episode_0000', 'episode_0001'],
+                    ['episode_0001', 'episode_0002'], ['episode_0002', 'episode_0003']]
