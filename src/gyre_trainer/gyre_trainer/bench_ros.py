@@ -100,11 +100,19 @@ def print_cost(name: str, args: list[str], episodes: int, rounds: int,
           '(first of each left out)')
     for k, v in med.items():
         print(f'{k:<34}{v:>10,.0f} steps/s (median of {len(rates[k])})')
-    print(f'with / without: {ratio:.3f} (slowdown {100 * (1 - ratio):.1f}%)')
+    # the machine's noise: a bootstrap over the episodes of each side (95%)
+    rng = np.random.default_rng(0)
+    a, b = np.array(rates[f'with {name}']), np.array(rates[f'without {name}'])
+    boot = [np.median(rng.choice(a, len(a))) / np.median(rng.choice(b, len(b)))
+            for _ in range(2000)]
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    print(f'with / without: {ratio:.3f} (slowdown {100 * (1 - ratio):.1f}%; bootstrap 95% '
+          f'interval of the slowdown {100 * (1 - hi):.1f}% to {100 * (1 - lo):.1f}%)')
     cpu_ms = float(np.median(cpu)) if cpu else float('nan')
     print(f'{name} CPU per step: {cpu_ms:.3f} ms (median of {len(cpu)} runs) against '
           f'{1e3 / med[f"without {name}"]:.3f} ms of wall time per lockstep step')
-    return {'steps_per_s': med, 'ratio': ratio, 'cpu_ms_per_step': cpu_ms}
+    return {'steps_per_s': med, 'ratio': ratio, 'ratio_interval': (float(lo), float(hi)),
+            'cpu_ms_per_step': cpu_ms}
 
 
 def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: int = 3,

@@ -278,13 +278,14 @@ def cmd_bench(args) -> int:
         ckpt = args.ckpt if args.ckpt and os.path.exists(args.ckpt) else None
         if args.controller:
             ckpt = None
+        rounds = args.rounds or (8 if args.viz else 2)
         if args.viz:
-            bench_viz(ckpt, args.controller, args.episodes)
+            bench_viz(ckpt, args.controller, args.episodes, rounds)
         else:
-            bench_ros(ckpt, args.controller, args.episodes)
+            bench_ros(ckpt, args.controller, args.episodes, rounds=rounds)
     elif args.what == 'bag':
         from gyre_trainer.bench_bag import bench_bag
-        bench_bag(args.episodes)
+        bench_bag(args.episodes, rounds=args.rounds or 3)
     else:  # pragma: no cover - argparse restricts choices
         raise _fail(f'unknown benchmark {args.what!r}')
     return 0
@@ -464,6 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--episodes', type=int, default=3, help='episodes (bench ros)')
     b.add_argument('--viz', action='store_true',
                    help='bench ros: lockstep rate with and without a live viz_node')
+    b.add_argument('--rounds', type=int, help='interleaved rounds of the ROS benchmarks (bench '
+                   'ros: 2, with --viz: 8; bench bag: 3)')
     b.add_argument('--n', type=int, nargs='+', help='env counts (bench env)')
     b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
     b.set_defaults(func=cmd_bench)
