@@ -34,7 +34,9 @@ def live(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('viz')
     bag, rrd = tmp / 'bag', tmp / 'live.rrd'
     extra = [node_command('gyre_trainer.recorder_node', ['--out', str(bag)]),
-             node_command('gyre_sim.viz_node', params={'sink': 'save', 'target': str(rrd)})]
+             # reliable: the checks below compare every step
+             node_command('gyre_sim.viz_node', params={'sink': 'save', 'target': str(rrd),
+                                                       'reliable': True})]
     rows = run_closed_loop(['--controller', 'flow_compensating'], EPISODES, 3,
                            sim_params={'wait_subscribers': 3, 'horizon': HORIZON},
                            workdir=str(tmp / 'loop'), extra=extra, timeout=240)
@@ -224,9 +226,10 @@ def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
                               ros_args=remap),
                  node_command('gyre_trainer.recorder_node', ['--out', str(bags[-1])],
                               ros_args=remap),
+                 # robot1 reliable, robot2 the default best effort
                  node_command('gyre_sim.viz_node', params={
-                     'sink': 'save', 'target': str(tmp_path / f'live_{ns}.rrd')},
-                     ros_args=remap),
+                     'sink': 'save', 'target': str(tmp_path / f'live_{ns}.rrd'),
+                     'reliable': ns == 'robot1'}, ros_args=remap),
                  node_command('gyre_sim.sim_node', params={
                      'episodes': 1, 'seed': 20 + i, 'horizon': 120, 'wait_subscribers': 3},
                      ros_args=remap)]
@@ -249,8 +252,12 @@ def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
             assert f'{ns}/episode_0000/map/robot/position' in viz.entity_paths(str(rrd))
             _, pos = viz.read_entity(str(rrd), f'{ns}/episode_0000/map/robot/position',
                                      'Points2D:positions')
-            np.testing.assert_array_equal(np.array([p[0] for p in pos]),
-                                          ref.astype(np.float32))
+            pos = np.array([p[0] for p in pos])
+            if rrd == live and ns == 'robot2':  # best effort may drop a step, never alter one
+                assert len(pos) >= 0.95 * len(ref)
+                assert all((row == ref.astype(np.float32)).all(1).any() for row in pos)
+            else:
+                np.testing.assert_array_equal(pos, ref.astype(np.float32))
     assert {p.split('/')[0] for p in paths if 'episode_' in p} == {'robot1', 'robot2'}
 
 

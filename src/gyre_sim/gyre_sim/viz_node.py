@@ -23,12 +23,17 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.ros import spin_node, subscribe_episode, subscribe_readings
+from gyre_agent.ros import (READINGS_QOS, spin_node, subscribe_episode,
+                            subscribe_readings)
 from gyre_sim import viz
 
 POLL_PERIOD = 0.1
+BEST_EFFORT_READINGS_QOS = QoSProfile(depth=READINGS_QOS.depth,
+                                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                                      history=HistoryPolicy.KEEP_LAST)
 
 PARAMETERS = [
     # name, default, description
@@ -45,6 +50,8 @@ PARAMETERS = [
     ('blueprint_tabs', viz.VizConfig.blueprint_tabs, 'most recent episodes with a tab in the '
                                                       'blueprint (older ones stay recorded)'),
     ('field_max_hz', 10.0, 'most field refreshes per wall second (0: every field_period)'),
+    ('reliable', False, 'odom QoS: reliable (every step, also when the viewer falls behind; '
+                        'the loop pays for the acknowledgements) or best effort (default)'),
     ('poll_period', POLL_PERIOD, 'wall seconds between takes of the queued odom messages '
                                  '(0: one callback per message, which costs the loop more CPU)'),
 ]
@@ -56,6 +63,7 @@ class VizNodeConfig:
     target: str
     viz: viz.VizConfig
     poll_period: float = POLL_PERIOD
+    reliable: bool = False
 
 
 class VizNode(Node):
@@ -79,9 +87,12 @@ class VizNode(Node):
         self.ground: dict[int, np.ndarray] = {}
         # taken in batches (poll_period): one wake-up per message would cost the lockstep
         # loop, which shares the CPU, a third of its speed
+        # best effort by default, as a viewer of sensor data usually is: the sim then keeps
+        # no acknowledgement state for this reader (the loop ran 2-3% faster, 6 rounds)
+        qos = READINGS_QOS if self.config.reliable else BEST_EFFORT_READINGS_QOS
         self.drain_odom = subscribe_readings(self, Odometry, 'odom', self._on_odom,
                                              read_as='odom/state',
-                                             poll_period=self.config.poll_period)
+                                             poll_period=self.config.poll_period, qos=qos)
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
@@ -99,7 +110,7 @@ class VizNode(Node):
         poll = float(p['poll_period'])
         if not 0 <= poll <= 1:
             raise ValueError(f'poll_period = {poll} must be in [0, 1] s')
-        return VizNodeConfig(p['sink'], target, cfg, poll)
+        return VizNodeConfig(p['sink'], target, cfg, poll, bool(p['reliable']))
 
     # ---------------------------------------------------------------- topics
     def _on_odom(self, stamp_ns: int, state) -> None:
