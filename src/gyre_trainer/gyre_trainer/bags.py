@@ -371,7 +371,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
     pending: dict[str, list[BagMessage]] = {base: [] for base in COLUMN_TOPICS}
     newest = {'odom': -1, 'before': -1}  # newest odom stamp, and as of the batch before
 
-    def decode(base: str, msg: BagMessage):
+    def decode(msg: BagMessage):
         try:
             return ts.deserialize_cdr(msg.data, msg.msgtype)
         except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
@@ -379,7 +379,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
                            f'{type(e).__name__}') from None
 
     def on_latched(base: str, msg: BagMessage) -> None:
-        m = decode(base, msg)
+        m = decode(msg)
         try:
             if base == 'episode':
                 info = EpisodeInfo.from_json(m.data)
@@ -397,7 +397,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
                 continue
             stamps, values, ok = fast_decode_many(base, [m.data for m in msgs])
             for i in np.flatnonzero(~ok):  # another layout: one by one
-                m = decode(base, msgs[i])
+                m = decode(msgs[i])
                 stamps[i], values[i] = stamp_to_ns(m.header.stamp), DECODERS[base](m)
             columns[base].add(stamps, values)
             if base == 'odom':
