@@ -182,6 +182,9 @@ def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     r = run(node_command('gyre_agent.policy_node', ['--controller', 'straight'],
                          params={'busy_poll': -0.001}))
     assert r.returncode == 2 and 'busy_poll = -0.001 must be in [0, 0.1] s' in r.stderr
+    r = run(node_command('gyre_agent.policy_node', ['--controller', 'straight',
+                                                    '--torch-threads', '0']))
+    assert r.returncode == 2 and '--torch-threads must be >= 1, got 0' in r.stderr
     r = run(node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'nope.pt')]))
     assert r.returncode == 2 and 'nope.pt: no such file' in r.stderr
     (tmp_path / 'junk.pt').write_text('junk')

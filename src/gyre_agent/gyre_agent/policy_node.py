@@ -138,11 +138,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument('--noise-std', type=float, default=0.0,
                    help='Gaussian exploration noise on commands, m/s (data collection)')
     p.add_argument('--noise-seed', type=int, default=0)
+    p.add_argument('--torch-threads', type=int, default=1,
+                   help='torch intra-op threads of the actor (default 1: one observation at a '
+                        'time gains nothing from more, and they take CPU from the other nodes)')
     return p.parse_args(argv)
 
 
 def load_actor(args: argparse.Namespace):
     if args.ckpt:
+        import torch  # noqa: PLC0415 - Policy has imported it already
+        torch.set_num_threads(args.torch_threads)
         policy = Policy.load(args.ckpt)
         policy.name = args.ckpt
         return policy
@@ -154,6 +159,10 @@ def main(args: list[str] | None = None) -> int:
     opts = parse_args(argv)
     if opts.noise_std < 0:
         print(f'policy_node: --noise-std must be >= 0, got {opts.noise_std}', file=sys.stderr)
+        return 2
+    if opts.torch_threads < 1:
+        print(f'policy_node: --torch-threads must be >= 1, got {opts.torch_threads}',
+              file=sys.stderr)
         return 2
     try:
         actor = load_actor(opts)
