@@ -79,14 +79,17 @@ def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():
     odd[12] += 4
     msgs['odom'][5] = bytes(odd)
     msgs['odom'].append(msgs['odom'][0][:40])  # cut short: no layout at all
+    msgs['odom/state'] = msgs['odom']
     for base, datas in msgs.items():
         stamps, values, ok = dec.fast_decode_many(base, datas)
         for i, data in enumerate(datas):
-            if base == 'odom' and i in (5, 40):
+            if base.startswith('odom') and i in (5, 40):
                 assert not ok[i]
                 continue
             assert ok[i], (base, i)
             ns, value = dec.fast_decode(base, data)
+            if base == 'odom/state':
+                value = np.concatenate(value)  # position, then ground velocity
             assert stamps[i] == ns and np.array_equal(values[i], value), (base, i)
     assert dec.fast_decode('odom', msgs['odom'][40]) is None
     with pytest.raises(ValueError, match="no 'goal_pose'"):

@@ -111,6 +111,38 @@ class ReadingAssembler:
         self._forget_old()
         return out
 
+    def odom_runs(self, stamps: np.ndarray) -> tuple[int, list[tuple[EpisodeInfo, slice,
+                                                                         np.ndarray]]]:
+        """pop_ready for many odom stamps at once, for a consumer that needs odom alone (a
+        viewer): stamps sorted, each once. Returns how many leading stamps are ready and
+        their runs (episode, slice of stamps, step indices k), released by the same rule as
+        pop_ready: the episode and its goal are known, and a later stamp never overtakes one
+        that is not ready (a stamp past the horizon of the newest known episode waits for
+        the next episode message)."""
+        if self.needs:
+            raise ValueError(f'odom_runs is for an assembler that needs odom alone, not '
+                             f'{sorted(self.needs)}')
+        runs: list[tuple[EpisodeInfo, slice, np.ndarray]] = []
+        starts = np.array(sorted(self.episodes), dtype=np.int64)
+        which = np.searchsorted(starts, stamps, 'right') - 1
+        i, n = 0, len(stamps)
+        while i < n and which[i] >= 0:
+            info = self.episodes[int(starts[which[i]])]
+            if info.start_ns not in self.goals:
+                break
+            end = i + int(np.searchsorted(which[i:], which[i], 'right'))
+            off = stamps[i:end] - info.start_ns
+            ks = off // info.dt_ns
+            bad = np.flatnonzero((off % info.dt_ns != 0) | (ks > info.horizon))
+            stop = i + int(bad[0]) if len(bad) else end
+            if stop > i:
+                runs.append((info, slice(i, stop), ks[:stop - i]))
+            i = stop
+            if stop < end:
+                break
+        self._forget_old()
+        return i, runs
+
     def _forget_old(self) -> None:
         if len(self.episodes) > 4:
             for start in sorted(self.episodes)[:-4]:

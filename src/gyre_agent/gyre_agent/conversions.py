@@ -202,15 +202,18 @@ def fast_decode(base: str, data: bytes):
 def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndarray,
                                                                np.ndarray]:
     """fast_decode of many messages of one topic in a few numpy passes (the bag dataset
-    builder): stamps (n,) int64, values (n, 2) (flow/vorticity: (n,)) and ok (n,) bool.
-    Messages of one length whose frame id lengths and encoding equal those of the first of
-    them share its layout and are read as the rows of one byte matrix; ok is False (value 0)
-    for the rest, which the caller decodes one by one."""
-    if base not in ('odom', 'flow/velocity', 'flow/vorticity', 'cmd_vel/applied'):
+    builder, the live viewer): stamps (n,) int64, values (n, 2) (flow/vorticity: (n,);
+    odom/state: (n, 4), position then ground velocity) and ok (n,) bool. Messages of one
+    length whose frame id lengths and encoding equal those of the first of them share its
+    layout and are read as the rows of one byte matrix; ok is False (value 0) for the rest,
+    which the caller decodes one by one."""
+    if base not in ('odom', 'odom/state', 'flow/velocity', 'flow/vorticity',
+                    'cmd_vel/applied', 'cmd_vel/stamped'):
         raise ValueError(f'fast_decode_many reads no {base!r}')
     n = len(datas)
     stamps = np.zeros(n, np.int64)
-    values = np.zeros(n) if base == 'flow/vorticity' else np.zeros((n, 2))
+    width = {'flow/vorticity': None, 'odom/state': 4}.get(base, 2)
+    values = np.zeros(n) if width is None else np.zeros((n, width))
     ok = np.zeros(n, bool)
     lengths = np.fromiter(map(len, datas), np.int64, n)
     for length in np.unique(lengths):
@@ -233,7 +236,10 @@ def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndar
         if base == 'flow/vorticity':
             values[good] = np.ascontiguousarray(rows[:, off + 16:off + 24]).view('<f8')[:, 0]
         else:
-            values[good] = np.ascontiguousarray(rows[:, off:off + 16]).view('<f8')
+            values[good, :2] = np.ascontiguousarray(rows[:, off:off + 16]).view('<f8')
+        if base == 'odom/state':
+            twist = off + _TWIST_AFTER_POSITION
+            values[good, 2:] = np.ascontiguousarray(rows[:, twist:twist + 16]).view('<f8')
         ok[good] = True
     return stamps, values, ok
 

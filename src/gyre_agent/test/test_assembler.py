@@ -44,3 +44,30 @@ def test_a_step_waits_for_its_episodes_params():
     assert asm.pop_ready() == []
     asm.on_params(e0.A, e0.eps, e0.omega)
     assert [s.k for s in asm.pop_ready()] == [0]
+
+
+def test_odom_runs_releases_what_pop_ready_releases():
+    """The batch form for a viewer: same steps, same order; a stamp past the newest known
+    episode waits for that episode's message, and a later stamp never overtakes it."""
+    import pytest
+    e0, e1 = _episode(0, 0, 0.1), _episode(1, 400_000_000, 0.15)
+    stamps = np.arange(0, 800_000_000, 100_000_000, dtype=np.int64)
+    batch, single = ReadingAssembler(frozenset()), ReadingAssembler(frozenset())
+    for asm in (batch, single):
+        asm.on_episode(e0)
+        asm.on_goal(0, np.array(e0.goal))
+    ready, runs = batch.odom_runs(stamps)
+    assert ready == 4 and [(i.index, s, k.tolist()) for i, s, k in runs] == \
+        [(0, slice(0, 4), [0, 1, 2, 3])]
+    for ns in stamps:
+        single.on_odom(int(ns), np.zeros(2))
+    assert [(s.episode.index, s.k) for s in single.pop_ready()] == [(0, k) for k in range(4)]
+    for asm in (batch, single):  # episode 1 announced: the rest comes out
+        asm.on_episode(e1)
+        asm.on_goal(e1.start_ns, np.array(e1.goal))
+    ready, runs = batch.odom_runs(stamps[4:])
+    assert ready == 4 and [(i.index, k.tolist()) for i, _, k in runs] == [(1, [0, 1, 2, 3])]
+    assert [(s.episode.index, s.k) for s in single.pop_ready()] == [(1, k) for k in range(4)]
+    assert batch.odom_runs(stamps[:0]) == (0, [])
+    with pytest.raises(ValueError, match='needs odom alone'):
+        ReadingAssembler(frozenset({'velocity'})).odom_runs(stamps)

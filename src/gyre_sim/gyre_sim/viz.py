@@ -273,18 +273,32 @@ class Track:
         the arrow shows the flow model's value at the robot). ground_velocity, odom's
         twist.linear = flow at the robot + the command held over the step before, gives that
         command: u_{k-1} = ground_velocity - v(x_k, t_k) (no cmd_vel subscription needed)."""
-        position = np.asarray(position, dtype=np.float64).reshape(2)
-        if ground_velocity is not None and k > 0 and self.ks and self.ks[-1] == k - 1:
-            # the command is derived at the next flush, for all buffered rows at once
-            self._ground[k] = (position, np.asarray(ground_velocity, dtype=np.float64))
-        self._row[k] = len(self.positions)
-        self.positions.append(position)
-        self.ks.append(k)
-        if flow is not None:
-            self.flows[k] = np.asarray(flow, dtype=np.float64).reshape(2)
-        self.scene.advance(k)
+        self.extend([k], np.asarray(position, dtype=np.float64).reshape(1, 2),
+                    None if flow is None else np.asarray(flow, dtype=np.float64).reshape(1, 2),
+                    None if ground_velocity is None else
+                    np.asarray(ground_velocity, dtype=np.float64).reshape(1, 2))
+
+    def extend(self, ks, positions: np.ndarray, flows: np.ndarray | None = None,
+               ground_velocities: np.ndarray | None = None) -> None:
+        """step() for several consecutive readings at once (ks ascending; rows (n, 2))."""
+        ks = [int(k) for k in ks]
+        prev = self.ks[-1] if self.ks else None
+        row = len(self.positions)
+        for i, k in enumerate(ks):
+            if ground_velocities is not None and k > 0 and prev == k - 1:
+                # the command is derived at the next flush, for all buffered rows at once
+                self._ground[k] = (positions[i], ground_velocities[i])
+            if flows is not None:
+                self.flows[k] = flows[i]
+            self._row[k] = row + i
+            prev = k
+        self.positions.extend(positions)
+        self.ks.extend(ks)
+        advance = self.scene.advance
+        for k in ks:
+            advance(k)
         cfg = self.scene.cfg
-        if len(self.positions) - self._sent >= cfg.flush_every or k >= self.horizon or \
+        if len(self.positions) - self._sent >= cfg.flush_every or ks[-1] >= self.horizon or \
                 time.monotonic() - self._flushed_at >= cfg.flush_seconds:
             self.flush()
 
@@ -404,23 +418,40 @@ class StreamLogger:
         self.pending: dict[int, np.ndarray] = {}  # commands ahead of their episode
 
     def on_step(self, step: Step, ground_velocity: np.ndarray | None = None) -> None:
+        self.on_steps(step.episode, [step.k], step.readings.position[:1],
+                      step.readings.velocity[:1] if self.sensed_flow else None,
+                      None if ground_velocity is None else
+                      np.asarray(ground_velocity, dtype=np.float64).reshape(1, 2))
+
+    def on_steps(self, info: EpisodeInfo, ks, positions: np.ndarray,
+                 flows: np.ndarray | None = None,
+                 ground_velocities: np.ndarray | None = None) -> None:
+        """Consecutive steps ks (ascending) of one episode: positions (n, 2), and the sensed
+        flows or odom's ground velocities (n, 2) where there are some."""
         track = self.track
-        if track is None or track.scene.info.start_ns != step.episode.start_ns:
+        if track is None or track.scene.info.start_ns != info.start_ns:
             if track is not None:
                 track.finish()
-            scene = EpisodeScene(self.rec, step.episode, self.namespace, self.config)
+            scene = EpisodeScene(self.rec, info, self.namespace, self.config)
             self.track = track = Track(scene)
             self.roots.append(scene.root)
             if self.blueprint:
                 self.rec.send_blueprint(
                     episode_blueprint(self.roots[-self.config.blueprint_tabs:]))
-            for ns in [ns for ns in self.pending if step.episode.step_of(ns) is not None]:
-                track.command(step.episode.step_of(ns), self.pending.pop(ns))
-        if track.ks and step.k <= track.ks[-1]:
-            return  # a lockstep resend of readings already drawn
-        track.step(step.k, step.readings.position[0],
-                   step.readings.velocity[0] if self.sensed_flow else None, ground_velocity)
-        self.steps += 1
+            for ns in [ns for ns in self.pending if info.step_of(ns) is not None]:
+                track.command(info.step_of(ns), self.pending.pop(ns))
+        ks = np.asarray(ks)
+        if track.ks:
+            new = ks > track.ks[-1]  # a lockstep resend of readings already drawn
+            if not new.all():
+                ks, positions = ks[new], positions[new]
+                flows = None if flows is None else flows[new]
+                ground_velocities = (None if ground_velocities is None else
+                                     ground_velocities[new])
+        if len(ks) == 0:
+            return
+        track.extend(ks, positions, flows, ground_velocities)
+        self.steps += len(ks)
 
     def on_applied(self, stamp_ns: int, command: np.ndarray) -> None:
         k = None if self.track is None else self.track.scene.info.step_of(stamp_ns)

@@ -3,10 +3,9 @@
   ros2 run gyre_sim viz_node [--ros-args -p sink:=save -p target:=run.rrd -r __ns:=/robot1]
 
 Subscribes episode, goal_pose and odom (whose twist.linear, the ground velocity, gives the
-command the simulator applied: u = twist - flow at the robot), assembles the readings of each
-stamp with the same ReadingAssembler as policy_node and the bag dataset builder, and draws
-each episode with gyre_sim.viz: vorticity
-background computed from the episode's flow parameters, flow arrows, trajectory coloured by
+command the simulator applied: u = twist - flow at the robot), takes odom in batches and
+labels its stamps with the ReadingAssembler of policy_node (odom_runs, the batch form of
+pop_ready), and draws each episode with gyre_sim.viz: vorticity background computed from the episode's flow parameters, flow arrows, trajectory coloured by
 time, position, goal and target circle, command and local flow arrows (the flow model at the
 robot), and the scalars distance, control effort, cumulative reward and hits. One subtree per
 episode under the node's namespace. sink: spawn a viewer, connect to a running one
@@ -24,10 +23,12 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.ros import (READINGS_QOS, spin_node, subscribe_episode,
-                            subscribe_readings)
+from gyre_agent import conversions as conv
+from gyre_agent.ros import (READINGS_QOS, polled_subscription, spin_node, steady_timer,
+                            subscribe_episode)
 from gyre_sim import viz
 
 POLL_PERIOD = 0.1
@@ -80,19 +81,25 @@ class VizNode(Node):
         self.assembler = ReadingAssembler(frozenset())
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
         self.cpu0, self.main0 = time.process_time(), time.thread_time()
-        subscribe_episode(self, self.assembler, self._drain)
+        subscribe_episode(self, self.assembler, self._assemble)
         # odom alone carries what is drawn per step: position, and in twist.linear the ground
         # velocity, which gives the command held over the step before (one message per step
-        # instead of two: the node takes half the CPU)
-        self.ground: dict[int, np.ndarray] = {}
-        # taken in batches (poll_period): one wake-up per message would cost the lockstep
-        # loop, which shares the CPU, a third of its speed
+        # instead of two: the node takes half the CPU). Kept as bytes and decoded, assembled
+        # and logged per batch (fast_decode_many, odom_runs, on_steps), not per message.
+        self.raw: list[bytes] = []
+        self.stamps = np.zeros(0, np.int64)  # decoded odom waiting for its episode, sorted
+        self.states = np.zeros((0, 4))  # their positions and ground velocities
         # best effort by default, as a viewer of sensor data usually is: the sim then keeps
         # no acknowledgement state for this reader (the loop ran 2-3% faster, 6 rounds)
         qos = READINGS_QOS if self.config.reliable else BEST_EFFORT_READINGS_QOS
-        self.drain_odom = subscribe_readings(self, Odometry, 'odom', self._on_odom,
-                                             read_as='odom/state',
-                                             poll_period=self.config.poll_period, qos=qos)
+        if self.config.poll_period > 0:
+            # taken in batches: one wake-up per message would cost the lockstep loop, which
+            # shares the CPU, a third of its speed
+            self.drain_odom = polled_subscription(self, Odometry, 'odom', self.raw.append, qos)
+            steady_timer(self, self.config.poll_period, self._take_odom)
+        else:
+            self.drain_odom = None
+            self.create_subscription(Odometry, 'odom', self._on_odom, qos, raw=True)
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
@@ -113,22 +120,37 @@ class VizNode(Node):
         return VizNodeConfig(p['sink'], target, cfg, poll, bool(p['reliable']))
 
     # ---------------------------------------------------------------- topics
-    def _on_odom(self, stamp_ns: int, state) -> None:
-        position, ground_velocity = state
-        self.assembler.on_odom(stamp_ns, position)
-        self.ground[stamp_ns] = ground_velocity
-        self._drain()
+    def _on_odom(self, data: bytes) -> None:
+        self.raw.append(data)
+        self._assemble()
 
-    def _drain(self) -> None:
-        for step in self.assembler.pop_ready():
-            self.logger.on_step(step, self.ground.pop(step.stamp_ns, None))
-        if len(self.ground) > 1000:  # readings that never completed (no episode message)
-            for ns in sorted(self.ground)[:-1000]:
-                del self.ground[ns]
+    def _take_odom(self) -> None:
+        self.drain_odom()
+        self._assemble()
+
+    def _assemble(self) -> None:
+        if self.raw:
+            stamps, states, ok = conv.fast_decode_many('odom/state', self.raw)
+            for i in np.flatnonzero(~ok):  # another layout: as a message
+                msg = deserialize_message(self.raw[i], Odometry)
+                stamps[i] = conv.stamp_to_ns(msg.header.stamp)
+                states[i] = np.concatenate(conv.DECODERS['odom/state'](msg))
+            self.raw.clear()
+            stamps = np.concatenate([self.stamps, stamps])
+            stamps, first = np.unique(stamps, return_index=True)  # sorted, resends once
+            self.stamps, self.states = stamps, np.concatenate([self.states, states])[first]
+        ready, runs = self.assembler.odom_runs(self.stamps)
+        for info, rows, ks in runs:
+            self.logger.on_steps(info, ks, self.states[rows, :2],
+                                 ground_velocities=self.states[rows, 2:])
+        self.stamps, self.states = self.stamps[ready:], self.states[ready:]
+        if len(self.stamps) > 10000:  # readings that never complete (no episode message)
+            self.stamps, self.states = self.stamps[-10000:], self.states[-10000:]
 
     def close(self) -> None:
         if self.drain_odom is not None:
-            self.drain_odom()  # what arrived since the last take (each one drains the logger)
+            self.drain_odom()  # what arrived since the last take
+        self._assemble()
         self.logger.finish()
         self.rec.flush()
         self.rec.disconnect()
