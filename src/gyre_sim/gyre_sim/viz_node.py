@@ -5,9 +5,9 @@
 Subscribes episode, goal_pose and odom (whose twist.linear, the ground velocity, gives the
 command the simulator applied: u = twist - flow at the robot), takes odom in batches and
 labels its stamps with the ReadingAssembler of policy_node (odom_runs, the batch form of
-pop_ready), and draws each episode with gyre_sim.viz: vorticity background computed from the episode's flow parameters, flow arrows, trajectory coloured by
-time, position, goal and target circle, command and local flow arrows (the flow model at the
-robot), and the scalars distance, control effort, cumulative reward and hits. One subtree per
+pop_ready), and draws each episode with gyre_sim.viz: vorticity background computed from
+the episode's flow parameters, flow arrows, trajectory coloured by time, position, goal and
+target circle, command and local flow arrows (the flow model at the robot), and the scalars distance, control effort, cumulative reward and hits. One subtree per
 episode under the node's namespace. sink: spawn a viewer, connect to a running one
 (target = url), serve the web viewer, or save an .rrd (target = path; the default where there
 is no display).
