@@ -7,8 +7,9 @@ command the simulator applied: u = twist - flow at the robot), takes odom in bat
 labels its stamps with the ReadingAssembler of policy_node (odom_runs, the batch form of
 pop_ready), and draws each episode with gyre_sim.viz: vorticity background computed from
 the episode's flow parameters, flow arrows, trajectory coloured by time, position, goal and
-target circle, command and local flow arrows (the flow model at the robot), and the scalars distance, control effort, cumulative reward and hits. One subtree per
-episode under the node's namespace. sink: spawn a viewer, connect to a running one
+target circle, command and local flow arrows (the flow model at the robot), and the scalars
+distance, control effort, cumulative reward and hits. One subtree per episode under the
+node's namespace. sink: spawn a viewer, connect to a running one
 (target = url), serve the web viewer, or save an .rrd (target = path; the default where there
 is no display).
 """
