@@ -188,6 +188,8 @@ def make_executor():
 
 
 BUSY_POLL = 0.002
+YIELD_TAKEN = 50e-6
+"""A sched_yield that returns later than this ran another thread: the CPU is contended."""
 BUSY_POLL_DESCRIPTION = (
     'wall seconds to poll for the answer to what the node just published (lockstep) before '
     'sleeping: polling keeps the CPU awake, so the answer is taken at once instead of '
@@ -256,7 +258,13 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
         while not stop.requested and rclpy.ok() and not (future is not None and future.done()):
             if time.monotonic() < getattr(node, '_gyre_poll_until', 0.0):
                 executor.spin_once(timeout_sec=0.0)  # see await_reply
+                yielded = time.perf_counter()
                 os.sched_yield()  # the CPU stays awake, yet the DDS threads run at once
+                if time.perf_counter() - yielded > YIELD_TAKEN:
+                    # another process took this CPU: sleep instead, so that the answer
+                    # wakes this thread (a wake-up preempts; a polling thread would wait
+                    # for the other one's time slice)
+                    node._gyre_poll_until = 0.0  # type: ignore[attr-defined]
             else:
                 executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
