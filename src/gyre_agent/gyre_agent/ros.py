@@ -190,6 +190,7 @@ def make_executor():
 BUSY_POLL = 0.002
 YIELD_TAKEN = 50e-6
 """A sched_yield that returns later than this ran another thread: the CPU is contended."""
+sched_yield = getattr(os, 'sched_yield', lambda: time.sleep(0))  # not on macOS
 BUSY_POLL_DESCRIPTION = (
     'wall seconds to poll for the answer to what the node just published (lockstep) before '
     'sleeping: polling keeps the CPU awake, so the answer is taken at once instead of '
@@ -259,7 +260,7 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
             if time.monotonic() < getattr(node, '_gyre_poll_until', 0.0):
                 executor.spin_once(timeout_sec=0.0)  # see await_reply
                 yielded = time.perf_counter()
-                os.sched_yield()  # the CPU stays awake, yet the DDS threads run at once
+                sched_yield()  # the CPU stays awake, yet the DDS threads run at once
                 if time.perf_counter() - yielded > YIELD_TAKEN:
                     # another process took this CPU: sleep instead, so that the answer
                     # wakes this thread (a wake-up preempts; a polling thread would wait
