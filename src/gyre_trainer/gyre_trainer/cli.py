@@ -496,7 +496,11 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')  # as gyre_sim.viz.disable_analytics
     os.environ.setdefault('TELEMETRY_ENABLED', 'false')
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:  # Ctrl-C: what was written stays (train, experiment resume)
+        print(f'gyre {args.cmd}: interrupted', file=sys.stderr)
+        return 130
 
 
 if __name__ == '__main__':

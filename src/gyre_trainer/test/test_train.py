@@ -107,6 +107,19 @@ def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
     assert evals == [4, 8, 12]
 
 
+def test_sigint_stops_training_with_a_message_not_a_traceback(tmp_path):
+    victim = run_cli(*TRAIN_ARGS[:6], '400', *TRAIN_ARGS[7:], '--out', str(tmp_path / 'run'))
+    metrics = tmp_path / 'run' / 'naive_s4' / 'metrics.jsonl'
+    deadline = time.monotonic() + 240
+    while not (metrics.exists() and len(metrics.read_text().splitlines()) >= 4):
+        assert time.monotonic() < deadline and victim.poll() is None
+        time.sleep(0.05)
+    victim.send_signal(signal.SIGINT)
+    out, _ = victim.communicate(timeout=60)
+    assert victim.returncode == 130 and 'gyre train: interrupted' in out, out
+    assert 'Traceback' not in out, out
+
+
 def test_resume_without_buffer_refills_before_updating(tmp_path):
     """A state saved without its replay buffer resumes with a refill of warm-up size, not
     with updates on the first few transitions."""
