@@ -108,7 +108,10 @@ def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
 
 
 def test_sigint_stops_training_with_a_message_not_a_traceback(tmp_path):
-    victim = run_cli(*TRAIN_ARGS[:6], '400', *TRAIN_ARGS[7:], '--out', str(tmp_path / 'run'))
+    # SIGINT as a terminal delivers it, also where this runs with SIGINT ignored (a
+    # background job), which a child would inherit
+    victim = run_cli(*TRAIN_ARGS[:6], '400', *TRAIN_ARGS[7:], '--out', str(tmp_path / 'run'),
+                     preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     metrics = tmp_path / 'run' / 'naive_s4' / 'metrics.jsonl'
     deadline = time.monotonic() + 240
     while not (metrics.exists() and len(metrics.read_text().splitlines()) >= 4):
