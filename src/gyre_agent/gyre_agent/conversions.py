@@ -143,6 +143,7 @@ _STAMP = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
 _XY = struct.Struct('<dd')
 _XYZ = struct.Struct('<ddd')
+_F64 = {1: struct.Struct('<d'), 2: _XY, 3: _XYZ}  # CdrTemplate.encode's fields
 
 
 def _align(off: int, n: int) -> int:
@@ -274,14 +275,19 @@ class CdrTemplate:
         self.buf += struct.pack(f'<{len(values)}d', *values)
         return off
 
-    def stamped(self, ns: int) -> bytearray:
-        """A copy with the stamp written (ns must fit builtin_interfaces/Time)."""
-        sec, nanosec = divmod(int(ns), NS_PER_S)
-        if not 0 <= sec < 2**31:
-            raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
+    def encode(self, ns: int | None, *fields: tuple) -> bytes:
+        """The message: the template with the stamp ns written (None: a message without a
+        stamp; ns must fit builtin_interfaces/Time) and each field (offset, 1-3 float64
+        values) written at its offset."""
         buf = self.buf[:]
-        _STAMP.pack_into(buf, 4, sec, nanosec)
-        return buf
+        if ns is not None:
+            sec, nanosec = divmod(int(ns), NS_PER_S)
+            if not 0 <= sec < 2**31:
+                raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
+            _STAMP.pack_into(buf, 4, sec, nanosec)
+        for field in fields:
+            _F64[len(field) - 1].pack_into(buf, *field)
+        return bytes(buf)
 
 
 _TWIST = CdrTemplate()
@@ -294,16 +300,12 @@ _TWIST_STAMPED.doubles(0, 0, 0)
 
 def twist_cdr(u: np.ndarray) -> bytes:
     """geometry_msgs/Twist of the command u, serialized (fill_twist's message)."""
-    buf = _TWIST.buf[:]
-    _XY.pack_into(buf, _TWIST_LINEAR, float(u[0]), float(u[1]))
-    return bytes(buf)
+    return _TWIST.encode(None, (_TWIST_LINEAR, u[0], u[1]))
 
 
 def twist_stamped_cdr(ns: int, u: np.ndarray) -> bytes:
     """geometry_msgs/TwistStamped of the command u at stamp ns, frame map, serialized."""
-    buf = _TWIST_STAMPED.stamped(ns)
-    _XY.pack_into(buf, _TWIST_STAMPED_LINEAR, float(u[0]), float(u[1]))
-    return bytes(buf)
+    return _TWIST_STAMPED.encode(ns, (_TWIST_STAMPED_LINEAR, u[0], u[1]))
 
 
 DECODERS = {'odom': odom_position, 'flow/velocity': flow_velocity,

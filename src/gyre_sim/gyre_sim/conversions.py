@@ -5,15 +5,13 @@ the round trip of every message.
 """
 from __future__ import annotations
 
-import struct
-
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from gyre_agent.conversions import (_XY, CdrTemplate, EpisodeInfo, fill_stamp, fill_twist,
+from gyre_agent.conversions import (CdrTemplate, EpisodeInfo, fill_stamp, fill_twist,
                                     twist_stamped_cdr)
 
 MAP_FRAME = 'map'
@@ -99,26 +97,20 @@ _ODOM.doubles(*[0.0] * 36)  # twist covariance
 
 
 def clock_cdr(ns: int) -> bytes:
-    return bytes(_CLOCK.stamped(ns))
+    return _CLOCK.encode(ns)
 
 
 def odom_cdr(ns: int, position: np.ndarray, ground_velocity: np.ndarray) -> bytes:
-    buf = _ODOM.stamped(ns)
-    _XY.pack_into(buf, _ODOM_POSITION, float(position[0]), float(position[1]))
-    _XY.pack_into(buf, _ODOM_LINEAR, float(ground_velocity[0]), float(ground_velocity[1]))
-    return bytes(buf)
+    return _ODOM.encode(ns, (_ODOM_POSITION, position[0], position[1]),
+                        (_ODOM_LINEAR, ground_velocity[0], ground_velocity[1]))
 
 
 def flow_velocity_cdr(ns: int, velocity: np.ndarray) -> bytes:
-    buf = _VECTOR.stamped(ns)
-    _XY.pack_into(buf, _VECTOR_XYZ, float(velocity[0]), float(velocity[1]))
-    return bytes(buf)
+    return _VECTOR.encode(ns, (_VECTOR_XYZ, velocity[0], velocity[1]))
 
 
 def flow_vorticity_cdr(ns: int, vorticity: float) -> bytes:
-    buf = _VECTOR.stamped(ns)
-    struct.pack_into('<d', buf, _VECTOR_XYZ + 16, float(vorticity))
-    return bytes(buf)
+    return _VECTOR.encode(ns, (_VECTOR_XYZ + 16, vorticity))
 
 
 applied_cdr = twist_stamped_cdr
