@@ -1,6 +1,10 @@
 """`gyre bench td3`: gradient updates per second of the batched TD3 (K = 1, 8; fp32, bf16)
 beside a plain single-agent nn.Module TD3 update and Stable-Baselines3's TD3, all on the
-velocity_history (M = 10) observation, batch 256, 2 x 256 hidden, in the same process."""
+velocity_history (M = 10) observation, batch 256, 2 x 256 hidden, in the same process.
+
+The machine's speed drifts by tens of percent within a minute, so every implementation is
+timed once per round, rounds interleave them, and the table gives medians over rounds and the
+median of the per-round ratios (each ratio from windows seconds apart)."""
 from __future__ import annotations
 
 import copy
@@ -119,34 +123,44 @@ def sb3_update_fn():
     return step, 8
 
 
-def bench_td3(seconds: float = 1.0, threads: int = 0) -> list[dict]:
+def bench_td3(seconds: float = 1.0, threads: int = 0, rounds: int = 5) -> list[dict]:
     if threads:
         torch.set_num_threads(threads)
-    rows = []
     print(f'TD3 gradient updates/s, obs dim {DIM}, batch {BATCH}, 2x256 hidden, '
-          f'{torch.get_num_threads()} threads; median of 3 windows of {seconds:.1f} s')
-    plain = _time(plain_update_fn(), seconds)
+          f'{torch.get_num_threads()} threads; {rounds} interleaved rounds of one '
+          f'{seconds:.1f} s window per implementation', flush=True)
+    # name -> (function, updates per call, agents per update)
+    impls: dict[str, tuple] = {'plain nn.Module TD3 (K=1)': (plain_update_fn(), 1, 1)}
     sb3 = sb3_update_fn()
-    sb3_s = None
     if sb3 is not None:
         fn, per = sb3
-        sb3_s = _time(fn, seconds) / per
-    print(f"{'implementation':<34}{'ms/update':>10}{'ms/agent-update':>17}{'agent-upd/s':>13}"
-          f"{'vs plain':>10}{'vs SB3':>9}")
-
-    def row(name, total_s, k):
-        per_agent = total_s / k
-        vs_sb3 = f'{sb3_s / per_agent:.1f}x' if sb3_s else 'n/a'
-        print(f'{name:<34}{total_s * 1e3:>10.2f}{per_agent * 1e3:>17.2f}{1 / per_agent:>13,.0f}'
-              f'{plain / per_agent:>9.1f}x{vs_sb3:>9}', flush=True)
-        rows.append({'name': name, 'ms_per_update': total_s * 1e3,
-                     'ms_per_agent_update': per_agent * 1e3})
-
-    row('plain nn.Module TD3 (K=1)', plain, 1)
-    if sb3_s:
-        row('stable-baselines3 TD3 (K=1)', sb3_s, 1)
+        impls['stable-baselines3 TD3 (K=1)'] = (fn, per, 1)
     for k in (1, 8):
         for bf16 in (False, True):
-            row(f'gyre batched TD3 K={k} {"bf16" if bf16 else "fp32"}',
-                _time(batched_update_fn(k, bf16), seconds), k)
+            impls[f'gyre batched TD3 K={k} {"bf16" if bf16 else "fp32"}'] = (
+                batched_update_fn(k, bf16), 1, k)
+    per_agent: dict[str, list[float]] = {name: [] for name in impls}
+    for _ in range(rounds):
+        for name, (fn, per_call, agents) in impls.items():
+            per_agent[name].append(_time(fn, seconds, repeats=1) / (per_call * agents))
+    plain = per_agent['plain nn.Module TD3 (K=1)']
+    sb3_s = per_agent.get('stable-baselines3 TD3 (K=1)')
+
+    def ratio(base: list[float] | None, xs: list[float]) -> str:
+        if not base:
+            return 'n/a'
+        return f'{statistics.median(b / x for b, x in zip(base, xs)):.1f}x'
+
+    print(f"{'implementation':<34}{'ms/update':>10}{'ms/agent-update':>17}{'range':>14}"
+          f"{'agent-upd/s':>13}{'vs plain':>10}{'vs SB3':>9}")
+    rows = []
+    for name, (_, _, agents) in impls.items():
+        xs = per_agent[name]
+        med = statistics.median(xs)
+        span = f'{min(xs) * 1e3:.2f}-{max(xs) * 1e3:.2f}'
+        print(f'{name:<34}{med * agents * 1e3:>10.2f}{med * 1e3:>17.2f}{span:>14}'
+              f'{1 / med:>13,.0f}{ratio(plain, xs):>10}{ratio(sb3_s, xs):>9}', flush=True)
+        rows.append({'name': name, 'ms_per_update': med * agents * 1e3,
+                     'ms_per_agent_update': med * 1e3,
+                     'ms_per_agent_update_rounds': [x * 1e3 for x in xs]})
     return rows

@@ -272,7 +272,7 @@ def cmd_bench(args) -> int:
         bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
     elif args.what == 'td3':
         from gyre_trainer.bench_td3 import bench_td3
-        bench_td3(seconds=args.seconds)
+        bench_td3(seconds=args.seconds, rounds=args.rounds or 5)
     elif args.what == 'ros':
         from gyre_trainer.bench_ros import bench_ros, bench_viz
         ckpt = args.ckpt if args.ckpt and os.path.exists(args.ckpt) else None
@@ -465,8 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--episodes', type=int, default=3, help='episodes (bench ros)')
     b.add_argument('--viz', action='store_true',
                    help='bench ros: lockstep rate with and without a live viz_node')
-    b.add_argument('--rounds', type=int, help='interleaved rounds of the ROS benchmarks (bench '
-                   'ros: 2, with --viz: 8; bench bag: 3)')
+    b.add_argument('--rounds', type=int, help='interleaved rounds (bench td3: 5, bench ros: 2, '
+                   'with --viz: 8; bench bag: 3)')
     b.add_argument('--n', type=int, nargs='+', help='env counts (bench env)')
     b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
     b.set_defaults(func=cmd_bench)

@@ -55,7 +55,8 @@ class TD3Config:
     buffer_size: int = 1_000_000
     """Replay capacity per agent (transitions)."""
     bf16: bool = False
-    """Run network forwards under CPU bf16 autocast (AMX); weights and Adam stay fp32."""
+    """Run the networks in bf16 (AMX matmuls, fp32 accumulation) on bf16 copies of the fp32
+    weights; gradients, Adam and the Polyak averages stay fp32."""
     bc_alpha: float = 0.0
     """TD3+BC (Fujimoto and Gu, 2021) when > 0 (their 2.5): the actor minimises
     -alpha Q / mean|Q| + (pi(s) - a)^2, for learning from a fixed dataset."""
@@ -154,20 +155,50 @@ class StackedMLP:
     def parameters(self) -> list[torch.Tensor]:
         return self.weights + self.biases
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        (w1, w2, w3), (b1, b2, b3) = self.weights, self.biases
+    def forward(self, x: torch.Tensor, every: int = 1) -> torch.Tensor:
+        """every = 2: run only nets 0, 2, 4, ... (x then has n / 2 rows)."""
+        (w1, w2, w3), (b1, b2, b3) = [[p[::every] for p in ps]
+                                      for ps in (self.weights, self.biases)]
         h = torch.baddbmm(b1, x, w1).relu_()
         h = torch.baddbmm(b2, h, w2).relu_()
         return torch.baddbmm(b3, h, w3)
 
     __call__ = forward
 
-    def clone_detached(self) -> 'StackedMLP':
+    def clone_detached(self, dtype: torch.dtype | None = None) -> 'StackedMLP':
         c = object.__new__(StackedMLP)
         c.n, c.in_width, c.hidden, c.out = self.n, self.in_width, self.hidden, self.out
-        c.weights = [w.detach().clone() for w in self.weights]
-        c.biases = [b.detach().clone() for b in self.biases]
+        c.weights = [w.detach().to(dtype, copy=True) for w in self.weights]
+        c.biases = [b.detach().to(dtype, copy=True) for b in self.biases]
         return c
+
+
+class LowPrecisionCopy:
+    """A bf16 copy of an fp32 StackedMLP to run forwards and backwards on: the master keeps
+    the fp32 weights that Adam and the Polyak averages update. Casting once per weight change
+    instead of once per forward (what autocast does) halves the casts of a TD3 update."""
+
+    def __init__(self, master: StackedMLP, dtype: torch.dtype, trainable: bool) -> None:
+        self.master = master
+        self.net = master.clone_detached(dtype)
+        if trainable:
+            for p in self.net.parameters():
+                p.requires_grad_(True)
+            self.grads = [torch.zeros_like(p) for p in master.parameters()]
+
+    @torch.no_grad()
+    def refresh(self) -> None:
+        """Copy the master's current weights in (after an optimiser or Polyak step)."""
+        torch._foreach_copy_(self.net.parameters(), self.master.parameters())
+
+    @torch.no_grad()
+    def grads_to_master(self) -> None:
+        """Hand the low-precision gradients to the master as fp32 .grad for its optimiser."""
+        params = self.net.parameters()
+        torch._foreach_copy_(self.grads, [p.grad for p in params])
+        for m, p, g in zip(self.master.parameters(), params, self.grads):
+            m.grad = g
+            p.grad = None
 
 
 # ----------------------------------------------------------------------------- replay
@@ -252,6 +283,13 @@ class BatchedTD3:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.learning_rate,
                                            fused=True)
         self.updates = 0
+        # bf16: forwards and backwards run on these copies, refreshed after every step.
+        self.low: dict[str, LowPrecisionCopy] = {}
+        if cfg.bf16:
+            for name, trainable in (('actor', True), ('critic', True), ('actor_target', False),
+                                    ('critic_target', False)):
+                self.low[name] = LowPrecisionCopy(getattr(self, name), torch.bfloat16,
+                                                  trainable)
 
     @torch.no_grad()
     def _fix_action_rows(self, twin_fans: Sequence[int]) -> None:
@@ -264,23 +302,37 @@ class BatchedTD3:
             w1[j, d:d + 2] = 0.0
             w1[j, self.width:self.width + 2] = action_rows
 
-    def _autocast(self):
-        return torch.autocast('cpu', dtype=torch.bfloat16, enabled=self.cfg.bf16)
+    def _net(self, name: str) -> StackedMLP:
+        """The network the computation runs on: the bf16 copy under bf16, else the master."""
+        return self.low[name].net if name in self.low else getattr(self, name)
 
-    def act(self, obs: torch.Tensor, actor: StackedMLP | None = None) -> torch.Tensor:
+    def _step(self, name: str, opt: torch.optim.Optimizer) -> None:
+        if name in self.low:
+            self.low[name].grads_to_master()
+        opt.step()
+        if name in self.low:
+            self.low[name].refresh()
+
+    def act(self, obs: torch.Tensor, actor: str = 'actor') -> torch.Tensor:
         """Deterministic normalised actions (K, n, 2) for normalised obs (K, n, W)."""
-        with self._autocast():
-            out = (actor or self.actor)(obs)
+        net = self._net(actor)
+        out = net(obs.to(net.weights[0].dtype))
         return torch.tanh(out.float())
 
-    def q_values(self, critic: StackedMLP, obs: torch.Tensor, action: torch.Tensor):
+    def q_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor):
         """(Q1, Q2), each (K, B), for obs (K, B, W) and actions (K, B, 2)."""
-        x = torch.cat([obs, action], dim=-1)
+        net = self._net(critic)
+        x = torch.cat([obs, action], dim=-1).to(net.weights[0].dtype)
         x = x.repeat_interleave(2, dim=0)  # (2K, B, W + 2): nets 2k, 2k + 1 see agent k
-        with self._autocast():
-            q = critic(x).float().squeeze(-1)
+        q = net(x).float().squeeze(-1)
         q = q.view(self.k, 2, -1)
         return q[:, 0], q[:, 1]
+
+    def q1_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q1 (K, B) alone (the actor loss needs no Q2): runs half the critic nets."""
+        net = self._net(critic)
+        x = torch.cat([obs, action], dim=-1).to(net.weights[0].dtype)
+        return net(x, every=2).float().squeeze(-1)
 
     def update(self, batch, noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """One TD3 update of all agents. batch from ReplayBuffer.gather; noise (K, B, 2)
@@ -288,34 +340,37 @@ class BatchedTD3:
         cfg = self.cfg
         obs, action, reward, next_obs, terminated = batch
         with torch.no_grad():
-            next_action = smoothed_target_action(self.act(next_obs, self.actor_target),
+            next_action = smoothed_target_action(self.act(next_obs, 'actor_target'),
                                                  noise * cfg.policy_noise, cfg.noise_clip)
-            q1_next, q2_next = self.q_values(self.critic_target, next_obs, next_action)
+            q1_next, q2_next = self.q_values('critic_target', next_obs, next_action)
             y = critic_target(reward, terminated, q1_next, q2_next, cfg.gamma)
-        q1, q2 = self.q_values(self.critic, obs, action)
+        q1, q2 = self.q_values('critic', obs, action)
         critic_losses = huber(q1, y, cfg.huber_delta) + huber(q2, y, cfg.huber_delta)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_losses.sum().backward()
-        self.critic_opt.step()
+        self._step('critic', self.critic_opt)
         self.updates += 1
         out = {'critic_loss': critic_losses.detach()}
         if self.updates % cfg.policy_delay == 0:
-            critic_params = self.critic.parameters()
+            critic_params = self._net('critic').parameters()
             for p in critic_params:  # the actor loss needs dQ/da only, not dQ/dtheta
                 p.requires_grad_(False)
             pi = self.act(obs)
-            q1_pi, _ = self.q_values(self.critic, obs, pi)
+            q1_pi = self.q1_values('critic', obs, pi)
             if cfg.bc_alpha > 0:
                 actor_losses = td3_bc_actor_loss(q1_pi, pi, action, cfg.bc_alpha)
             else:
                 actor_losses = actor_loss(q1_pi)
             self.actor_opt.zero_grad(set_to_none=True)
             actor_losses.sum().backward()
-            self.actor_opt.step()
+            self._step('actor', self.actor_opt)
             for p in critic_params:
                 p.requires_grad_(True)
             polyak_update(self.actor_target.parameters(), self.actor.parameters(), cfg.tau)
             polyak_update(self.critic_target.parameters(), self.critic.parameters(), cfg.tau)
+            for name in ('actor_target', 'critic_target'):
+                if name in self.low:
+                    self.low[name].refresh()
             out['actor_loss'] = actor_losses.detach()
         return out
 
@@ -364,3 +419,5 @@ class BatchedTD3:
         for g, st in zip(self.generators, s['generators']):
             g.set_state(st)
         self.updates = int(s['updates'])
+        for low in self.low.values():
+            low.refresh()

@@ -129,3 +129,41 @@ def test_replay_ring_wraps_and_state_round_trips():
     other = ReplayBuffer(2, 5, 3)
     other.load_state_dict(buf.state_dict())
     assert torch.equal(other.obs, buf.obs) and other.pos == buf.pos
+
+
+def test_q1_alone_equals_the_first_twin():
+    td3 = BatchedTD3(TD3Config(hidden=16, batch_size=8), [5, 3], [0, 1])
+    obs, action = torch.randn(2, 8, 5), torch.rand(2, 8, 2) * 2 - 1
+    q1, _ = td3.q_values('critic', obs, action)
+    torch.testing.assert_close(td3.q1_values('critic', obs, action), q1, rtol=1e-6, atol=1e-6)
+
+
+def test_bf16_runs_on_copies_of_the_fp32_weights_and_tracks_fp32_learning():
+    dims, seeds = [6, 4], [3, 4]
+    fp32 = BatchedTD3(TD3Config(hidden=32, batch_size=32), dims, seeds)
+    bf16 = BatchedTD3(TD3Config(hidden=32, batch_size=32, bf16=True), dims, seeds)
+    buf = filled_buffer(2, dims, 6, seed=2)
+    initial = {name: [p.detach().clone() for p in getattr(fp32, name).parameters()]
+               for name in ('actor', 'critic')}
+    idx = buf.sample_indices(fp32.generators, 32, 40)
+    noise = fp32.smoothing_noise(32, 40)
+    for u in range(40):
+        lf = fp32.update(buf.gather(idx[u]), noise[u])
+        lb = bf16.update(buf.gather(idx[u]), noise[u])
+        torch.testing.assert_close(lb['critic_loss'], lf['critic_loss'], rtol=0.05, atol=0.02)
+    for name in ('actor', 'critic', 'actor_target', 'critic_target'):
+        master, low = getattr(bf16, name), bf16.low[name].net
+        for m, p in zip(master.parameters(), low.parameters()):
+            assert m.dtype == torch.float32 and p.dtype == torch.bfloat16
+            assert torch.equal(p, m.detach().bfloat16())  # the copy is the current master
+    for name in ('actor', 'critic'):  # bf16 moved the weights as fp32 did, up to rounding
+        for m, f, f0 in zip(getattr(bf16, name).parameters(), getattr(fp32, name).parameters(),
+                            initial[name]):
+            moved, apart = (f - f0).abs().mean(), (m - f).abs().mean()
+            assert 0 < apart < 0.2 * moved, (name, float(apart), float(moved))
+    # padded rows stay zero in bf16 too, and a restored state refreshes the copies
+    assert torch.all(bf16.actor.weights[0][1, 4:] == 0)
+    restored = BatchedTD3(TD3Config(hidden=32, batch_size=32, bf16=True), dims, [7, 8])
+    restored.load_state_dict(bf16.state_dict())
+    obs = torch.randn(2, 5, 6)
+    assert torch.equal(restored.act(obs), bf16.act(obs))
