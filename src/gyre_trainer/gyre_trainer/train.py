@@ -38,6 +38,8 @@ from gyre_trainer.td3 import BatchedTD3, ReplayBuffer, TD3Config, scale_action
 STATE_FORMAT = 'gyre.train_state/1'
 U_MAX = 0.2
 MA_WINDOW = 200
+REFILL_ROUNDS = 2
+"""Collection rounds after a resume without replay buffer before updates start again."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,11 +200,14 @@ class Trainer:
         if s['buffer'] is not None:
             self.buffer.load_state_dict(s['buffer'])
         else:
-            # an inexact resume: collect as many transitions as warm-up does (with the current
-            # policy) before updating again, rather than fitting the first few batches over and
-            # over; like warm-up steps, these earn no updates
+            # an inexact resume: collect REFILL_ROUNDS rounds (at most the warm-up's
+            # transitions) with the current policy before updating again, rather than fitting
+            # the first few batches over and over; like warm-up steps, these earn no updates.
+            # Not the whole warm-up: a grid resumed 136 episodes before its end spent them all
+            # refilling 160,000 transitions and never updated again.
+            rounds = min(self.warmup_rounds, REFILL_ROUNDS)
             self.refill_to = min(self.buffer.capacity,
-                                 self.warmup_rounds * HORIZON * self.cfg.envs_per_agent)
+                                 rounds * HORIZON * self.cfg.envs_per_agent)
             print(f'# resumed without a replay buffer: refilling {self.refill_to} transitions '
                   'per agent before the next update', file=sys.stderr, flush=True)
         torch.set_rng_state(s['torch_rng'])

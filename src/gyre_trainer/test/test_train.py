@@ -13,7 +13,7 @@ from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import CheckpointError, Policy
 from gyre_trainer.evaluation import evaluate, wilson_interval
 from gyre_trainer.td3 import TD3Config
-from gyre_trainer.train import AgentSpec, RunConfig, Trainer
+from gyre_trainer.train import REFILL_ROUNDS, AgentSpec, RunConfig, Trainer
 
 
 class RandomActor:
@@ -124,25 +124,25 @@ def test_sigint_stops_training_with_a_message_not_a_traceback(tmp_path):
 
 
 def test_resume_without_buffer_refills_before_updating(tmp_path):
-    """A state saved without its replay buffer resumes with a refill of warm-up size, not
-    with updates on the first few transitions."""
+    """A state saved without its replay buffer resumes with a refill of REFILL_ROUNDS
+    collection rounds (not the whole warm-up), not with updates on the first few
+    transitions."""
     run = RunConfig(str(tmp_path / 'run'), eval_every=0, progress=False, save_buffer=False,
                     checkpoint_minutes=0)
     agent = AgentSpec(ObservationSpec('naive'), 3)
-    cut = tiny_cfg(episodes=4, warmup_episodes=2, envs_per_agent=2, hidden=32, batch_size=32)
-    first = Trainer([agent], cut, run)
+    sizes = {'warmup_episodes': 6, 'envs_per_agent': 2, 'hidden': 32, 'batch_size': 32}
+    first = Trainer([agent], tiny_cfg(episodes=8, **sizes), run)  # 3 warm-up rounds, 1 more
     first.train()
     updates_at_cut = first.td3.updates
     assert updates_at_cut > 0
-    resumed = Trainer([agent], tiny_cfg(episodes=8, warmup_episodes=2, envs_per_agent=2,
-                                        hidden=32, batch_size=32), run)
+    resumed = Trainer([agent], tiny_cfg(episodes=14, **sizes), run)
     resumed.train(resume=True)
-    assert resumed.refill_to == 800 * 2  # one warm-up round of 2 envs x 800 steps
+    assert REFILL_ROUNDS == 2 and resumed.refill_to == 2 * 800 * 2  # 2 rounds of 2 envs
     recs = [json.loads(x) for x in (tmp_path / 'run' / agent.label / 'metrics.jsonl').open()]
-    assert [r['episode'] for r in recs] == list(range(8))
+    assert [r['episode'] for r in recs] == list(range(14))
     by_episode = {r['episode']: r['updates'] for r in recs}
-    assert by_episode[5] == updates_at_cut  # the refill round made no update
-    assert by_episode[7] > updates_at_cut  # then learning goes on
+    assert by_episode[11] == updates_at_cut  # the 2 refill rounds made no update
+    assert by_episode[13] > updates_at_cut  # then learning goes on
 
 
 def test_cli_rejects_bad_input(tmp_path):
