@@ -133,17 +133,20 @@ class Experiment:
                                  'or grid; choose another --out')
         else:
             _write_json(meta, {**spec, 'command': self.command})
-        # wall time spent in each stage, summed over resumed invocations (a skipped stage adds 0)
+        # wall time spent in each stage, summed over resumed invocations (a skipped stage adds
+        # 0; an interrupted one adds what it ran)
         timings_path = self.out / 'stage_wall_s.json'
         self.timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
         for stage in (self.train, self.evaluate_agents, self.baselines, self.other_preset,
                       self.robustness):
             t0 = time.perf_counter()
-            stage()
-            name = stage.__name__
-            self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t0,
-                                       1)
-            _write_json(timings_path, self.timings)
+            try:
+                stage()
+            finally:
+                name = stage.__name__
+                self.timings[name] = round(self.timings.get(name, 0.0)
+                                           + time.perf_counter() - t0, 1)
+                _write_json(timings_path, self.timings)
         results = self.collect()
         from gyre_trainer.report import write_outputs  # noqa: PLC0415 - matplotlib
         write_outputs(self, results)
