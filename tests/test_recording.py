@@ -285,3 +285,18 @@ def test_fast_cdr_decoder_equals_rosbags(recorded):
                 assert np.array_equal(ground, odom_ground_velocity(msg))
             checked[m.topic] += 1
     assert set(checked) == set(slow)
+
+
+def test_a_node_that_exits_early_stops_the_loop_with_its_reason(tmp_path):
+    """A recorder that refuses its --out (it never overwrites) ends the closed loop at once
+    with a ClosedLoopError naming the node and its last log line, not a 300 s timeout."""
+    from gyre_trainer.closed_loop import ClosedLoopError
+    taken = tmp_path / 'bag'
+    taken.mkdir()
+    t0 = time.monotonic()
+    with pytest.raises(ClosedLoopError, match='recorder_node exited with 2: .*never overwrites'):
+        run_closed_loop(['--controller', 'straight'], 1, 0,
+                        sim_params={'wait_subscribers': 2}, workdir=str(tmp_path / 'loop'),
+                        extra=[node_command('gyre_trainer.recorder_node',
+                                            ['--out', str(taken)])])
+    assert time.monotonic() - t0 < 60

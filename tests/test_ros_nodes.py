@@ -168,6 +168,25 @@ def test_realtime_rate_timeout_nan_and_saturation(tmp_path, ros_domain, listener
     assert 'rejected non-finite command' in log and 'Traceback' not in log
 
 
+def test_realtime_start_waits_for_its_subscribers(tmp_path, ros_domain, listener_factory):
+    """wait_subscribers (and start_delay) hold step 0 back in realtime mode too: a recorder
+    misses nothing."""
+    _, env = ros_domain
+    first = listener_factory()
+    sim = node_command('gyre_sim.sim_node', params={
+        'mode': 'realtime', 'real_time_factor': 10.0, 'wait_subscribers': 2})
+    with processes([sim], env, tmp_path / 'logs') as procs:
+        time.sleep(2.0)
+        with first.lock:
+            assert not first.odom[''] and not first.episodes['']  # 1 of 2: not started
+        second = listener_factory()
+        assert second.wait_for_odom('', 5) >= 5 and first.wait_for_odom('', 5) >= 5
+        assert procs[0].poll() is None
+    with first.lock, second.lock:
+        start = second.episodes[''][0].start_ns
+        assert first.odom[''][0][0] == second.odom[''][0][0] == start  # both saw step 0
+
+
 def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     _, env = ros_domain
     run = lambda cmd: subprocess.run(cmd, env=env, capture_output=True, text=True,  # noqa

@@ -63,8 +63,9 @@ PARAMETERS = [
     ('lockstep_source', 'stamped', 'lockstep answers: stamped (cmd_vel/stamped) or cmd_vel'),
     ('lockstep_resend', 1.0, 'lockstep: resend the readings after this many wall seconds'),
     ('summary_path', '', 'append one JSON line per finished episode to this file'),
-    ('wait_subscribers', 1, 'lockstep: start once odom has this many subscriptions'),
-    ('start_delay', 1.0, 'lockstep: wall seconds to wait after that, so the other nodes '
+    ('wait_subscribers', 1, 'start once odom has this many subscriptions (both modes; 0: at '
+     'once)'),
+    ('start_delay', 1.0, 'wall seconds to wait after that (both modes), so the other nodes '
                          '(e.g. a recorder) finish discovering each other'),
 ]
 STARTUP_ONLY = {'mode', 'lockstep_source'}
@@ -272,20 +273,27 @@ class SimNode(Node):
     def _peers_ready(self) -> bool:
         if self.pub_odom.get_subscription_count() < self.values['wait_subscribers']:
             return False
+        if self.cfg.mode == 'realtime':  # holds u = 0 until a command comes
+            return True
         if self.values['lockstep_source'] == 'stamped':
             return self.count_publishers(self.resolve_topic_name('cmd_vel/stamped')) > 0
         return self.count_publishers(self.resolve_topic_name('cmd_vel')) > 0
+
+    def _start_due(self) -> bool:
+        """Step 0 goes out once the peers have been there for start_delay seconds (a
+        recorder would miss it otherwise)."""
+        if not self._peers_ready():
+            self.ready_since = None
+            return False
+        if self.ready_since is None:
+            self.ready_since = time.monotonic()
+        return time.monotonic() - self.ready_since >= self.values['start_delay']
 
     def _lockstep_tick(self) -> None:
         if self.done.done():
             return
         if not self.started:
-            if not self._peers_ready():
-                self.ready_since = None
-                return
-            if self.ready_since is None:
-                self.ready_since = time.monotonic()
-            if time.monotonic() - self.ready_since < self.values['start_delay']:
+            if not self._start_due():
                 return
             self.started = True
             self.episode_wall = time.monotonic()
@@ -359,7 +367,10 @@ class SimNode(Node):
         if self.done.done():
             return
         if not self.started:
+            if not self._start_due():
+                return
             self.started = True
+            self.episode_wall = time.monotonic()
             self._publish_episode()
             self._publish_readings()
             return

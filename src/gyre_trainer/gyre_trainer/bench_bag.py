@@ -1,6 +1,8 @@
 """`gyre bench bag`: messages/s recorded at the lockstep rate (and whether recorder_node kept
 up: every published message in the bag), what recording costs the loop (steps/s with and
-without recorder_node, interleaved rounds), and the dataset builder's read-back rate."""
+without recorder_node, interleaved rounds), the dataset builder's read-back rate, and
+whether the recorder keeps up with streams faster than the lockstep loop reaches here
+(sim_node in realtime mode at a set step rate, `--rates`)."""
 from __future__ import annotations
 
 import collections
@@ -17,6 +19,7 @@ from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
 PER_COMMAND = ('/cmd_vel', '/cmd_vel/stamped', '/cmd_vel/applied')  # horizon per episode
+SIM_DT = 0.1  # sim_node's default dt: real_time_factor = steps/s * dt
 
 
 def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: int = 3) -> dict:
@@ -59,6 +62,41 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
     return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
             'parse_messages_per_s': total / read, 'builder_messages_per_s': total / build,
             'replay_messages_per_s': total / replay, 'recording_cost': cost}
+
+
+def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
+                      controller: str = 'flow_compensating') -> list[dict]:
+    """sim_node in realtime mode at `rate` steps/s (it does not wait for commands, so the
+    stream can run faster than the lockstep loop), policy_node answering what it can,
+    recorder_node taking everything. Kept up = every message sim_node published is in the
+    bag; the commands in the bag are counted against the 800 per episode asked for."""
+    out = []
+    work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-headroom-'))
+    for i, rate in enumerate(rates):
+        bag = work / f'{i}_rate{rate}' / 'bag'
+        rows = run_closed_loop(['--controller', controller], episodes, 0,
+                               sim_params={'mode': 'realtime',
+                                           'real_time_factor': rate * SIM_DT,
+                                           'wait_subscribers': 2},
+                               workdir=str(bag.parent),
+                               extra=[node_command('gyre_trainer.recorder_node',
+                                                   ['--out', str(bag)])])
+        achieved = float(np.median([800 / r['wall_s'] for r in rows]))
+        counts = collections.Counter(m.topic for m in read_messages([bag]))
+        sim_topics = {t: episodes * 801 for t in PER_STEP} | {'/cmd_vel/applied': episodes * 800}
+        missing = {t: n - counts.get(t, 0) for t, n in sim_topics.items()
+                   if counts.get(t, 0) != n}
+        recorded = sum(counts[t] for t in sim_topics)
+        answered = counts.get('/cmd_vel/stamped', 0)
+        print(f'realtime stream asked {rate:,} steps/s, ran {achieved:,.0f} steps/s: '
+              + (f'recorder kept all {recorded:,} sim_node messages'
+                 if not missing else f'recorder DROPPED sim_node messages {missing}')
+              + f'; commands recorded for {answered:,} of {episodes * 800:,} steps '
+              f'({answered / (episodes * 800):.1%}; the policy answers what it can in realtime)',
+              flush=True)
+        out.append({'rate': rate, 'achieved_steps_per_s': achieved, 'dropped': missing,
+                    'sim_messages': recorded, 'commands_recorded': answered})
+    return out
 
 
 def median_time(fn, repeats: int = 5) -> float:

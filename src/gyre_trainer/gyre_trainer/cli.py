@@ -10,6 +10,7 @@ import sys
 import time
 
 from gyre_agent.observations import KINDS, ObservationSpec
+from gyre_trainer.closed_loop import ClosedLoopError
 
 
 DEMO_CKPT = 'checkpoints/velhist.pt'
@@ -284,8 +285,12 @@ def cmd_bench(args) -> int:
         else:
             bench_ros(ckpt, args.controller, args.episodes, rounds=rounds)
     elif args.what == 'bag':
-        from gyre_trainer.bench_bag import bench_bag
-        bench_bag(args.episodes, rounds=args.rounds or 3)
+        from gyre_trainer.bench_bag import bench_bag, recorder_headroom
+        if args.rates and min(args.rates) <= 0:
+            raise _fail(f'--rates must be positive steps/s, got {args.rates}')
+        if not args.rates:
+            bench_bag(args.episodes, rounds=args.rounds or 3)
+        recorder_headroom(args.rates or (1000, 2000), episodes=min(args.episodes, 2))
     else:  # pragma: no cover - argparse restricts choices
         raise _fail(f'unknown benchmark {args.what!r}')
     return 0
@@ -468,6 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--rounds', type=int, help='interleaved rounds (bench td3: 5, bench ros: 2, '
                    'with --viz: 8; bench bag: 3)')
     b.add_argument('--n', type=int, nargs='+', help='env counts (bench env)')
+    b.add_argument('--rates', type=int, nargs='+',
+                   help='bench bag: only the realtime streams at these steps/s (default: the '
+                   'whole benchmark, then 1000 and 2000)')
     b.add_argument('--seconds', type=float, default=1.0, help='length of each timed window')
     b.set_defaults(func=cmd_bench)
 
@@ -501,6 +509,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C: what was written stays (train, experiment resume)
         print(f'gyre {args.cmd}: interrupted', file=sys.stderr)
         return 130
+    except ClosedLoopError as e:  # a node of demo, loop or a ROS benchmark failed
+        print(f'gyre {args.cmd}: {e}', file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':

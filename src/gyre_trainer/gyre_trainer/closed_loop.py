@@ -16,6 +16,11 @@ from typing import Iterator, Sequence
 _domain_counter = 0
 
 
+class ClosedLoopError(RuntimeError):
+    """A node of the closed loop failed, or the loop did not finish in time (names the node
+    and its log)."""
+
+
 def ros_env(domain_id: int | None = None) -> dict[str, str]:
     """Environment for ROS processes: loopback-only discovery and a domain of our own."""
     global _domain_counter
@@ -87,6 +92,15 @@ def processes(cmds: Sequence[list[str]], env: dict[str, str],
             stop(p)
 
 
+def _exited(cmd: list[str], proc: subprocess.Popen, logs: pathlib.Path) -> str:
+    """'recorder_node exited with 2: <its last log line> (log: PATH)'."""
+    module = cmd[2] if len(cmd) > 2 else 'p'
+    log = next(logs.glob(f'*_{module}.log'), None)
+    lines = log.read_text(errors='replace').strip().splitlines() if log else []
+    last = f': {lines[-1].strip()}' if lines else ''
+    return f'{module.rsplit(".", 1)[-1]} exited with {proc.returncode}{last} (log: {log or logs})'
+
+
 def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0,
                     sim_params: dict | None = None, timeout: float = 300.0,
                     workdir: str | None = None, domain_id: int | None = None,
@@ -102,20 +116,20 @@ def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0
     env = ros_env(domain_id)
     sim = node_command('gyre_sim.sim_node', params=params)
     pol = node_command('gyre_agent.policy_node', policy_args)
-    with processes([pol, *extra, sim], env, work / 'logs') as procs:
+    cmds = [pol, *extra, sim]
+    with processes(cmds, env, work / 'logs') as procs:
         sim_proc = procs[-1]
         deadline = time.monotonic() + timeout
         while sim_proc.poll() is None:
             if time.monotonic() > deadline:
-                raise TimeoutError(f'closed loop did not finish {episodes} episodes in '
-                                   f'{timeout:.0f} s (logs in {work / "logs"})')
-            if procs[0].poll() is not None:
-                raise RuntimeError(f'policy_node exited with {procs[0].returncode} '
-                                   f'(log: {work / "logs"})')
+                raise ClosedLoopError(f'closed loop did not finish {episodes} episodes in '
+                                      f'{timeout:.0f} s (logs in {work / "logs"})')
+            for cmd, proc in zip(cmds, procs):
+                if proc is not sim_proc and proc.poll() is not None:
+                    raise ClosedLoopError(_exited(cmd, proc, work / 'logs'))
             time.sleep(0.05)
         if sim_proc.returncode != 0:
-            raise RuntimeError(f'sim_node exited with {sim_proc.returncode} '
-                               f'(log: {work / "logs"})')
+            raise ClosedLoopError(_exited(sim, sim_proc, work / 'logs'))
         if extra:
             time.sleep(1.0)  # let a recorder take in the last messages still in flight
     return [json.loads(line) for line in summary.read_text().splitlines()]
