@@ -93,6 +93,23 @@ class Policy:
         self.metadata = metadata
         self.hidden = hidden
         self.name = metadata.get('name', spec.kind)
+        # numpy views of the actor's own float32 weights (not copies: what changes the module
+        # changes these) for the one-observation call
+        with torch.no_grad():
+            self._layers = [(m.weight.detach().numpy().T, m.bias.detach().numpy())
+                            for m in actor.net if isinstance(m, nn.Linear)]
+            self._loc = actor.obs_loc.numpy()
+            self._scale = actor.obs_scale.numpy()
+
+    def _act_one(self, obs: np.ndarray) -> np.ndarray:
+        """The actor on one float32 observation (1, dim) in numpy: what a node calls every
+        step. Same weights and float32 arithmetic as the module, within float32 rounding of
+        it; torch's per-call dispatch cost the lockstep loop 1.3x in steps/s (README)."""
+        h = (obs - self._loc) / self._scale
+        for w, b in self._layers[:-1]:
+            h = np.maximum(h @ w + b, np.float32(0))
+        w, b = self._layers[-1]
+        return (np.tanh(h @ w + b) * np.float32(self.actor.action_limit)).astype(np.float64)
 
     def act(self, obs) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
@@ -102,8 +119,11 @@ class Policy:
             raise ValueError(f'{self.name}: observation must be (N, {self.spec.dim}) for '
                              f'{self.spec.kind} M={self.spec.memory} '
                              f'with_params={self.spec.with_params}, got {np.shape(obs)}')
-        with torch.inference_mode():
-            u = self.actor(torch.from_numpy(obs)).double().numpy()
+        if len(obs) == 1:
+            u = self._act_one(obs)
+        else:  # batches (evaluation): torch
+            with torch.inference_mode():
+                u = self.actor(torch.from_numpy(obs)).double().numpy()
         # float32 tanh * 0.2 can round to 0.2000000030 > 0.2: keep inside the saturation box
         limit = self.actor.action_limit
         return np.clip(u, -limit, limit)
