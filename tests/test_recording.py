@@ -91,6 +91,15 @@ def test_builder_batches_replay_and_corrupt_messages(recorded, monkeypatch):
     assert report['episodes_complete'] == 2 and not report['skipped']
     for field in ('obs', 'next_obs', 'action', 'reward', 'truncated', 'episode', 'k'):
         assert np.array_equal(getattr(whole[0], field), getattr(parts[0], field)), field
+    # one topic logged 3000 messages (30 batches) behind the others, as a recorder that took
+    # it late would write it: same transitions, nothing skipped
+    msgs = list(read_messages([bag]))
+    late = sorted(range(len(msgs)),
+                  key=lambda j: j + (3000 if msgs[j].topic == '/flow/vorticity' else 0))
+    lagged, report = build_transitions(iter([msgs[j] for j in late]), [spec])
+    assert report['episodes_complete'] == 2 and not report['skipped'], report['skipped']
+    for field in ('obs', 'next_obs', 'action', 'reward'):
+        assert np.array_equal(getattr(whole[0], field), getattr(lagged[0], field)), field
     steps = [e for e in bags.recorded_steps(read_messages([bag]), spec.needs)
              if not isinstance(e, bags.Applied)]
     from gyre_agent.observations import Readings, episode_observations

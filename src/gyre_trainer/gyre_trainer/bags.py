@@ -352,9 +352,9 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
     """Transitions for each spec from one recorded message stream (one robot).
 
     Columnar: the per-step topics are decoded BATCH messages at a time (fast_decode_many),
-    kept as stamp-sorted columns, and an episode is cut out of them once the stream is a
-    batch past its last step, so memory holds the decoded columns of about one episode, not
-    the recording. Episodes with a missing step, reading or applied command, or cut short,
+    kept as stamp-sorted columns, and an episode is cut out of them once every topic it reads
+    has passed its last step (or odom is a whole episode past it), so memory holds the
+    decoded columns of about one or two episodes, not the recording. Episodes with a missing step, reading or applied command, or cut short,
     are skipped whole (named in the report and in a warning): never a partial episode
     treated as whole.
     """
@@ -369,7 +369,9 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
     params: set[tuple[float, float, float]] = set()
     columns = {base: _Columns() for base in COLUMN_TOPICS}
     pending: dict[str, list[BagMessage]] = {base: [] for base in COLUMN_TOPICS}
-    newest = {'odom': -1, 'before': -1}  # newest odom stamp, and as of the batch before
+    newest = {base: -1 for base in COLUMN_TOPICS}  # newest stamp decoded per topic
+    read = ['odom', 'cmd_vel/applied'] + [f'flow/{n}' for n in ('velocity', 'vorticity')
+                                          if n in needs]
 
     def decode(msg: BagMessage):
         try:
@@ -400,8 +402,7 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
                 m = decode(msgs[i])
                 stamps[i], values[i] = stamp_to_ns(m.header.stamp), DECODERS[base](m)
             columns[base].add(stamps, values)
-            if base == 'odom':
-                newest['odom'] = max(newest['odom'], int(stamps.max()))
+            newest[base] = max(newest[base], int(stamps.max()))
             msgs.clear()
 
     def skip(info: EpisodeInfo, reason: str) -> None:
@@ -461,11 +462,19 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
         report['episodes_complete'] += 1
 
     def finish_ready() -> None:
-        # an episode is cut out once a whole batch has gone by since the stream passed its
-        # last step (the readings of one stamp arrive close together, not a batch apart)
-        ready = [episodes[s] for s in sorted(episodes)
-                 if s + episodes[s].horizon * episodes[s].dt_ns < newest['before']]
-        newest['before'] = newest['odom']
+        # Each topic is recorded in stamp order, but the topics interleave loosely (a
+        # recorder takes them topic by topic, hundreds of messages apart): an episode is done
+        # once every topic it reads has passed its last step. A topic that stopped or was
+        # never recorded would hold it forever: a whole episode later it is cut anyway, and
+        # finish_one names what is missing.
+        ready = []
+        for start in sorted(episodes):
+            info = episodes[start]
+            end = start + info.horizon * info.dt_ns  # stamp of the final readings
+            passed = all(newest[b] >= end - (info.dt_ns if b == 'cmd_vel/applied' else 0)
+                         for b in read)
+            if passed or newest['odom'] >= end + info.horizon * info.dt_ns:
+                ready.append(info)
         if ready:
             finish(ready)
 
