@@ -209,12 +209,12 @@ class SimNode(Node):
 
     def _send_last_messages(self) -> None:
         clock, vel, vort, odom = self._last_messages
-        self.pub_clock.publish(clock)
         self.pub_vel.publish(vel)
         self.pub_vort.publish(vort)
-        # odom last: a policy that has odom for a stamp has all readings of it
+        # odom last of the readings: a policy that has odom for a stamp has all of them
         self.pub_odom.publish(odom)
         self.last_sent = time.monotonic()
+        self.pub_clock.publish(clock)  # while the policy computes (nobody waits for it)
         if self.cfg.mode == 'lockstep':
             await_reply(self)
 
@@ -222,8 +222,8 @@ class SimNode(Node):
         """Apply u to the current step, publish what follows (next step or next episode)."""
         applied_ns = self.sim.stamp_ns
         result = self.sim.step(u)
-        self.pub_applied.publish(conv.applied_cdr(applied_ns, result.applied))
         self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
+        self.pub_applied.publish(conv.applied_cdr(applied_ns, result.applied))  # as clock
         if result.done:
             self._finish_episode()
 
