@@ -13,13 +13,13 @@ import time
 import numpy as np
 
 from gyre_agent.observations import ObservationSpec
+from gyre_sim.dynamics import DT  # sim_node's default dt: real_time_factor = steps/s * DT
 from gyre_trainer.bags import build_transitions, read_messages, recorded_steps, typestore
 from gyre_trainer.bench_ros import print_cost, rates_with_and_without
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
 PER_COMMAND = ('/cmd_vel', '/cmd_vel/stamped', '/cmd_vel/applied')  # horizon per episode
-SIM_DT = 0.1  # sim_node's default dt: real_time_factor = steps/s * dt
 
 
 def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: int = 3) -> dict:
@@ -76,7 +76,7 @@ def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
         bag = work / f'{i}_rate{rate}' / 'bag'
         rows = run_closed_loop(['--controller', controller], episodes, 0,
                                sim_params={'mode': 'realtime',
-                                           'real_time_factor': rate * SIM_DT,
+                                           'real_time_factor': rate * DT,
                                            'wait_subscribers': 2},
                                workdir=str(bag.parent),
                                extra=[node_command('gyre_trainer.recorder_node',
