@@ -161,7 +161,7 @@ class VizNode(Node):
         self.get_logger().info(f'logged {self.logger.steps} steps of '
                                f'{len(self.logger.roots)} episodes; {cpu_ms:.3f} ms CPU per '
                                f'step ({main_ms:.3f} ms in the node thread, the rest in '
-                               "rerun's encoder and writer threads)")
+                               "Fast DDS's receive and rerun's encoder and writer threads)")
 
 
 def main(args: list[str] | None = None) -> int:
