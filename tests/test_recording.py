@@ -309,3 +309,34 @@ def test_a_node_that_exits_early_stops_the_loop_with_its_reason(tmp_path):
                         extra=[node_command('gyre_trainer.recorder_node',
                                             ['--out', str(taken)])])
     assert time.monotonic() - t0 < 60
+
+
+def test_rerun_reads_the_recorders_mcap(recorded, tmp_path):
+    """rerun's own MCAP loader takes the recorder's bag: every topic an entity, one row per
+    recorded message, on the bag's time lines."""
+    import rerun as rr
+    from rerun.chunk import RrdReader
+    bag, _ = recorded
+    want = collections.Counter(m.topic for m in read_messages([bag]))
+    rrd = tmp_path / 'bag.rrd'
+    rec = rr.RecordingStream('gyre_bag_check')
+    rec.save(str(rrd))
+    rec.log_file_from_path(next(bag.glob('*.mcap')))
+    rows: collections.Counter = collections.Counter()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # the loader runs in the background
+        rec.flush()
+        try:
+            rows = collections.Counter()
+            with warnings.catch_warnings():  # no footer yet: the file is still open
+                warnings.simplefilter('ignore')
+                for chunk in RrdReader(str(rrd)).stream():
+                    if chunk.timeline_names:
+                        rows[chunk.entity_path] += chunk.num_rows
+        except Exception:  # noqa: BLE001 - a file still being written
+            pass
+        if rows == want:
+            break
+        time.sleep(0.5)
+    rec.disconnect()
+    assert rows == want
