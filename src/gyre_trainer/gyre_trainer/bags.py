@@ -354,9 +354,9 @@ def build_transitions(messages: Iterable[BagMessage], specs: Sequence[Observatio
     Columnar: the per-step topics are decoded BATCH messages at a time (fast_decode_many),
     kept as stamp-sorted columns, and an episode is cut out of them once every topic it reads
     has passed its last step (or odom is a whole episode past it), so memory holds the
-    decoded columns of about one or two episodes, not the recording. Episodes with a missing step, reading or applied command, or cut short,
-    are skipped whole (named in the report and in a warning): never a partial episode
-    treated as whole.
+    decoded columns of about one or two episodes, not the recording. Episodes with a missing
+    step, reading or applied command, or cut short, are skipped whole (named in the report
+    and in a warning): never a partial episode treated as whole.
     """
     ts = typestore()
     needs = frozenset().union(*(s.needs for s in specs))
