@@ -31,8 +31,7 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
                                                ['--out', str(bag)])])
     wall = sum(r['wall_s'] for r in rows)
     counts = collections.Counter(m.topic for m in read_messages([bag]))
-    want = {t: episodes * 801 for t in PER_STEP} | {t: episodes * 800 for t in PER_COMMAND}
-    missing = {t: want[t] - counts.get(t, 0) for t in want if counts.get(t, 0) != want[t]}
+    missing = missing_messages(counts, episodes, PER_COMMAND)
     total = sum(counts.values())
     steps_per_s = episodes * 800 / wall
     specs = [ObservationSpec('velocity_history', 10), ObservationSpec('vorticity_history', 10),
@@ -64,6 +63,14 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
             'replay_messages_per_s': total / replay, 'recording_cost': cost}
 
 
+def missing_messages(counts: collections.Counter, episodes: int,
+                     commands: tuple[str, ...]) -> dict[str, int]:
+    """Messages missing from a bag of `episodes` episodes of 800 steps: per topic of
+    PER_STEP (801 per episode) and of `commands` (800), how many fewer than published."""
+    want = {t: episodes * 801 for t in PER_STEP} | {t: episodes * 800 for t in commands}
+    return {t: n - counts.get(t, 0) for t, n in want.items() if counts.get(t, 0) != n}
+
+
 def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
                       controller: str = 'flow_compensating') -> list[dict]:
     """sim_node in realtime mode at `rate` steps/s (it does not wait for commands, so the
@@ -83,9 +90,8 @@ def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
                                                    ['--out', str(bag)])])
         achieved = float(np.median([800 / r['wall_s'] for r in rows]))
         counts = collections.Counter(m.topic for m in read_messages([bag]))
-        sim_topics = {t: episodes * 801 for t in PER_STEP} | {'/cmd_vel/applied': episodes * 800}
-        missing = {t: n - counts.get(t, 0) for t, n in sim_topics.items()
-                   if counts.get(t, 0) != n}
+        sim_topics = PER_STEP + ('/cmd_vel/applied',)  # what sim_node itself publishes
+        missing = missing_messages(counts, episodes, ('/cmd_vel/applied',))
         recorded = sum(counts[t] for t in sim_topics)
         answered = counts.get('/cmd_vel/stamped', 0)
         print(f'realtime stream asked {rate:,} steps/s, ran {achieved:,.0f} steps/s: '

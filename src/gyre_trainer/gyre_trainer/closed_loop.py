@@ -76,6 +76,11 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
+def log_path(logs: pathlib.Path, i: int, cmd: list[str]) -> pathlib.Path:
+    """Where processes() writes the output of cmds[i]: LOGS/<i>_<module>.log."""
+    return logs / f'{i}_{pathlib.Path(cmd[2] if len(cmd) > 2 else "p").name}.log'
+
+
 @contextlib.contextmanager
 def processes(cmds: Sequence[list[str]], env: dict[str, str],
               logs: pathlib.Path) -> Iterator[list[subprocess.Popen]]:
@@ -83,8 +88,7 @@ def processes(cmds: Sequence[list[str]], env: dict[str, str],
     procs = []
     try:
         for i, cmd in enumerate(cmds):
-            out = open(logs / f'{i}_{pathlib.Path(cmd[2] if len(cmd) > 2 else "p").name}.log',
-                       'w')
+            out = open(log_path(logs, i, cmd), 'w')
             procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT))
         yield procs
     finally:
@@ -92,13 +96,12 @@ def processes(cmds: Sequence[list[str]], env: dict[str, str],
             stop(p)
 
 
-def _exited(cmd: list[str], proc: subprocess.Popen, logs: pathlib.Path) -> str:
+def _exited(cmd: list[str], proc: subprocess.Popen, log: pathlib.Path) -> str:
     """'recorder_node exited with 2: <its last log line> (log: PATH)'."""
-    module = cmd[2] if len(cmd) > 2 else 'p'
-    log = next(logs.glob(f'*_{module}.log'), None)
-    lines = log.read_text(errors='replace').strip().splitlines() if log else []
+    lines = log.read_text(errors='replace').strip().splitlines() if log.exists() else []
     last = f': {lines[-1].strip()}' if lines else ''
-    return f'{module.rsplit(".", 1)[-1]} exited with {proc.returncode}{last} (log: {log or logs})'
+    name = (cmd[2] if len(cmd) > 2 else cmd[0]).rsplit('.', 1)[-1]
+    return f'{name} exited with {proc.returncode}{last} (log: {log})'
 
 
 def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0,
@@ -124,12 +127,13 @@ def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0
             if time.monotonic() > deadline:
                 raise ClosedLoopError(f'closed loop did not finish {episodes} episodes in '
                                       f'{timeout:.0f} s (logs in {work / "logs"})')
-            for cmd, proc in zip(cmds, procs):
+            for i, (cmd, proc) in enumerate(zip(cmds, procs)):
                 if proc is not sim_proc and proc.poll() is not None:
-                    raise ClosedLoopError(_exited(cmd, proc, work / 'logs'))
+                    raise ClosedLoopError(_exited(cmd, proc, log_path(work / 'logs', i, cmd)))
             time.sleep(0.05)
         if sim_proc.returncode != 0:
-            raise ClosedLoopError(_exited(sim, sim_proc, work / 'logs'))
+            raise ClosedLoopError(_exited(sim, sim_proc,
+                                          log_path(work / 'logs', len(cmds) - 1, sim)))
         if extra:
             time.sleep(1.0)  # let a recorder take in the last messages still in flight
     return [json.loads(line) for line in summary.read_text().splitlines()]

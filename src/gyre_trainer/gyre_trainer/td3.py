@@ -319,10 +319,14 @@ class BatchedTD3:
         out = net(obs.to(net.weights[0].dtype))
         return torch.tanh(out.float())
 
+    def _critic_input(self, critic: str, obs: torch.Tensor, action: torch.Tensor):
+        """The critic net to run and its input [obs padded to W, action], in its dtype."""
+        net = self._net(critic)
+        return net, torch.cat([obs, action], dim=-1).to(net.weights[0].dtype)
+
     def q_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor):
         """(Q1, Q2), each (K, B), for obs (K, B, W) and actions (K, B, 2)."""
-        net = self._net(critic)
-        x = torch.cat([obs, action], dim=-1).to(net.weights[0].dtype)
+        net, x = self._critic_input(critic, obs, action)
         x = x.repeat_interleave(2, dim=0)  # (2K, B, W + 2): nets 2k, 2k + 1 see agent k
         q = net(x).float().squeeze(-1)
         q = q.view(self.k, 2, -1)
@@ -330,8 +334,7 @@ class BatchedTD3:
 
     def q1_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q1 (K, B) alone (the actor loss needs no Q2): runs half the critic nets."""
-        net = self._net(critic)
-        x = torch.cat([obs, action], dim=-1).to(net.weights[0].dtype)
+        net, x = self._critic_input(critic, obs, action)
         return net(x, every=2).float().squeeze(-1)
 
     def update(self, batch, noise: torch.Tensor) -> dict[str, torch.Tensor]:
