@@ -84,6 +84,16 @@ def disable_analytics() -> None:
     os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')
 
 
+def resolve_sink(sink: str) -> str:
+    """auto -> spawn where there is a display, else save; the others as they are."""
+    if sink not in SINKS:
+        raise ValueError(f'rerun sink {sink!r} is not one of {SINKS}')
+    if sink == 'auto':
+        has_display = bool(os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY'))
+        return 'spawn' if has_display else 'save'
+    return sink
+
+
 def open_recording(application_id: str, sink: str = 'auto', target: str = '',
                    recording_id: str | None = None) -> rr.RecordingStream:
     """A recording stream with its sink: save (target = .rrd path), spawn a viewer, connect
@@ -91,11 +101,7 @@ def open_recording(application_id: str, sink: str = 'auto', target: str = '',
     gRPC port, '' for the default 9876; the page is on port 9090), or auto (spawn where there
     is a display, else save to target)."""
     disable_analytics()
-    if sink not in SINKS:
-        raise ValueError(f'rerun sink {sink!r} is not one of {SINKS}')
-    if sink == 'auto':
-        has_display = bool(os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY'))
-        sink = 'spawn' if has_display else 'save'
+    sink = resolve_sink(sink)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     if sink == 'save':
         if not target:
@@ -149,10 +155,13 @@ def _circle(centre, radius, n: int = 48) -> np.ndarray:
     return np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], 1)
 
 
+@functools.lru_cache(maxsize=8)
 def time_colours(n: int) -> np.ndarray:
-    """n RGB colours from dark to bright along the episode (viridis)."""
+    """n RGB colours from dark to bright along the episode (viridis; read-only, shared)."""
     from matplotlib import colormaps  # noqa: PLC0415
-    return (colormaps['viridis'](np.linspace(0, 1, max(n, 1)))[:, :3] * 255).astype(np.uint8)
+    colours = (colormaps['viridis'](np.linspace(0, 1, max(n, 1)))[:, :3] * 255).astype(np.uint8)
+    colours.flags.writeable = False
+    return colours
 
 
 class EpisodeScene:
@@ -166,6 +175,7 @@ class EpisodeScene:
         self.offset_ns = info.start_ns if time_offset_ns is None else time_offset_ns
         self.next_field_t = 0.0
         self._refreshed_at = -np.inf
+        self._due: list[int] = []  # steps whose refresh is not drawn yet
         self.limit = vorticity_limit(info.A, info.eps, info.omega)
         nx = config.field_nx
         ny = max(nx * int(DOMAIN_Y) // int(DOMAIN_X), 2)
@@ -177,6 +187,8 @@ class EpisodeScene:
                                          mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]), static=True)
         # Pixel (c, r) -> map (c dx, r dy): row 0 of the image is y = 0 (flipped by the map).
         rec.log(f'{self.map}/field', rr.Transform3D(scale=[DOMAIN_X / nx, DOMAIN_Y / ny, 1.0]),
+                static=True)
+        rec.log(f'{self.map}/flow', rr.Arrows2D.from_fields(colors=[(60, 60, 60)], radii=0.003),
                 static=True)
         rec.log(f'{self.map}/start', rr.Points2D([info.start], radii=0.015,
                                                  colors=[(255, 255, 255)], labels=['start']),
@@ -198,7 +210,8 @@ class EpisodeScene:
             media_type='text/markdown'), static=True)
 
     def advance(self, k: int) -> None:
-        """Refresh the background for step k when its period is due."""
+        """Refresh the background for step k when its period is due. The refresh is drawn
+        at the next flush(), with every other one due by then, in one batch."""
         t = k * self.info.dt  # episode time as the simulator computes it
         if t + 1e-9 < self.next_field_t:
             return
@@ -208,17 +221,33 @@ class EpisodeScene:
             return  # too soon in wall time: a later step refreshes
         self._refreshed_at = now
         self.next_field_t = t + self.cfg.field_period
-        info, (ny, nx) = self.info, self.shape
-        _time(self.rec, self.offset_ns + k * info.dt_ns)
-        ff = fields(self._gx, self._gy, t, info.A, info.eps, info.omega)
-        self.rec.log(f'{self.map}/field', rr.Image(colourise(ff.vorticity, self.limit)))
+        self._due.append(k)
+
+    def flush(self) -> None:
+        """Draw the refreshes due since the last flush: their fields computed for all times
+        at once and sent as one column per entity (one log call per refresh cost a live
+        viz_node a quarter of its CPU)."""
+        if not self._due:
+            return
+        ks, self._due = np.array(self._due), []
+        info, (ny, nx), n = self.info, self.shape, len(ks)
+        t = (ks * info.dt)[:, None, None]
+        ff = fields(self._gx[None], self._gy[None], t, info.A, info.eps, info.omega)
+        times = [rr.TimeColumn(SIM_TIME, duration=(self.offset_ns + ks * info.dt_ns)
+                               .astype('timedelta64[ns]'))]
+        fmt = rr.components.ImageFormat(width=nx, height=ny, color_model='RGB',
+                                        channel_datatype='U8')
+        images = colourise(ff.vorticity, self.limit).reshape(n, -1)
+        self.rec.send_columns(f'{self.map}/field', times,
+                              rr.Image.columns(buffer=images, format=[fmt] * n))
         # Arrows from the same samples, on a coarse interior subgrid (none on the walls).
         step = max(nx // self.cfg.arrows_nx, 1)
-        sl = (slice(step // 2, None, step), slice(step // 2, None, step))
-        origins = np.stack([self._gx[sl].ravel(), self._gy[sl].ravel()], 1)
-        vectors = np.stack([ff.vx[sl].ravel(), ff.vy[sl].ravel()], 1) * self.cfg.arrow_seconds
-        self.rec.log(f'{self.map}/flow', rr.Arrows2D(origins=origins, vectors=vectors,
-                                                     colors=[(60, 60, 60)], radii=0.003))
+        sl = (slice(None), slice(step // 2, None, step), slice(step // 2, None, step))
+        origins = np.stack([self._gx[sl[1:]].ravel(), self._gy[sl[1:]].ravel()], 1)
+        vectors = np.stack([ff.vx[sl].reshape(n, -1), ff.vy[sl].reshape(n, -1)], 2)
+        self.rec.send_columns(f'{self.map}/flow', times, rr.Arrows2D.columns(
+            vectors=vectors.reshape(-1, 2) * self.cfg.arrow_seconds,
+            origins=np.tile(origins, (n, 1))).partition([len(origins)] * n))
 
 
 class Track:
@@ -315,7 +344,8 @@ class Track:
         self._ground.clear()
 
     def flush(self) -> None:
-        """Send the buffered rows and the path so far."""
+        """Send the buffered rows, the background refreshes due, and the path so far."""
+        self.scene.flush()
         self._derive_commands()
         rec, lo = self.rec, self._sent
         self._flushed_at = time.monotonic()

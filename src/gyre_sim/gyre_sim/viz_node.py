@@ -80,7 +80,14 @@ class VizNode(Node):
         # odom alone completes a step: the local-flow arrow comes from the flow model (the
         # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
-        self.logger = viz.StreamLogger(self.rec, ns, self.config.viz)
+        # A file is looked at once written: its blueprint is sent once, at close, instead of
+        # at every episode start as a watching viewer needs (10-20 ms per episode)
+        self.to_file = viz.resolve_sink(self.config.sink) == 'save'
+        self.logger = viz.StreamLogger(self.rec, ns, self.config.viz,
+                                       blueprint=not self.to_file)
+        # matplotlib's colour maps load at the first episode otherwise, inside the loop
+        viz.colourise(np.zeros(1), 1.0)
+        viz.time_colours(2)
         self.cpu0, self.main0 = time.process_time(), time.thread_time()
         subscribe_episode(self, self.assembler, self._assemble)
         # odom alone carries what is drawn per step: position, and in twist.linear the ground
@@ -153,6 +160,9 @@ class VizNode(Node):
             self.drain_odom()  # what arrived since the last take
         self._assemble()
         self.logger.finish()
+        if self.to_file and self.logger.roots:
+            self.rec.send_blueprint(viz.episode_blueprint(
+                self.logger.roots[-self.config.viz.blueprint_tabs:]))
         self.rec.flush()
         self.rec.disconnect()
         steps = max(self.logger.steps, 1)

@@ -88,6 +88,7 @@ def test_field_max_hz_skips_refreshes_that_come_too_soon(tmp_path):
         scene = viz.EpisodeScene(rec, INFO, '', viz.VizConfig(field_max_hz=hz))
         for k in range(INFO.horizon + 1):  # a whole episode in far less than a second
             scene.advance(k)
+        scene.flush()  # the refreshes are drawn in one batch at the flush
         rec.flush()
         rec.disconnect()
         t, _ = viz.read_entity(str(tmp_path / f'hz{hz}.rrd'),
@@ -121,3 +122,32 @@ def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
     rec.disconnect()
     assert sent == [['episode_0000'], ['episode_0000', 'episode_0001'],
                     ['episode_0001', 'episode_0002'], ['episode_0002', 'episode_0003']]
+
+
+def test_batched_refreshes_equal_the_field_drawn_at_their_own_times(tmp_path):
+    """Refreshes drawn together at a flush show, row by row, the vorticity image and flow
+    arrows of their own time (not of the flush's)."""
+    from gyre_sim.flow import fields
+    path = str(tmp_path / 'batch.rrd')
+    rec = viz.open_recording('t', 'save', path)
+    cfg = viz.VizConfig(field_nx=24, arrows_nx=6)
+    scene = viz.EpisodeScene(rec, INFO, '', cfg)
+    for k in range(INFO.horizon + 1):
+        scene.advance(k)
+    scene.flush()
+    rec.flush()
+    rec.disconnect()
+    root = viz.episode_root(INFO.index)
+    tf, buf = viz.read_entity(path, f'{root}/map/field', 'Image:buffer')
+    ta, vec = viz.read_entity(path, f'{root}/map/flow', 'Arrows2D:vectors')
+    _, org = viz.read_entity(path, f'{root}/map/flow', 'Arrows2D:origins')
+    assert len(tf) == len(ta) == 9 and list(tf) == list(ta)
+    for t_ns, image, v, o in zip(tf, buf, vec, org):
+        t = (t_ns - INFO.start_ns) / 1e9
+        ff = fields(scene._gx, scene._gy, t, INFO.A, INFO.eps, INFO.omega)
+        want = viz.colourise(ff.vorticity, scene.limit)
+        np.testing.assert_array_equal(np.asarray(image[0], np.uint8), want.ravel())
+        o = np.array(o, dtype=np.float64)
+        here = fields(o[:, 0], o[:, 1], t, INFO.A, INFO.eps, INFO.omega)
+        np.testing.assert_allclose(np.array(v), np.stack([here.vx, here.vy], 1),
+                                   rtol=1e-5, atol=1e-7)
