@@ -419,7 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument('--batch-size', type=int, default=TD3_DEFAULTS['batch_size'])
     t.add_argument('--hidden', type=int, default=TD3_DEFAULTS['hidden'])
     t.add_argument('--buffer-size', type=int, default=TD3_DEFAULTS['buffer_size'])
-    t.add_argument('--bf16', action='store_true', help='bf16 autocast of network forwards')
+    t.add_argument('--bf16', action='store_true',
+                   help='run forwards and backwards on bf16 copies of the fp32 weights (AMX)')
     t.add_argument('--preset', choices=sorted(PRESETS), default='paper')
     t.add_argument('--eval-every', type=int, default=400, help='episodes (0: never)')
     t.add_argument('--eval-episodes', type=int, default=200)
