@@ -116,6 +116,8 @@ def test_viz_node_logs_live_episodes(live):
     tmp, bag, rrd, rows = live
     assert rrd.exists()
     check_episodes(rrd, bag, rows, live=True)
+    # a saved file gets its blueprint once, at close: one map view per episode
+    assert viz.blueprint_map_views(str(rrd)) == [viz.episode_root(r['episode']) for r in rows]
 
 
 def test_gyre_viz_replays_a_bag_into_the_same_views(live):

@@ -527,6 +527,23 @@ def entity_paths(path: str) -> set[str]:
     return {c.entity_path.lstrip('/') for c in RrdReader(path).stream()}
 
 
+def blueprint_map_views(path: str) -> list[str]:
+    """The origins of the map views in an .rrd's blueprint (rerun's own reader), sorted."""
+    from rerun.chunk import RrdReader  # noqa: PLC0415
+    reader = RrdReader(path)
+    origins = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            if 'ViewBlueprint:class_identifier' not in batch.schema.names:
+                continue
+            kinds = batch.column('ViewBlueprint:class_identifier').to_pylist()
+            where = batch.column('ViewBlueprint:space_origin').to_pylist()
+            origins += [o[0] for k, o in zip(kinds, where)
+                        if k == ['2D'] and o and not o[0].endswith('colour_bar')]
+    return sorted(set(origins))
+
+
 def read_entity(path: str, entity: str, component: str) -> tuple[np.ndarray, list]:
     """The rows of one component of one entity on the sim_time timeline, in time order:
     (stamps in ns, values), e.g. read_entity(p, 'episode_0000/map/robot/position',
