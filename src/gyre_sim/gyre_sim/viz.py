@@ -225,8 +225,8 @@ class EpisodeScene:
 
     def flush(self) -> None:
         """Draw the refreshes due since the last flush: their fields computed for all times
-        at once and sent as one column per entity (one log call per refresh cost a live
-        viz_node a quarter of its CPU)."""
+        at once and sent as one column per entity (one rerun call per flush, not one per
+        refresh)."""
         if not self._due:
             return
         ks, self._due = np.array(self._due), []

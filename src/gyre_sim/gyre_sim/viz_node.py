@@ -81,7 +81,7 @@ class VizNode(Node):
         # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
         # A file is looked at once written: its blueprint is sent once, at close, instead of
-        # at every episode start as a watching viewer needs (10-20 ms per episode)
+        # at every episode start as a watching viewer needs (26 ms of CPU with 10 tabs)
         self.to_file = viz.resolve_sink(self.config.sink) == 'save'
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz,
                                        blueprint=not self.to_file)
