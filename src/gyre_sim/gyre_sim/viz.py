@@ -36,6 +36,7 @@ from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
 SIM_TIME = 'sim_time'
 SINKS = ('auto', 'save', 'spawn', 'connect', 'serve')
+BLUEPRINT_WHEN = ('episode', 'finish', 'none')
 TRACK_COLOURS = [(255, 221, 0), (0, 230, 118), (255, 64, 129), (64, 196, 255), (255, 145, 0),
                  (179, 136, 255)]
 
@@ -183,6 +184,11 @@ class EpisodeScene:
         # pixel centres of the field image (row 0 at y = 0)
         self._gx, self._gy = np.meshgrid((np.arange(nx) + 0.5) * DOMAIN_X / nx,
                                          (np.arange(ny) + 0.5) * DOMAIN_Y / ny)
+        # flow arrows from the same samples, on a coarse interior subgrid (none on the walls)
+        step = max(nx // config.arrows_nx, 1)
+        self._arrow_cells = (slice(step // 2, None, step), slice(step // 2, None, step))
+        self._arrow_origins = np.stack([self._gx[self._arrow_cells].ravel(),
+                                        self._gy[self._arrow_cells].ravel()], 1)
         rec.log(self.map, rr.Transform3D(translation=[0.0, DOMAIN_Y, 0.0],
                                          mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]), static=True)
         # Pixel (c, r) -> map (c dx, r dy): row 0 of the image is y = 0 (flipped by the map).
@@ -209,6 +215,11 @@ class EpisodeScene:
             f'Arrows: velocity x {config.arrow_seconds:g} s. Goal circle: radius {DELTA} m.',
             media_type='text/markdown'), static=True)
 
+    def sim_times(self, ks) -> np.ndarray:
+        """The sim_time of steps ks: the episode's time offset + k dt (timedelta64[ns])."""
+        return (self.offset_ns + np.asarray(ks, dtype=np.int64) * self.info.dt_ns) \
+            .astype('timedelta64[ns]')
+
     def advance(self, k: int) -> None:
         """Refresh the background for step k when its period is due. The refresh is drawn
         at the next flush(), with every other one due by then, in one batch."""
@@ -233,18 +244,14 @@ class EpisodeScene:
         info, (ny, nx), n = self.info, self.shape, len(ks)
         t = (ks * info.dt)[:, None, None]
         ff = fields(self._gx[None], self._gy[None], t, info.A, info.eps, info.omega)
-        times = [rr.TimeColumn(SIM_TIME, duration=(self.offset_ns + ks * info.dt_ns)
-                               .astype('timedelta64[ns]'))]
+        times = [rr.TimeColumn(SIM_TIME, duration=self.sim_times(ks))]
         fmt = rr.components.ImageFormat(width=nx, height=ny, color_model='RGB',
                                         channel_datatype='U8')
         images = colourise(ff.vorticity, self.limit).reshape(n, -1)
         self.rec.send_columns(f'{self.map}/field', times,
                               rr.Image.columns(buffer=images, format=[fmt] * n))
-        # Arrows from the same samples, on a coarse interior subgrid (none on the walls).
-        step = max(nx // self.cfg.arrows_nx, 1)
-        sl = (slice(None), slice(step // 2, None, step), slice(step // 2, None, step))
-        origins = np.stack([self._gx[sl[1:]].ravel(), self._gy[sl[1:]].ravel()], 1)
-        vectors = np.stack([ff.vx[sl].reshape(n, -1), ff.vy[sl].reshape(n, -1)], 2)
+        cells, origins = (slice(None), *self._arrow_cells), self._arrow_origins
+        vectors = np.stack([ff.vx[cells].reshape(n, -1), ff.vy[cells].reshape(n, -1)], 2)
         self.rec.send_columns(f'{self.map}/flow', times, rr.Arrows2D.columns(
             vectors=vectors.reshape(-1, 2) * self.cfg.arrow_seconds,
             origins=np.tile(origins, (n, 1))).partition([len(origins)] * n))
@@ -286,11 +293,6 @@ class Track:
             self.rec.log(f'{self.metrics}/{metric}', rr.SeriesLines(colors=[self.colour],
                                                                    names=[f'{name} {metric}']),
                          static=True)
-
-    def _ns(self, ks) -> np.ndarray:
-        info = self.scene.info
-        return (self.scene.offset_ns + np.asarray(ks, dtype=np.int64) * info.dt_ns) \
-            .astype('timedelta64[ns]')
 
     def command(self, k: int, u: np.ndarray) -> None:
         """The command applied at step k (m/s, after saturation)."""
@@ -352,7 +354,7 @@ class Track:
         ks = self.ks[lo:]
         if ks:
             pos = np.array(self.positions[lo:])
-            t = [rr.TimeColumn(SIM_TIME, duration=self._ns(ks))]
+            t = [rr.TimeColumn(SIM_TIME, duration=self.scene.sim_times(ks))]
             rec.send_columns(f'{self.path}/position', t, rr.Points2D.columns(
                 positions=pos, radii=[0.012] * len(ks), colors=[self.colour] * len(ks)))
             rec.send_columns(f'{self.metrics}/distance', t, rr.Scalars.columns(
@@ -375,7 +377,7 @@ class Track:
         if ck:
             origins = np.array([self.positions[self._row[k]] for k in ck])
             u = np.array([self.commands[k] for k in ck])
-            tc = [rr.TimeColumn(SIM_TIME, duration=self._ns(ck))]
+            tc = [rr.TimeColumn(SIM_TIME, duration=self.scene.sim_times(ck))]
             rec.send_columns(f'{self.path}/command', tc, rr.Arrows2D.columns(
                 origins=origins, vectors=u * self.scene.cfg.arrow_seconds))
             rec.send_columns(f'{self.metrics}/control_effort', tc,
@@ -409,7 +411,7 @@ class Track:
             rewards[first - lo:], hits[first - lo:] = cum, cum_hits
             self.cumulative_reward, self.hits = float(cum[-1]), int(cum_hits[-1])
         self._scored = hi
-        t = [rr.TimeColumn(SIM_TIME, duration=self._ns(self.ks[lo:hi]))]
+        t = [rr.TimeColumn(SIM_TIME, duration=self.scene.sim_times(self.ks[lo:hi]))]
         self.rec.send_columns(f'{self.metrics}/cumulative_reward', t,
                               rr.Scalars.columns(scalars=rewards))
         self.rec.send_columns(f'{self.metrics}/hits', t, rr.Scalars.columns(scalars=hits))
@@ -435,10 +437,15 @@ class StreamLogger:
     episode: the live viz_node and the bag replay of `gyre viz` share this."""
 
     def __init__(self, rec: rr.RecordingStream, namespace: str = '',
-                 config: VizConfig = VizConfig(), blueprint: bool = True,
+                 config: VizConfig = VizConfig(), blueprint: str = 'episode',
                  sensed_flow: bool = False) -> None:
-        """sensed_flow: draw the flow/velocity readings (steps must carry them) instead of
-        the model's flow at the robot."""
+        """blueprint: when the blueprint of the last blueprint_tabs episodes is sent: at
+        every episode start (`episode`, what a watching viewer needs), once at finish()
+        (`finish`: a file, looked at once written; 26 ms of CPU per send with 10 tabs), or
+        never (`none`: the caller sends its own). sensed_flow: draw the flow/velocity
+        readings (steps must carry them) instead of the model's flow at the robot."""
+        if blueprint not in BLUEPRINT_WHEN:
+            raise ValueError(f'blueprint = {blueprint!r} is not one of {BLUEPRINT_WHEN}')
         self.rec, self.namespace, self.config = rec, namespace.strip('/'), config
         self.sensed_flow = sensed_flow
         self.blueprint = blueprint
@@ -465,9 +472,8 @@ class StreamLogger:
             scene = EpisodeScene(self.rec, info, self.namespace, self.config)
             self.track = track = Track(scene)
             self.roots.append(scene.root)
-            if self.blueprint:
-                self.rec.send_blueprint(
-                    episode_blueprint(self.roots[-self.config.blueprint_tabs:]))
+            if self.blueprint == 'episode':
+                self._send_blueprint()
             for ns in [ns for ns in self.pending if info.step_of(ns) is not None]:
                 track.command(info.step_of(ns), self.pending.pop(ns))
         ks = np.asarray(ks)
@@ -492,9 +498,14 @@ class StreamLogger:
         else:
             self.track.command(k, command)
 
+    def _send_blueprint(self) -> None:
+        self.rec.send_blueprint(episode_blueprint(self.roots[-self.config.blueprint_tabs:]))
+
     def finish(self) -> None:
         if self.track is not None:
             self.track.finish()
+        if self.blueprint == 'finish' and self.roots:
+            self._send_blueprint()
 
 
 def episode_blueprint(roots: Sequence[str], tracks: Sequence[str] = ('robot',),

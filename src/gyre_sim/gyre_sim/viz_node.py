@@ -80,11 +80,10 @@ class VizNode(Node):
         # odom alone completes a step: the local-flow arrow comes from the flow model (the
         # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
-        # A file is looked at once written: its blueprint is sent once, at close, instead of
-        # at every episode start as a watching viewer needs (26 ms of CPU with 10 tabs)
-        self.to_file = viz.resolve_sink(self.config.sink) == 'save'
+        # a file is looked at once written: its blueprint goes in once, at close
+        to_file = viz.resolve_sink(self.config.sink) == 'save'
         self.logger = viz.StreamLogger(self.rec, ns, self.config.viz,
-                                       blueprint=not self.to_file)
+                                       blueprint='finish' if to_file else 'episode')
         # matplotlib's colour maps load at the first episode otherwise, inside the loop
         viz.colourise(np.zeros(1), 1.0)
         viz.time_colours(2)
@@ -160,9 +159,6 @@ class VizNode(Node):
             self.drain_odom()  # what arrived since the last take
         self._assemble()
         self.logger.finish()
-        if self.to_file and self.logger.roots:
-            self.rec.send_blueprint(viz.episode_blueprint(
-                self.logger.roots[-self.config.viz.blueprint_tabs:]))
         self.rec.flush()
         self.rec.disconnect()
         steps = max(self.logger.steps, 1)

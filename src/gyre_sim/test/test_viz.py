@@ -122,6 +122,8 @@ def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
     rec.disconnect()
     assert sent == [['episode_0000'], ['episode_0000', 'episode_0001'],
                     ['episode_0001', 'episode_0002'], ['episode_0002', 'episode_0003']]
+    with pytest.raises(ValueError, match="blueprint = 'sometimes'"):
+        viz.StreamLogger(rec, '', blueprint='sometimes')
 
 
 def test_batched_refreshes_equal_the_field_drawn_at_their_own_times(tmp_path):

@@ -28,7 +28,7 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
     spaces = list(namespaces) if namespaces is not None else bag_namespaces(paths)
     steps, roots = {}, []
     for ns in spaces:
-        logger = viz.StreamLogger(rec, ns, config, blueprint=False)
+        logger = viz.StreamLogger(rec, ns, config, blueprint='none')
         for event in recorded_steps(read_messages(paths), frozenset(), ns):
             if isinstance(event, Applied):
                 logger.on_applied(event.stamp_ns, event.command)
