@@ -125,6 +125,50 @@ def scale_action(action: torch.Tensor, u_max: float) -> torch.Tensor:
 
 
 # ----------------------------------------------------------------------------- batched MLP
+def relu_(h: torch.Tensor) -> torch.Tensor:
+    """In-place ReLU. bf16 through its int16 bits: a set sign bit (negative, -0, -NaN)
+    becomes +0, the same values as relu but for -NaN, 4x faster than torch's bf16 clamp."""
+    if h.dtype == torch.bfloat16:
+        h.view(torch.int16).clamp_min_(0)
+        return h
+    return h.relu_()
+
+
+class _StackedMLPFunction(torch.autograd.Function):
+    """Forward and backward of a StackedMLP as one autograd node. Written out because
+    autograd's version of the same maths costs more than its GEMMs here: a zero-filled copy
+    of every weight gradient per net slice, bf16 gradients copied again into fp32 buffers,
+    and a slow bf16 ReLU. Weight gradients go to `grads_to` in their dtype."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, every: int, params: list[torch.Tensor],
+                *grads_to: torch.Tensor) -> torch.Tensor:
+        if grads_to and every != 1:
+            raise ValueError('weight gradients of a net slice (every > 1) are not supported')
+        w1, w2, w3, b1, b2, b3 = params if every == 1 else [p[::every] for p in params]
+        h1 = relu_(torch.baddbmm(b1, x, w1))
+        h2 = relu_(torch.baddbmm(b2, h1, w2))
+        ctx.save_for_backward(x, h1, h2)
+        ctx.weights = (w1, w2, w3)
+        ctx.grad_dtype = grads_to[0].dtype if grads_to else None
+        return torch.baddbmm(b3, h2, w3)
+
+    @staticmethod
+    def backward(ctx, gy: torch.Tensor):
+        x, h1, h2 = ctx.saved_tensors
+        w1, w2, w3 = ctx.weights
+        gy = gy.to(h2.dtype)
+        gh2 = torch.ops.aten.threshold_backward(torch.bmm(gy, w3.mT), h2, 0)
+        gh1 = torch.ops.aten.threshold_backward(torch.bmm(gh2, w2.mT), h1, 0)
+        gx = torch.bmm(gh1, w1.mT) if ctx.needs_input_grad[0] else None
+        grads: list[torch.Tensor | None] = [None] * (len(ctx.needs_input_grad) - 3)
+        if grads:
+            grads = [g.to(ctx.grad_dtype) for g in (
+                torch.bmm(x.mT, gh1), torch.bmm(h1.mT, gh2), torch.bmm(h2.mT, gy),
+                gh1.sum(1, keepdim=True), gh2.sum(1, keepdim=True), gy.sum(1, keepdim=True))]
+        return (gx, None, None, *grads)
+
+
 class StackedMLP:
     """`n` independent MLPs in -> hidden -> hidden -> out with stacked weights (n, fan_in,
     fan_out); forward(x: (n, B, in)) -> (n, B, out)."""
@@ -155,13 +199,12 @@ class StackedMLP:
     def parameters(self) -> list[torch.Tensor]:
         return self.weights + self.biases
 
-    def forward(self, x: torch.Tensor, every: int = 1) -> torch.Tensor:
-        """every = 2: run only nets 0, 2, 4, ... (x then has n / 2 rows)."""
-        (w1, w2, w3), (b1, b2, b3) = [[p[::every] for p in ps]
-                                      for ps in (self.weights, self.biases)]
-        h = torch.baddbmm(b1, x, w1).relu_()
-        h = torch.baddbmm(b2, h, w2).relu_()
-        return torch.baddbmm(b3, h, w3)
+    def forward(self, x: torch.Tensor, every: int = 1,
+                grads_to: Sequence[torch.Tensor] = ()) -> torch.Tensor:
+        """every = 2: run only nets 0, 2, 4, ... (x then has n / 2 rows). grads_to: the
+        tensors that receive the weight gradients (these weights, or the fp32 masters of a
+        low-precision copy; order of parameters()); empty: no weight gradients."""
+        return _StackedMLPFunction.apply(x, every, self.parameters(), *grads_to)
 
     __call__ = forward
 
@@ -175,30 +218,18 @@ class StackedMLP:
 
 class LowPrecisionCopy:
     """A bf16 copy of an fp32 StackedMLP to run forwards and backwards on: the master keeps
-    the fp32 weights that Adam and the Polyak averages update. Casting once per weight change
-    instead of once per forward (what autocast does) halves the casts of a TD3 update."""
+    the fp32 weights that Adam and the Polyak averages update, and receives the gradients
+    (StackedMLP.forward's grads_to). Casting once per weight change instead of once per
+    forward (what autocast does) halves the casts of a TD3 update."""
 
-    def __init__(self, master: StackedMLP, dtype: torch.dtype, trainable: bool) -> None:
+    def __init__(self, master: StackedMLP, dtype: torch.dtype) -> None:
         self.master = master
         self.net = master.clone_detached(dtype)
-        if trainable:
-            for p in self.net.parameters():
-                p.requires_grad_(True)
-            self.grads = [torch.zeros_like(p) for p in master.parameters()]
 
     @torch.no_grad()
     def refresh(self) -> None:
         """Copy the master's current weights in (after an optimiser or Polyak step)."""
         torch._foreach_copy_(self.net.parameters(), self.master.parameters())
-
-    @torch.no_grad()
-    def grads_to_master(self) -> None:
-        """Hand the low-precision gradients to the master as fp32 .grad for its optimiser."""
-        params = self.net.parameters()
-        torch._foreach_copy_(self.grads, [p.grad for p in params])
-        for m, p, g in zip(self.master.parameters(), params, self.grads):
-            m.grad = g
-            p.grad = None
 
 
 # ----------------------------------------------------------------------------- replay
@@ -286,10 +317,8 @@ class BatchedTD3:
         # bf16: forwards and backwards run on these copies, refreshed after every step.
         self.low: dict[str, LowPrecisionCopy] = {}
         if cfg.bf16:
-            for name, trainable in (('actor', True), ('critic', True), ('actor_target', False),
-                                    ('critic_target', False)):
-                self.low[name] = LowPrecisionCopy(getattr(self, name), torch.bfloat16,
-                                                  trainable)
+            for name in ('actor', 'critic', 'actor_target', 'critic_target'):
+                self.low[name] = LowPrecisionCopy(getattr(self, name), torch.bfloat16)
 
     @torch.no_grad()
     def _fix_action_rows(self, twin_fans: Sequence[int]) -> None:
@@ -302,40 +331,37 @@ class BatchedTD3:
             w1[j, d:d + 2] = 0.0
             w1[j, self.width:self.width + 2] = action_rows
 
-    def _net(self, name: str) -> StackedMLP:
-        """The network the computation runs on: the bf16 copy under bf16, else the master."""
-        return self.low[name].net if name in self.low else getattr(self, name)
+    def _run(self, name: str, x: torch.Tensor, every: int = 1,
+             weight_grads: bool = False) -> torch.Tensor:
+        """Network `name` on x, in fp32 out. It runs on the bf16 copy under bf16, else on the
+        master; weight_grads: the master's .grad receives the weight gradients."""
+        master = getattr(self, name)
+        net = self.low[name].net if name in self.low else master
+        grads_to = master.parameters() if weight_grads else ()
+        return net(x.to(net.weights[0].dtype), every, grads_to).float()
 
     def _step(self, name: str, opt: torch.optim.Optimizer) -> None:
-        if name in self.low:
-            self.low[name].grads_to_master()
         opt.step()
         if name in self.low:
             self.low[name].refresh()
 
-    def act(self, obs: torch.Tensor, actor: str = 'actor') -> torch.Tensor:
+    def act(self, obs: torch.Tensor, actor: str = 'actor',
+            weight_grads: bool = False) -> torch.Tensor:
         """Deterministic normalised actions (K, n, 2) for normalised obs (K, n, W)."""
-        net = self._net(actor)
-        out = net(obs.to(net.weights[0].dtype))
-        return torch.tanh(out.float())
+        return torch.tanh(self._run(actor, obs, weight_grads=weight_grads))
 
-    def _critic_input(self, critic: str, obs: torch.Tensor, action: torch.Tensor):
-        """The critic net to run and its input [obs padded to W, action], in its dtype."""
-        net = self._net(critic)
-        return net, torch.cat([obs, action], dim=-1).to(net.weights[0].dtype)
-
-    def q_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor):
+    def q_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor,
+                 weight_grads: bool = False):
         """(Q1, Q2), each (K, B), for obs (K, B, W) and actions (K, B, 2)."""
-        net, x = self._critic_input(critic, obs, action)
+        x = torch.cat([obs, action], dim=-1)  # [obs padded to W, action]
         x = x.repeat_interleave(2, dim=0)  # (2K, B, W + 2): nets 2k, 2k + 1 see agent k
-        q = net(x).float().squeeze(-1)
-        q = q.view(self.k, 2, -1)
+        q = self._run(critic, x, weight_grads=weight_grads).squeeze(-1).view(self.k, 2, -1)
         return q[:, 0], q[:, 1]
 
     def q1_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Q1 (K, B) alone (the actor loss needs no Q2): runs half the critic nets."""
-        net, x = self._critic_input(critic, obs, action)
-        return net(x, every=2).float().squeeze(-1)
+        """Q1 (K, B) alone, differentiable in the action only (what the actor loss needs):
+        runs half the critic nets."""
+        return self._run(critic, torch.cat([obs, action], dim=-1), every=2).squeeze(-1)
 
     def update(self, batch, noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """One TD3 update of all agents. batch from ReplayBuffer.gather; noise (K, B, 2)
@@ -347,7 +373,7 @@ class BatchedTD3:
                                                  noise * cfg.policy_noise, cfg.noise_clip)
             q1_next, q2_next = self.q_values('critic_target', next_obs, next_action)
             y = critic_target(reward, terminated, q1_next, q2_next, cfg.gamma)
-        q1, q2 = self.q_values('critic', obs, action)
+        q1, q2 = self.q_values('critic', obs, action, weight_grads=True)
         critic_losses = huber(q1, y, cfg.huber_delta) + huber(q2, y, cfg.huber_delta)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_losses.sum().backward()
@@ -355,10 +381,7 @@ class BatchedTD3:
         self.updates += 1
         out = {'critic_loss': critic_losses.detach()}
         if self.updates % cfg.policy_delay == 0:
-            critic_params = self._net('critic').parameters()
-            for p in critic_params:  # the actor loss needs dQ/da only, not dQ/dtheta
-                p.requires_grad_(False)
-            pi = self.act(obs)
+            pi = self.act(obs, weight_grads=True)
             q1_pi = self.q1_values('critic', obs, pi)
             if cfg.bc_alpha > 0:
                 actor_losses = td3_bc_actor_loss(q1_pi, pi, action, cfg.bc_alpha)
@@ -367,8 +390,6 @@ class BatchedTD3:
             self.actor_opt.zero_grad(set_to_none=True)
             actor_losses.sum().backward()
             self._step('actor', self.actor_opt)
-            for p in critic_params:
-                p.requires_grad_(True)
             polyak_update(self.actor_target.parameters(), self.actor.parameters(), cfg.tau)
             polyak_update(self.critic_target.parameters(), self.critic.parameters(), cfg.tau)
             for name in ('actor_target', 'critic_target'):

@@ -1,8 +1,9 @@
 import pytest
 import torch
 
-from gyre_trainer.td3 import (BatchedTD3, ReplayBuffer, TD3Config, actor_loss, critic_target,
-                              huber, polyak_update, scale_action, smoothed_target_action)
+from gyre_trainer.td3 import (BatchedTD3, ReplayBuffer, StackedMLP, TD3Config, actor_loss,
+                              critic_target, huber, polyak_update, relu_, scale_action,
+                              smoothed_target_action)
 
 
 def test_critic_target_min_of_twins_and_bootstrap_on_truncation():
@@ -37,6 +38,51 @@ def test_actor_loss_and_polyak_and_action_scale():
     torch.testing.assert_close(t[0], torch.full((3,), 0.25))
     torch.testing.assert_close(scale_action(torch.tensor([-1.0, 0.5]), 0.2),
                                torch.tensor([-0.2, 0.1]))
+
+
+def reference_mlp(x, weights, biases):
+    """The StackedMLP maths written with autograd's ops."""
+    h = torch.relu(torch.baddbmm(biases[0], x, weights[0]))
+    h = torch.relu(torch.baddbmm(biases[1], h, weights[1]))
+    return torch.baddbmm(biases[2], h, weights[2])
+
+
+def test_stacked_mlp_gradients_equal_autograd_of_the_same_maths():
+    gens = [torch.Generator().manual_seed(s) for s in range(4)]
+    net = StackedMLP(4, [5, 3, 5, 5], 5, 16, 2, gens)
+    x = torch.randn(4, 9, 5, requires_grad=True)
+    gy = torch.randn(4, 9, 2)
+    ref = [p.detach().clone().requires_grad_(True) for p in net.parameters()]
+    out = net(x, grads_to=net.parameters())
+    expected = reference_mlp(x, ref[:3], ref[3:])
+    torch.testing.assert_close(out, expected, rtol=1e-6, atol=1e-6)
+    gx = torch.autograd.grad(out, x, gy, retain_graph=True)[0]
+    out.backward(gy)
+    grads = torch.autograd.grad(expected, [x, *ref], gy)
+    torch.testing.assert_close(gx, grads[0], rtol=1e-5, atol=1e-6)
+    for p, g in zip(net.parameters(), grads[1:]):
+        assert p.grad is not None and p.grad.shape == p.shape
+        torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-6)
+    # without grads_to: differentiable in x only, and the weights get nothing
+    for p in net.parameters():
+        p.grad = None
+    sub = x[::2].detach().requires_grad_(True)
+    out = net(sub, every=2)
+    out.backward(gy[::2])
+    expected = reference_mlp(sub, [w[::2] for w in ref[:3]], [b[::2] for b in ref[3:]])
+    torch.testing.assert_close(sub.grad, torch.autograd.grad(expected, sub, gy[::2])[0],
+                               rtol=1e-5, atol=1e-6)
+    assert all(p.grad is None for p in net.parameters())
+    with pytest.raises(ValueError, match='every > 1'):
+        net(x, every=2, grads_to=net.parameters())
+
+
+def test_bf16_relu_through_the_int16_bits_equals_relu():
+    h = torch.tensor([-3.0, -0.0, 0.0, 1e-30, 2.5, -1e-30, float('inf'), -float('inf')])
+    out = relu_(h.bfloat16())
+    assert out.dtype == torch.bfloat16
+    assert torch.equal(out, torch.relu(h.bfloat16()))  # -0 becomes +0, equal as values
+    assert torch.equal(out.float().gt(0), h.gt(0))  # so the backward's mask is relu's
 
 
 def test_config_defaults_are_the_papers_and_validated():
