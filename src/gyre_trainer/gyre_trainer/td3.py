@@ -136,9 +136,10 @@ def relu_(h: torch.Tensor) -> torch.Tensor:
 
 class _StackedMLPFunction(torch.autograd.Function):
     """Forward and backward of a StackedMLP as one autograd node. Written out because
-    autograd's version of the same maths costs more than its GEMMs here: a zero-filled copy
-    of every weight gradient per net slice, bf16 gradients copied again into fp32 buffers,
-    and a slow bf16 ReLU. Weight gradients go to `grads_to` in their dtype."""
+    autograd's version of the same maths made a zero-filled copy of every weight gradient per
+    net slice and, under bf16, copied the gradients again into fp32 buffers (this is 1.11x and
+    1.35x faster on the K = 8 bf16 update, interleaved A/B). Weight gradients go to `grads_to`
+    in their dtype."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, every: int, params: list[torch.Tensor],
