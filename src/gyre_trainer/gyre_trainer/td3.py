@@ -334,7 +334,7 @@ class BatchedTD3:
 
     def _run(self, name: str, x: torch.Tensor, every: int = 1,
              weight_grads: bool = False) -> torch.Tensor:
-        """Network `name` on x, in fp32 out. It runs on the bf16 copy under bf16, else on the
+        """Network `name` on x, output in fp32. It runs on the bf16 copy under bf16, else on the
         master; weight_grads: the master's .grad receives the weight gradients."""
         master = getattr(self, name)
         net = self.low[name].net if name in self.low else master
