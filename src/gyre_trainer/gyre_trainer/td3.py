@@ -137,9 +137,9 @@ def relu_(h: torch.Tensor) -> torch.Tensor:
 class _StackedMLPFunction(torch.autograd.Function):
     """Forward and backward of a StackedMLP as one autograd node. Written out because
     autograd's version of the same maths made a zero-filled copy of every weight gradient per
-    net slice and, under bf16, copied the gradients again into fp32 buffers (this is 1.11x and
-    1.35x faster on the K = 8 bf16 update, interleaved A/B). Weight gradients go to `grads_to`
-    in their dtype."""
+    net slice and, under bf16, copied the gradients again into fp32 buffers (this is 1.11x to
+    1.35x faster on the K = 8 bf16 update, three interleaved A/Bs). Weight gradients go to
+    `grads_to` in their dtype."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, every: int, params: list[torch.Tensor],
