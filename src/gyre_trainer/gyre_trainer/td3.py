@@ -1,9 +1,10 @@
 """TD3 (Fujimoto et al., 2018) for K independent agents as one batched computation.
 
 Every network of every agent is a stack of weights with a leading agent axis; one forward is
-a chain of torch.baddbmm calls over all agents (critics: 2K stacked nets). Agents whose
-observations are shorter than the widest are zero-padded: padded inputs are zero, so their
-weights get zero gradients and Adam leaves them at zero. Each agent keeps its own RNG
+a chain of torch.baddbmm calls over all agents (critics: 2K stacked nets), and its backward is
+written out in one autograd Function (_StackedMLPFunction). Agents whose observations are
+shorter than the widest are zero-padded: padded inputs are zero, so their weights get zero
+gradients and Adam leaves them at zero. Each agent keeps its own RNG
 (torch.Generator), replay buffer slice and Adam moments (Adam is elementwise), so an agent
 trained in a batch follows the same updates as the same agent trained alone.
 
