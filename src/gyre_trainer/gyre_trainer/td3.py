@@ -333,13 +333,16 @@ class BatchedTD3:
             w1[j, d:d + 2] = 0.0
             w1[j, self.width:self.width + 2] = action_rows
 
+    def _net(self, name: str) -> StackedMLP:
+        """The network the computation runs on: the bf16 copy under bf16, else the master."""
+        return self.low[name].net if name in self.low else getattr(self, name)
+
     def _run(self, name: str, x: torch.Tensor, every: int = 1,
              weight_grads: bool = False) -> torch.Tensor:
-        """Network `name` on x, output in fp32. It runs on the bf16 copy under bf16, else on the
-        master; weight_grads: the master's .grad receives the weight gradients."""
-        master = getattr(self, name)
-        net = self.low[name].net if name in self.low else master
-        grads_to = master.parameters() if weight_grads else ()
+        """Network `name` on x (cast to its dtype), output in fp32; weight_grads: the master's
+        .grad receives the weight gradients."""
+        net = self._net(name)
+        grads_to = getattr(self, name).parameters() if weight_grads else ()
         return net(x.to(net.weights[0].dtype), every, grads_to).float()
 
     def _step(self, name: str, opt: torch.optim.Optimizer) -> None:
@@ -355,7 +358,8 @@ class BatchedTD3:
     def q_values(self, critic: str, obs: torch.Tensor, action: torch.Tensor,
                  weight_grads: bool = False):
         """(Q1, Q2), each (K, B), for obs (K, B, W) and actions (K, B, 2)."""
-        x = torch.cat([obs, action], dim=-1)  # [obs padded to W, action]
+        # [obs padded to W, action], cast before it is repeated for the twins
+        x = torch.cat([obs, action], dim=-1).to(self._net(critic).weights[0].dtype)
         x = x.repeat_interleave(2, dim=0)  # (2K, B, W + 2): nets 2k, 2k + 1 see agent k
         q = self._run(critic, x, weight_grads=weight_grads).squeeze(-1).view(self.k, 2, -1)
         return q[:, 0], q[:, 1]
