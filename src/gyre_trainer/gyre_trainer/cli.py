@@ -26,13 +26,24 @@ def _fail(msg: str) -> 'SystemExit':
 
 
 # ----------------------------------------------------------------------------- eval
+def distinct_labels(paths: list[str]) -> list[str]:
+    """The shortest trailing parts of the paths that tell them apart: run/a/best.pt and
+    run/b/best.pt -> a/best.pt, b/best.pt (the same path twice keeps its full form)."""
+    parts = [os.path.normpath(p).split(os.sep) for p in paths]
+    for n in range(1, max((len(q) for q in parts), default=1) + 1):
+        labels = [os.path.join(*q[-n:]) for q in parts]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [os.path.normpath(p) for p in paths]
+
+
 def _load_actors(args) -> list:
     from gyre_agent.controllers import make_controller
     from gyre_agent.policy import Policy
     actors = []
-    for path in args.ckpt or []:
+    for path, label in zip(args.ckpt or [], distinct_labels(args.ckpt or [])):
         policy = Policy.load(path)
-        policy.name = os.path.basename(path)
+        policy.name = label
         actors.append(policy)
     for name in args.controller or []:
         actors.append(make_controller(name))

@@ -131,12 +131,13 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
 
 
 def format_table(summaries: list[dict[str, Any]]) -> str:
-    head = f"{'policy':<28}{'episodes':>9}{'success':>9}{'95% CI':>17}{'return':>10}" \
+    w = max([28] + [len(s['name']) + 2 for s in summaries])
+    head = f"{'policy':<{w}}{'episodes':>9}{'success':>9}{'95% CI':>17}{'return':>10}" \
            f"{'dist cost':>11}{'ctrl cost':>11}{'hits':>8}"
     rows = [head, '-' * len(head)]
     for s in summaries:
         lo, hi = s['success_ci95']
-        rows.append(f"{s['name']:<28}{s['episodes']:>9}{s['success_rate']:>9.3f}"
+        rows.append(f"{s['name']:<{w}}{s['episodes']:>9}{s['success_rate']:>9.3f}"
                     f"{f'[{lo:.3f}, {hi:.3f}]':>17}{s['mean_return']:>10.1f}"
                     f"{s['mean_distance_cost']:>11.1f}{s['mean_control_cost']:>11.1f}"
                     f"{s['mean_hits']:>8.1f}")

@@ -11,7 +11,8 @@ import torch
 
 from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import CheckpointError, Policy
-from gyre_trainer.evaluation import evaluate, wilson_interval
+from gyre_trainer.cli import distinct_labels
+from gyre_trainer.evaluation import evaluate, format_table, wilson_interval
 from gyre_trainer.td3 import TD3Config
 from gyre_trainer.train import REFILL_ROUNDS, AgentSpec, RunConfig, Trainer
 
@@ -195,3 +196,18 @@ def test_wilson_interval():
     lo, hi = wilson_interval(62, 100)
     assert lo == pytest.approx(0.5222, abs=1e-3) and hi == pytest.approx(0.7091, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+def test_eval_table_tells_checkpoints_of_the_same_file_name_apart():
+    paths = ['results/run/naive_s1/best.pt', 'results/run/velocity_s1/best.pt',
+             'checkpoints/velhist.pt']
+    assert distinct_labels(paths) == ['naive_s1/best.pt', 'velocity_s1/best.pt',
+                                      'checkpoints/velhist.pt']
+    assert distinct_labels(['a/x.pt', 'b/y.pt']) == ['x.pt', 'y.pt']
+    assert distinct_labels(['a/x.pt', 'a/x.pt']) == ['a/x.pt', 'a/x.pt']
+    long = 'vorticity_history_m10_s1/best.pt'
+    summary = {'name': long, 'episodes': 10, 'success_rate': 0.5, 'success_ci95': (0.2, 0.8),
+               'mean_return': 1.0, 'mean_distance_cost': 2.0, 'mean_control_cost': 3.0,
+               'mean_hits': 4.0}
+    head, _, row = format_table([summary]).splitlines()
+    assert row.startswith(long + '  ') and len(row) == len(head)  # columns stay aligned
