@@ -42,8 +42,10 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
 
 
 def entity_name(name: str, taken: set[str]) -> str:
-    """A policy name as one entity path part: 'checkpoints/velhist.pt' -> 'velhist'."""
-    base = re.sub(r'[^A-Za-z0-9_-]+', '_', pathlib.Path(name).stem or name).strip('_') or 'policy'
+    """A policy name (gyre eval's label) as one entity path part: 'velhist.pt' -> 'velhist',
+    'naive_s1/best.pt' -> 'naive_s1_best'."""
+    stem = str(pathlib.Path(name).with_suffix('')) if name.endswith('.pt') else name
+    base = re.sub(r'[^A-Za-z0-9_-]+', '_', stem).strip('_') or 'policy'
     out, i = base, 1
     while out in taken:
         i += 1

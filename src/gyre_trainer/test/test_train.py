@@ -13,6 +13,7 @@ from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import CheckpointError, Policy
 from gyre_trainer.cli import distinct_labels
 from gyre_trainer.evaluation import evaluate, format_table, wilson_interval
+from gyre_trainer.rerun_export import entity_name
 from gyre_trainer.td3 import TD3Config
 from gyre_trainer.train import REFILL_ROUNDS, AgentSpec, RunConfig, Trainer
 
@@ -211,3 +212,7 @@ def test_eval_table_tells_checkpoints_of_the_same_file_name_apart():
                'mean_hits': 4.0}
     head, _, row = format_table([summary]).splitlines()
     assert row.startswith(long + '  ') and len(row) == len(head)  # columns stay aligned
+    # and the rerun tracks of `gyre eval --rerun` keep them apart the same way
+    taken: set[str] = set()
+    assert [entity_name(n, taken) for n in distinct_labels(paths) + ['straight']] == [
+        'naive_s1_best', 'velocity_s1_best', 'checkpoints_velhist', 'straight']
