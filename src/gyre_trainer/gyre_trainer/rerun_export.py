@@ -44,7 +44,8 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
 def entity_name(name: str, taken: set[str]) -> str:
     """A policy name (gyre eval's label) as one entity path part: 'velhist.pt' -> 'velhist',
     'naive_s1/best.pt' -> 'naive_s1_best'."""
-    stem = str(pathlib.Path(name).with_suffix('')) if name.endswith('.pt') else name
+    path = pathlib.Path(name)
+    stem = str(path.parent / path.stem) if path.name else name  # the file suffix goes
     base = re.sub(r'[^A-Za-z0-9_-]+', '_', stem).strip('_') or 'policy'
     out, i = base, 1
     while out in taken:
