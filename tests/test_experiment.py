@@ -12,9 +12,9 @@ from gyre_agent.controllers import make_controller
 from gyre_trainer.closed_loop import ros_env
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiment import BUDGETS, grid_agents
-from gyre_trainer.report import judge_claim
+from gyre_trainer.report import judge_claims
 
-FIGURES = ['training_blind.png', 'training_params.png', 'blind_vs_params.png',
+FIGURES = ['training_blind.png', 'training_params.png', 'heldout_success.png', 'costs.png',
            'memory_sweep.png', 'robustness_velocity_noise.png', 'robustness_vorticity_noise.png',
            'robustness_A.png', 'robustness_omega.png', 'trajectory_velhist_vs_naive.png']
 
@@ -24,21 +24,32 @@ def gyre(*args):
                           capture_output=True, text=True, env=ros_env(), timeout=900)
 
 
-def test_smoke_grid_runs_every_stage_and_resumes(tmp_path):
-    out = tmp_path / 'smoke'
+@pytest.fixture(scope='module')
+def smoke_grid(tmp_path_factory):
+    out = tmp_path_factory.mktemp('grid') / 'smoke'
     r = gyre('experiment', 'paper', '--budget', 'smoke', '--out', out)
     assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_smoke_grid_runs_every_stage_and_resumes(smoke_grid):
+    out = smoke_grid
     agents = grid_agents(BUDGETS['smoke'], 'paper')
     assert len(agents) == 12  # 5 kinds x {blind, params} + the M=5 sweep of both histories
     for a in agents:
-        assert (out / 'train' / a.label / 'policy.pt').exists()
-        assert (out / 'eval' / f'{a.label}.json').exists()
+        assert (out / 'train' / a.label / 'best.pt').exists()  # the smoke budget validates
+        ev = json.loads((out / 'eval' / f'{a.label}.json').read_text())
+        assert ev['actor'] == 'best.pt' and ev['set'] == {'name': 'test', 'episodes': 12}
+        assert len(ev['success_bits']) == 12 and ev['trained_episodes'] == 16
+        assert (out / 'policies' / f'{a.label}.pt').exists()
         rob = json.loads((out / 'robustness' / f'{a.label}.json').read_text())
         assert {'velocity_noise=0.05', 'A=0.7', 'action_delay=1'} <= set(rob)
     for name in ('straight', 'flow_compensating', 'oracle'):
         assert (out / 'baselines' / f'{name}.json').exists()
         other = json.loads((out / 'baselines' / f'{name}@paper-literal.json').read_text())
         assert other['preset'] == 'paper-literal'
+    oracle = json.loads((out / 'baselines' / 'oracle.json').read_text())
+    assert oracle['config']['substeps'] == 5
     walls = json.loads((out / 'stage_wall_s.json').read_text())
     assert set(walls) == {'train', 'evaluate_agents', 'baselines', 'other_preset', 'robustness'}
     for f in FIGURES:
@@ -46,8 +57,16 @@ def test_smoke_grid_runs_every_stage_and_resumes(tmp_path):
     results = json.loads((out / 'results.json').read_text())
     assert {r['kind'] for r in results['agents']} == {'naive', 'velocity', 'vorticity',
                                                       'velocity_history', 'vorticity_history'}
+    row = next(r for r in results['agents'] if r['group'] == 'velocity_history_m10')
+    assert row['heldout']['per_seed'][0]['seed'] == 1 and 'pooled_wilson95' in row['heldout']
+    assert row['training_ma200']['end']['episode'] == 16
+    assert 'velocity_history_m10 vs velocity_history_m5' in results['comparisons']
+    assert {c['verdict'] for c in results['claims']} <= {'confirmed', 'contradicted',
+                                                         'not resolved', 'not judged'}
     report = (out / 'report.md').read_text()
-    assert 'Velocity history beats every other blind agent' in report and '| paper |' in report
+    assert 'Velocity history beats every other blind agent' in report
+    assert 'test set `test`, 12 episodes' in report and 'paper (8,000 episodes)' in report
+    assert 'lower bound on what full knowledge allows' in report
     assert 'Preset `paper-literal`: the oracle reaches' in report
     assert '| policy | velocity_noise=0.0 |' in report  # the robustness table
     assert 'oracle' in (out / 'results.md').read_text()
@@ -57,13 +76,37 @@ def test_smoke_grid_runs_every_stage_and_resumes(tmp_path):
     again = gyre('experiment', 'paper', '--budget', 'smoke', '--out', out)
     assert again.returncode == 0, again.stderr
     assert 'train: done before, skipped' in again.stdout
+    assert '(1 evaluated now)' in again.stdout
     again_walls = json.loads((out / 'stage_wall_s.json').read_text())
     assert again_walls['train'] >= walls['train']  # summed over invocations, never reset
     assert (out / 'eval' / f'{agents[0].label}.json').exists()
     assert (out / 'robustness' / 'straight.json').exists()
     other = gyre('experiment', 'paper', '--budget', 'smoke', '--preset', 'paper-literal',
                  '--out', out)
-    assert other.returncode == 2 and 'another budget, preset' in other.stderr
+    assert other.returncode == 2 and 'another grid, budget' in other.stderr
+
+
+def test_blind_grid_from_a_run_trained_elsewhere(smoke_grid, tmp_path):
+    out = tmp_path / 'blind'
+    r = gyre('experiment', 'blind', '--budget', 'smoke', '--train-from', smoke_grid / 'train',
+             '--out', out)
+    assert r.returncode == 0, r.stderr
+    assert 'train: copied 5 agents' in r.stdout
+    labels = sorted(p.name for p in (out / 'train').iterdir() if p.is_dir())
+    assert labels == ['naive_s1', 'velocity_history_m10_s1', 'velocity_s1',
+                      'vorticity_history_m10_s1', 'vorticity_s1']
+    assert not (out / 'train' / 'train_state.pt').exists()
+    results = json.loads((out / 'results.json').read_text())
+    assert results['grid'] == 'blind' and len(results['agents']) == 5
+    assert results['train_from'] == str(smoke_grid / 'train')
+    same = json.loads((smoke_grid / 'eval' / 'naive_s1.json').read_text())
+    here = json.loads((out / 'eval' / 'naive_s1.json').read_text())
+    assert here['success_bits'] == same['success_bits']  # the same actor on the same set
+    report = (out / 'report.md').read_text()
+    assert 'Trained elsewhere' in report and 'velocity_history_m5 not in this grid' in report
+    missing = gyre('experiment', 'blind', '--budget', 'smoke', '--train-from', tmp_path / 'none',
+                   '--out', tmp_path / 'x')
+    assert missing.returncode == 2 and 'no metrics for agents' in missing.stderr
 
 
 def test_estimate_projects_the_training_time(tmp_path):
@@ -104,14 +147,47 @@ def test_oracle_rejects_observation_input():
         make_controller('oracle').act(np.zeros((1, 3)))
 
 
-def test_claims_are_judged_on_the_intervals():
-    def row(kind, rate, lo, hi, params=False):
-        return {'kind': kind, 'memory': 10, 'with_params': params, 'success_rate': rate,
-                'success_ci95': [lo, hi], 'per_seed_success': [rate]}
-    vh, v = row('velocity_history', 0.7, 0.65, 0.75), row('velocity', 0.5, 0.45, 0.55)
-    assert '**confirmed**' in judge_claim('x', vh, v, 'higher')
-    assert '**contradicted**' in judge_claim('x', v, vh, 'higher')
-    close = row('velocity', 0.68, 0.63, 0.73)
-    assert '**not resolved**' in judge_claim('x', vh, close, 'higher')
-    assert '**confirmed**' in judge_claim('x', close, vh, 'not higher')
-    assert '**contradicted**' in judge_claim('x', vh, v, 'not higher')
+def _results(diffs: dict[tuple[str, str], tuple[float, float, float]]) -> dict:
+    """A results dict with the groups and success differences (mean, lo, hi) given."""
+    groups = {g for pair in diffs for g in pair}
+    rows = []
+    for g in groups:
+        params = g.endswith('_params')
+        base = g[:-len('_params')] if params else g
+        kind, memory = (base[:-4], int(base[-2:])) if '_m' in base else (base, 1)
+        rows.append({'group': g, 'kind': kind, 'memory': memory, 'with_params': params})
+    comparisons = {f'{a} vs {b}': {'a': a, 'b': b, 'success': {'difference': {
+        'mean': m, 'lo': lo, 'hi': hi, 'n': 3, 'method': 'paired t over 3 seed pairs'}}}
+        for (a, b), (m, lo, hi) in diffs.items()}
+    return {'agents': rows, 'comparisons': comparisons, 'equivalence_margin': 0.05}
+
+
+def test_claims_follow_from_the_intervals_and_ignorance_never_confirms():
+    vh, n = 'velocity_history_m10', 'naive'
+    others = {(vh, o): (0.2, 0.1, 0.3) for o in ('velocity', 'vorticity',
+                                                  'vorticity_history_m10', n)}
+    # naive with parameters falls from 0.28 to 0.07, seeds disagreeing: never "unaffected"
+    res = _results({**others, ('naive_params', n): (-0.21, -0.43, 0.01)})
+    claims = {c['claim']: c for c in judge_claims(res)}
+    assert claims['Velocity history beats every other blind agent (paper: 0.71 against '
+                  '0.49-0.60)']['verdict'] == 'confirmed'
+    unaffected = claims['Global parameters leave the naive agent unaffected (0.49 both)']
+    assert unaffected['verdict'] == 'not resolved'
+    res = _results({**others, ('naive_params', n): (-0.21, -0.25, -0.17)})
+    unaffected = {c['claim']: c for c in judge_claims(res)}[
+        'Global parameters leave the naive agent unaffected (0.49 both)']
+    assert unaffected['verdict'] == 'contradicted'
+    # one part not separated: the claim "beats every other" is not resolved
+    res = _results({**others, (vh, 'vorticity_history_m10'): (0.02, -0.03, 0.07)})
+    assert judge_claims(res)[0]['verdict'] == 'not resolved'
+    res = _results({**others, (vh, 'vorticity_history_m10'): (-0.05, -0.08, -0.02)})
+    assert judge_claims(res)[0]['verdict'] == 'contradicted'
+    # the reverse orientation of a stored comparison is read with the sign flipped
+    res = _results({**others, ('vorticity', 'velocity'): (0.01, -0.02, 0.04)})
+    comparable = {c['claim']: c for c in judge_claims(res)}[
+        'Vorticity and velocity agents succeed comparably (0.58 vs 0.60)']
+    assert comparable['verdict'] == 'confirmed'
+    # a memory sweep that was not run is not judged, not "not resolved"
+    best_m = {c['claim']: c for c in judge_claims(res)}[
+        'M = 10 is the best memory of velocity history (against M = 5 and 15)']
+    assert best_m['verdict'] == 'not judged'

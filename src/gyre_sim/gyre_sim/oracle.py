@@ -1,15 +1,16 @@
 """The oracle: a sampling model-predictive controller that knows the flow model and the
-episode's parameters (the yardstick of what is reachable; DESIGN.md quotes about 82% for
-such a controller).
+episode's parameters. It is a heuristic planner with full flow knowledge: what it reaches is a
+lower bound on what full knowledge allows, not an upper bound on what an agent can reach.
 
 Every `block` seconds it plans the next `horizon` seconds as piecewise-constant commands
 (one per block) by the cross-entropy method: sample command sequences around the current
-plan, roll them out with the exact flow model (one RK4 step per block), keep the elites,
-refit, repeat. The first block of the plan is then held (zero-order hold, as the robot's own
-commands are) until the next replan; the plan is shifted by one block to warm-start the
-next. Costs are the paper's reward terms summed over the steps of each block (distance to
-goal, control effort, minus the bonus inside the target circle), evaluated at block ends.
-Commands respect the 0.2 m/s per-component saturation by construction (samples clipped).
+plan, roll them out with the exact flow model, keep the elites, refit, repeat. The first
+block of the plan is then held (zero-order hold, as the robot's own commands are) until the
+next replan; the plan is shifted by one block to warm-start the next. A rollout integrates
+each block in `substeps` RK4 steps; the default, block / dt, is exactly the env's own step,
+and every step is scored with the env's reward (gyre_sim.reward), so the planner optimises the
+return it is evaluated on. Commands respect the 0.2 m/s per-component saturation by
+construction (samples clipped).
 
 It acts on raw readings (position, time, goal, A, eps, omega), not on an observation vector:
 `uses_readings = True`, `act_readings(readings)`; the evaluator and policy_node pass them.
@@ -22,7 +23,7 @@ import numpy as np
 
 from gyre_agent.observations import ObservationSpec, Readings
 from gyre_sim import dynamics
-from gyre_sim.reward import ALPHA, DELTA
+from gyre_sim.reward import reward_terms
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +44,9 @@ class OracleConfig:
     """Saturation of each command component (m/s)."""
     dt: float = dynamics.DT
     """Control step of the robot (s); a block is block / dt steps."""
+    substeps: int = 5
+    """RK4 steps per block in a rollout, each scored with the reward; block / dt (5) is the
+    env's own step. 1 is the coarse planner of earlier versions (one 0.5 s RK4 step)."""
     seed: int = 0
     """Seed of the sampling."""
 
@@ -55,6 +59,8 @@ class OracleConfig:
                              f'{self.samples}')
         if self.iterations < 1 or self.init_std <= 0:
             raise ValueError('oracle: iterations >= 1 and init_std > 0 required')
+        if self.substeps < 1:
+            raise ValueError(f'oracle: substeps must be >= 1, got {self.substeps}')
 
     @property
     def blocks(self) -> int:
@@ -67,22 +73,25 @@ class OracleConfig:
 
 def rollout_costs(x0: np.ndarray, t0: np.ndarray, goal: np.ndarray, A, eps, omega,
                   u: np.ndarray, cfg: OracleConfig) -> np.ndarray:
-    """Cost of command sequences u (N, S, B, 2) from positions x0 (N, 2) at times t0 (N,):
-    (N, S), lower is better."""
+    """Cost (minus the reward summed over the rollout) of command sequences u (N, S, B, 2)
+    from positions x0 (N, 2) at times t0 (N,): (N, S), lower is better."""
     n, s, b, _ = u.shape
     x = np.broadcast_to(x0[:, None, 0], (n, s)).copy()
     y = np.broadcast_to(x0[:, None, 1], (n, s)).copy()
     t = np.broadcast_to(t0[:, None], (n, s))
     A, eps, omega = (np.broadcast_to(np.asarray(p, dtype=np.float64)[:, None], (n, s))
                      for p in (A, eps, omega))
-    gx, gy = goal[:, None, 0], goal[:, None, 1]
+    g = np.broadcast_to(goal[:, None, :], (n, s, 2))
+    h = cfg.block / cfg.substeps
+    # each substep stands for h / dt control steps of the reward (1 with the default)
+    weight = h / cfg.dt
     cost = np.zeros((n, s))
-    m = cfg.steps_per_block
     for j in range(b):
-        ux, uy = u[:, :, j, 0], u[:, :, j, 1]
-        x, y = dynamics.step(x, y, t + j * cfg.block, ux, uy, A, eps, omega, cfg.block, 'rk4')
-        d2 = (x - gx) ** 2 + (y - gy) ** 2
-        cost += m * (d2 + ALPHA * (ux * ux + uy * uy) - (d2 < DELTA * DELTA))
+        uj = u[:, :, j]
+        for i in range(cfg.substeps):
+            x, y = dynamics.step(x, y, t + j * cfg.block + i * h, uj[..., 0], uj[..., 1], A,
+                                 eps, omega, h, 'rk4')
+            cost -= weight * reward_terms(np.stack([x, y], axis=-1), g, uj).reward
     return cost
 
 

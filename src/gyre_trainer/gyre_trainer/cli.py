@@ -142,7 +142,7 @@ def cmd_experiment(args) -> int:
     from gyre_agent.policy import CheckpointError
     from gyre_trainer.experiment import Experiment, estimate_wall_time
     if args.estimate:
-        e = estimate_wall_time(args.budget, args.preset, threads=args.threads)
+        e = estimate_wall_time(args.budget, args.preset, threads=args.threads, grid=args.grid)
         print(f"# budget {args.budget}: {e['agents']} agents; "
               f"{e['ms_per_batched_update']:.1f} ms per batched update "
               f"({e['ms_per_agent_update']:.2f} ms per agent), "
@@ -152,7 +152,8 @@ def cmd_experiment(args) -> int:
     if args.out is None:
         raise _fail('--out is required (the results folder, e.g. results/cpu-paper)')
     try:
-        exp = Experiment(args.budget, args.out, args.preset, _command_line(), args.threads)
+        exp = Experiment(args.budget, args.out, args.preset, _command_line(), args.threads,
+                         grid=args.grid, train_from=args.train_from)
         t0 = time.perf_counter()
         results = exp.run()
     except (CheckpointError, FileNotFoundError, ValueError) as e:
@@ -397,12 +398,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     x = sub.add_parser('experiment', help="the paper's agent grid, baselines, robustness, "
                        'report (resumable)')
-    x.add_argument('grid', choices=['paper'])
+    x.add_argument('grid', choices=['paper', 'blind'],
+                   help='paper: the whole study (42 agents at 3 seeds); blind: its five blind '
+                   'kinds (15)')
     x.add_argument('--budget', choices=['paper', 'cpu', 'smoke'], default='cpu')
     x.add_argument('--preset', choices=sorted(PRESETS), default='paper')
     x.add_argument('--out', help='results folder, e.g. results/cpu-paper (not needed with '
                    '--estimate)')
     x.add_argument('--threads', type=int, default=0, help='torch threads (0: default)')
+    x.add_argument('--train-from', metavar='RUN_DIR',
+                   help='take the trained agents from this gyre train folder instead of '
+                   'training (copied into OUT/train)')
     x.add_argument('--estimate', action='store_true',
                    help='only measure a few updates and project the training wall time')
     x.set_defaults(func=cmd_experiment)
@@ -425,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument('--episodes', type=int, default=TD3_DEFAULTS['episodes'])
     t.add_argument('--warmup-episodes', type=int, default=TD3_DEFAULTS['warmup_episodes'])
     t.add_argument('--utd', type=float, default=TD3_DEFAULTS['updates_per_step'],
-                   help='gradient updates per env step')
+                   help='gradient updates per collected env step (update-to-data ratio)')
     t.add_argument('--envs-per-agent', type=int, default=TD3_DEFAULTS['envs_per_agent'])
     t.add_argument('--batch-size', type=int, default=TD3_DEFAULTS['batch_size'])
     t.add_argument('--hidden', type=int, default=TD3_DEFAULTS['hidden'])

@@ -6,7 +6,6 @@ autoreset); the policy sees (N, dim) float32 observations, exactly as in the gym
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -16,6 +15,7 @@ from gymnasium.utils import seeding
 from gyre_agent.observations import ObservationSpec
 from gyre_sim.env import NavigationCore
 from gyre_sim.episodes import Episodes, Preset, draw_episode, get_preset, heldout_episodes
+from gyre_trainer.stats import wilson_interval
 
 DEFAULT_EPISODES = 1000
 
@@ -24,19 +24,6 @@ class Actor(Protocol):
     spec: ObservationSpec
 
     def act(self, obs: np.ndarray) -> np.ndarray: ...
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends (no 1e-18)
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return (lo, hi)
 
 
 class Trace(NamedTuple):

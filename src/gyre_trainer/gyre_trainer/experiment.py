@@ -1,22 +1,31 @@
-"""`gyre experiment paper`: the paper's agent grid, trained as one batch, evaluated on one
+"""`gyre experiment {paper,blind}`: an agent grid trained as one batch, evaluated on one
 held-out set beside the baselines (straight, flow_compensating, oracle), stressed for
-robustness, and summarised in a table, figures and a short report.
+robustness, and summarised with the seed as the statistical unit (gyre_trainer.stats) in
+tables, figures and a report that judges the paper's claims (gyre_trainer.report).
 
-Stages, each resumable (a stage whose output exists is skipped; training resumes from its
-train_state.pt), in OUT:
-  train/            the batched training run (gyre train layout: one folder per agent)
-  eval/*.json       held-out summary of every final policy
+Grids: `paper` is the paper's whole study (five kinds x blind / with params x seeds, plus the
+memory sweep of both history agents: 42 agents at three seeds); `blind` is its five blind
+kinds x seeds (15 agents).
+
+Stages, each resumable (an output that is there and still matches its inputs is kept;
+training resumes from its train_state.pt), in OUT:
+  train/            the batched training run (gyre train layout: one folder per agent), or a
+                    copy of a run trained elsewhere (--train-from)
+  eval/*.json       held-out result of every agent's evaluated actor, per-episode successes
   baselines/*.json  straight, flow_compensating, oracle on the same held-out set
   robustness/*.json sensor noise, flow parameters outside the training ranges, actuation delay
+  policies/*.pt     the evaluated actor of every agent (checkpoint format of checkpoints/)
   results.json, results.md, report.md, figures/*.png
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
 import pathlib
+import shutil
 import time
 from typing import Any, Sequence
 
@@ -26,16 +35,20 @@ from gyre_agent.controllers import make_controller
 from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
-from gyre_trainer.evaluation import evaluate, wilson_interval
+from gyre_trainer import stats
+from gyre_trainer.evaluation import evaluate
 from gyre_trainer.td3 import TD3Config
 from gyre_trainer.train import AgentSpec, RunConfig, Trainer
 
-# Held-out success rates the paper reports (its Table / text), by (kind, with_params).
-PAPER_SUCCESS = {('naive', False): 0.49, ('velocity', False): 0.60, ('vorticity', False): 0.58,
-                 ('velocity_history', False): 0.71, ('vorticity_history', False): 0.60,
-                 ('naive', True): 0.49, ('velocity', True): 0.49, ('vorticity', True): 0.54}
 BASELINES = ('straight', 'flow_compensating', 'oracle')
 HISTORY = ('velocity_history', 'vorticity_history')
+GRIDS = ('paper', 'blind')
+TEST_SET = 'test'
+READ_AT = (3000, 8000)
+"""Episode counts at which the paper's training metric is read: velocity history's peak
+(about 3,000 episodes) and the end of its training (8,000)."""
+THRESHOLDS = (0.5, 0.7)
+"""Validation success levels whose first crossing measures learning speed."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +61,7 @@ class Budget:
     memories: tuple[int, ...]
     """Memory sweep of the (blind) history agents; M = 10 is the grid's own."""
     eval_episodes: int
-    """Held-out episodes for agents, straight and flow_compensating."""
+    """Held-out test episodes for agents, straight and flow_compensating."""
     oracle_episodes: int
     robust_episodes: int
     hidden: int = 256
@@ -56,45 +69,74 @@ class Budget:
     buffer_size: int = 1_000_000
     utd: float = 0.25
     bf16: bool = True
+    eval_every: int = 0
+    """Validation every this many training episodes (0: none); needed for actor = 'best'
+    and for the learning-speed figures."""
+    validation_episodes: int = 200
+    actor: str = 'final'
+    """Which actor of an agent is evaluated: 'final' (policy.pt) or 'best' (best.pt, the
+    best on the validation set: never chosen on the test set)."""
     velocity_noise: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
     vorticity_noise: tuple[float, ...] = (0.0, 0.1, 0.25, 0.5)
     A_values: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7)
     omega_ranges: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 2 * math.pi / 3),
                                                      (2 * math.pi / 3, 3.5))
 
+    def __post_init__(self) -> None:
+        if self.actor not in ('final', 'best'):
+            raise ValueError(f"budget {self.name}: actor must be 'final' or 'best'")
+        if self.actor == 'best' and not self.eval_every:
+            raise ValueError(f'budget {self.name}: the best actor needs validation '
+                             '(eval_every > 0)')
+
+    def training(self) -> dict:
+        """The fields that decide what is trained (a resume must not change them)."""
+        keys = ('episodes', 'warmup_episodes', 'seeds', 'memories', 'hidden', 'batch_size',
+                'buffer_size', 'utd', 'bf16', 'eval_every', 'validation_episodes')
+        return json.loads(json.dumps({k: getattr(self, k) for k in keys}))
+
 
 BUDGETS = {
-    'paper': Budget('paper', 8000, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 500),
-    # What fits a few hours here, all stages. Measured with `--threads 2` on this 2-core
-    # machine: a round of the 42-agent batch (8 episodes each; 800 batched updates at UTD
-    # 1/8) takes 130-190 s, so 600 episodes train in about 2.2 h and the evaluations add about
-    # 15 min. UTD 1/4 would double the training; the paper budget (8000 episodes, UTD 1/4) is
-    # about three days. `--estimate` (a 10k buffer, warm caches) reads low: 100-130 ms per
-    # batched update against 160-230 ms in the run. A smaller buffer keeps 42 rings in memory.
+    # The paper's budget: 8,000 episodes, UTD 1/4, the validation-best actor on 5,000 test
+    # episodes (enough to order agents 0.02 apart).
+    'paper': Budget('paper', 8000, 200, (1, 5, 10), (5, 10, 15), 5000, 5000, 500,
+                    eval_every=200, actor='best'),
+    # What fits a few hours here, all stages: a round of the 42-agent batch (8 episodes each;
+    # 800 batched updates at UTD 1/8) takes 130-190 s with --threads 2 on the 2-core machine,
+    # so 600 episodes train in about 2.2 h. Its final actors on the quick 1,000-episode set.
     'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 200,
                   buffer_size=250_000, utd=0.125),
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
-                    buffer_size=20_000, bf16=False, velocity_noise=(0.0, 0.05),
-                    vorticity_noise=(0.0, 0.25),
+                    buffer_size=20_000, bf16=False, eval_every=8, validation_episodes=6,
+                    actor='best', velocity_noise=(0.0, 0.05), vorticity_noise=(0.0, 0.25),
                     A_values=(0.1, 0.7), omega_ranges=((0.2, 0.5),)),
 }
 
 
-def grid_agents(budget: Budget, preset: str) -> list[AgentSpec]:
-    """Five kinds x {blind, with params} x seeds, plus the memory sweep (blind)."""
+def grid_agents(budget: Budget, preset: str, grid: str = 'paper') -> list[AgentSpec]:
+    """`paper`: five kinds x {blind, with params} x seeds, plus the memory sweep (blind);
+    `blind`: five blind kinds x seeds."""
+    if grid not in GRIDS:
+        raise ValueError(f'grid {grid!r} is not one of {GRIDS}')
     varied = get_preset(preset).varied
     agents = []
     for kind in KINDS:
-        for with_params in (False, True):
+        for with_params in (False, True) if grid == 'paper' else (False,):
             memory = 10 if kind in HISTORY else 1
             agents += [AgentSpec(ObservationSpec(kind, memory, with_params, varied), s)
                        for s in budget.seeds]
-    for kind in HISTORY:
-        for m in budget.memories:
-            if m != 10:
-                agents += [AgentSpec(ObservationSpec(kind, m, False, varied), s)
-                           for s in budget.seeds]
+    if grid == 'paper':
+        for kind in HISTORY:
+            for m in budget.memories:
+                if m != 10:
+                    agents += [AgentSpec(ObservationSpec(kind, m, False, varied), s)
+                               for s in budget.seeds]
     return agents
+
+
+def group_of(a: AgentSpec) -> str:
+    """An agent's label without its seed: the seeds of one group are one agent kind."""
+    return a.label.rsplit('_s', 1)[0]
 
 
 def _write_json(path: pathlib.Path, data: Any) -> None:
@@ -103,40 +145,86 @@ def _write_json(path: pathlib.Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def _read_json(path: pathlib.Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _sha256(path: pathlib.Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _bits(success: np.ndarray) -> str:
+    return ''.join('1' if s else '0' for s in np.asarray(success, bool))
+
+
+def success_of(record: dict) -> np.ndarray:
+    """Per-episode successes of an eval or baseline record."""
+    return np.frombuffer(record['success_bits'].encode(), np.uint8) == ord('1')
+
+
 def _log(msg: str) -> None:
     print(f'# {time.strftime("%H:%M:%S")} {msg}', flush=True)
 
 
+def _jsonl(path: pathlib.Path) -> list[dict]:
+    """The complete JSON lines of a file (a torn last line of a running trainer is left
+    out)."""
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return out
+
+
 class Experiment:
     def __init__(self, budget: str, out: str, preset: str = 'paper', command: str = '',
-                 threads: int = 0) -> None:
+                 threads: int = 0, grid: str = 'paper', train_from: str | None = None) -> None:
         if budget not in BUDGETS:
             raise ValueError(f'budget {budget!r} is not one of {sorted(BUDGETS)}')
         self.budget = BUDGETS[budget]
+        self.grid = grid
         self.preset = get_preset(preset).name
         self.out = pathlib.Path(out)
         self.command = command
         self.threads = threads
-        self.agents = grid_agents(self.budget, self.preset)
+        self.train_from = pathlib.Path(train_from) if train_from else None
+        self.agents = grid_agents(self.budget, self.preset, grid)
         self.timings: dict[str, float] = {}
 
     # ---------------------------------------------------------------- stages
     def run(self) -> dict:
         self.out.mkdir(parents=True, exist_ok=True)
         meta = self.out / 'experiment.json'
-        spec = {'budget': dataclasses.asdict(self.budget), 'preset': self.preset,
+        spec = {'grid': self.grid, 'budget': self.budget.training(), 'preset': self.preset,
                 'agents': [a.label for a in self.agents]}
-        if meta.exists():
-            old = json.loads(meta.read_text())
-            if {k: old.get(k) for k in spec} != json.loads(json.dumps(spec)):
-                raise ValueError(f'{self.out} holds an experiment with another budget, preset '
-                                 'or grid; choose another --out')
+        old = _read_json(meta)
+        if old is not None:
+            old_budget = old.get('budget', {})
+            was = {'grid': old.get('grid', 'paper'), 'preset': old.get('preset'),
+                   'agents': old.get('agents'),
+                   'budget': {k: old_budget.get(k, 0 if k == 'eval_every' else
+                                                200 if k == 'validation_episodes' else None)
+                              for k in spec['budget']}}
+            if was != spec:
+                raise ValueError(f'{self.out} holds an experiment with another grid, budget, '
+                                 'preset or agents; choose another --out')
+            old['budget_spec'] = dataclasses.asdict(self.budget)
+            _write_json(meta, old)
         else:
-            _write_json(meta, {**spec, 'command': self.command})
+            _write_json(meta, {**spec, 'budget_spec': dataclasses.asdict(self.budget),
+                               'command': self.command,
+                               'train_from': str(self.train_from) if self.train_from else None})
         # wall time spent in each stage, summed over resumed invocations (a skipped stage adds
         # 0; an interrupted one adds what it ran)
         timings_path = self.out / 'stage_wall_s.json'
-        self.timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+        self.timings = _read_json(timings_path) or {}
         for stage in (self.train, self.evaluate_agents, self.baselines, self.other_preset,
                       self.robustness):
             t0 = time.perf_counter()
@@ -153,9 +241,13 @@ class Experiment:
         return results
 
     def train(self) -> None:
+        if self.train_from is not None:
+            self.copy_training()
+            return
         b = self.budget
-        run = RunConfig(out=str(self.out / 'train'), preset=self.preset, eval_every=0,
-                        save_buffer=False, threads=self.threads, progress=False)
+        run = RunConfig(out=str(self.out / 'train'), preset=self.preset, eval_every=b.eval_every,
+                        eval_episodes=b.validation_episodes, save_buffer=False,
+                        threads=self.threads, progress=False)
         cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes,
                         hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.buffer_size,
                         updates_per_step=b.utd, bf16=b.bf16)
@@ -168,48 +260,101 @@ class Experiment:
              f'{" (resumed)" if resume else ""}')
         trainer.train(resume=resume)
 
+    def copy_training(self) -> None:
+        """Take the agents of a `gyre train` run folder trained elsewhere (a worktree at a
+        fixed commit, another machine): its run.json and per agent the logs and actors,
+        complete lines only (the run may still be training)."""
+        src = self.train_from
+        missing = [a.label for a in self.agents if not (src / a.label / 'metrics.jsonl').exists()]
+        if missing:
+            raise FileNotFoundError(f'--train-from {src}: no metrics for agents {missing}')
+        dst = self.out / 'train'
+        dst.mkdir(parents=True, exist_ok=True)
+        if (src / 'run.json').exists():
+            shutil.copyfile(src / 'run.json', dst / 'run.json')
+        for a in self.agents:
+            (dst / a.label).mkdir(exist_ok=True)
+            for name in ('metrics.jsonl', 'evals.jsonl'):
+                rows = _jsonl(src / a.label / name)
+                (dst / a.label / name).write_text(''.join(json.dumps(r) + '\n' for r in rows))
+            for name in ('policy.pt', 'best.pt'):
+                if (src / a.label / name).exists():
+                    shutil.copyfile(src / a.label / name, dst / a.label / name)
+        done = min(len(_jsonl(dst / a.label / 'metrics.jsonl')) for a in self.agents)
+        _log(f'train: copied {len(self.agents)} agents from {src} ({done} episodes each)')
+
     def policy_path(self, a: AgentSpec) -> pathlib.Path:
-        return self.out / 'train' / a.label / 'policy.pt'
+        name = 'best.pt' if self.budget.actor == 'best' else 'policy.pt'
+        return self.out / 'train' / a.label / name
+
+    def trained_episodes(self, a: AgentSpec) -> int:
+        rows = _jsonl(self.out / 'train' / a.label / 'metrics.jsonl')
+        return rows[-1]['episode'] + 1 if rows else 0
 
     def evaluate_agents(self) -> None:
         (self.out / 'eval').mkdir(exist_ok=True)
+        (self.out / 'policies').mkdir(exist_ok=True)
+        n, done = self.budget.eval_episodes, 0
         for a in self.agents:
             path = self.out / 'eval' / f'{a.label}.json'
-            if path.exists():
+            ckpt = self.policy_path(a)
+            if not ckpt.exists():
+                raise FileNotFoundError(f'{ckpt}: the agent has no {ckpt.name} to evaluate')
+            sha = _sha256(ckpt)
+            old = _read_json(path)
+            if old and old.get('policy_sha256') == sha and old.get('episodes') == n and \
+                    'success_bits' in old:
                 continue
-            s = evaluate(Policy.load(self.policy_path(a)), self.preset, self.budget.eval_episodes,
-                         name=a.label).summary()
-            _write_json(path, {**s, 'kind': a.spec.kind, 'memory': a.spec.memory,
-                               'with_params': a.spec.with_params, 'seed': a.seed})
-        _log(f'eval: {len(self.agents)} agents on {self.budget.eval_episodes} held-out episodes')
+            policy = Policy.load(ckpt)
+            res = evaluate(policy, self.preset, n, name=a.label)
+            rec = {**res.summary(), 'kind': a.spec.kind, 'memory': a.spec.memory,
+                   'with_params': a.spec.with_params, 'seed': a.seed,
+                   'set': {'name': TEST_SET, 'episodes': n}, 'actor': ckpt.name,
+                   'policy_sha256': sha, 'actor_episodes': policy.metadata.get('episodes'),
+                   'trained_episodes': self.trained_episodes(a),
+                   'success_bits': _bits(res.success)}
+            if old and old.get('episodes') == n and old.get('policy_sha256') is None and \
+                    abs(old['success_rate'] - rec['success_rate']) > 1e-12:
+                _log(f'eval: {a.label} now {rec["success_rate"]:.4f}, was '
+                     f'{old["success_rate"]:.4f} (same actor file and set)')
+            _write_json(path, rec)
+            policy.metadata['trained_episodes'] = rec['trained_episodes']
+            policy.metadata['evaluation'] = {'heldout_test': res.summary(),
+                                             'set': rec['set'], 'command': self.command}
+            policy.save(self.out / 'policies' / f'{a.label}.pt')
+            done += 1
+        _log(f'eval: {len(self.agents)} agents on {n} held-out episodes ({done} evaluated now)')
+
+    def _baseline(self, name: str, preset: str, path: pathlib.Path) -> None:
+        n = self.budget.oracle_episodes if name == 'oracle' else self.budget.eval_episodes
+        actor = make_controller(name)
+        config = dataclasses.asdict(actor.cfg) if name == 'oracle' else {}
+        old = _read_json(path)
+        if old and old.get('episodes') == n and old.get('config', {}) == config and \
+                'success_bits' in old:
+            return
+        t0 = time.perf_counter()
+        res = evaluate(actor, preset, n, name=name)
+        _write_json(path, {**res.summary(), 'preset': preset, 'config': config,
+                           'set': {'name': TEST_SET, 'episodes': n},
+                           'wall_s': round(time.perf_counter() - t0, 1),
+                           'success_bits': _bits(res.success)})
 
     def baselines(self) -> None:
         (self.out / 'baselines').mkdir(exist_ok=True)
         for name in BASELINES:
-            path = self.out / 'baselines' / f'{name}.json'
-            if path.exists():
-                continue
-            n = self.budget.oracle_episodes if name == 'oracle' else self.budget.eval_episodes
-            t0 = time.perf_counter()
-            s = evaluate(make_controller(name), self.preset, n, name=name).summary()
-            s['wall_s'] = round(time.perf_counter() - t0, 1)
-            _write_json(path, s)
+            self._baseline(name, self.preset, self.out / 'baselines' / f'{name}.json')
         _log('baselines: ' + ', '.join(BASELINES))
 
     @property
     def other(self) -> str:
         """The preset the grid is not run under: its baselines say which preset matches the
-        paper's numbers (an oracle that knows the flow bounds what any agent can reach)."""
+        paper's numbers."""
         return 'paper-literal' if self.preset == 'paper' else 'paper'
 
     def other_preset(self) -> None:
         for name in BASELINES:
-            path = self.out / 'baselines' / f'{name}@{self.other}.json'
-            if path.exists():
-                continue
-            n = self.budget.oracle_episodes if name == 'oracle' else self.budget.eval_episodes
-            s = evaluate(make_controller(name), self.other, n, name=name).summary()
-            _write_json(path, {**s, 'preset': self.other})
+            self._baseline(name, self.other, self.out / 'baselines' / f'{name}@{self.other}.json')
         _log(f'baselines under preset {self.other}: ' + ', '.join(BASELINES))
 
     def conditions(self) -> list[tuple[str, dict]]:
@@ -235,69 +380,149 @@ class Experiment:
     def robustness(self) -> None:
         (self.out / 'robustness').mkdir(exist_ok=True)
         conds = self.conditions()
-        actors = [(a.label, lambda a=a: Policy.load(self.policy_path(a))) for a in self.agents]
-        actors += [(name, lambda name=name: make_controller(name))
-                   for name in ('straight', 'flow_compensating')]
-        for label, make in actors:
+        actors = [(a.label, self.policy_path(a)) for a in self.agents]
+        actors += [(name, None) for name in ('straight', 'flow_compensating')]
+        for label, ckpt in actors:
             path = self.out / 'robustness' / f'{label}.json'
-            if path.exists():
+            sha = _sha256(ckpt) if ckpt is not None else None
+            old = _read_json(path)
+            if old is not None and old.get('policy_sha256') == sha:  # None: a controller
                 continue
-            actor = make()
-            res = {}
+            actor = Policy.load(ckpt) if ckpt is not None else make_controller(label)
+            res: dict[str, Any] = {}
             for cond, kw in conds:
                 kw = {'preset': self.preset, **kw}
                 res[cond] = evaluate(actor, name=label, **kw).summary()
+            if sha is not None:
+                res['policy_sha256'] = sha
             _write_json(path, res)
         _log(f'robustness: {len(conds)} conditions x {len(actors)} policies')
 
     # ---------------------------------------------------------------- results
     def collect(self) -> dict:
-        evals = {a.label: json.loads((self.out / 'eval' / f'{a.label}.json').read_text())
-                 for a in self.agents}
-        groups: dict[tuple, list[dict]] = {}
+        """results.json: per agent group the held-out statistics over seeds, the paper's
+        training metric, learning speed; the comparisons the claims rest on; baselines."""
+        evals = {a.label: _read_json(self.out / 'eval' / f'{a.label}.json') for a in self.agents}
+        groups: dict[str, list[AgentSpec]] = {}
         for a in self.agents:
-            groups.setdefault((a.spec.kind, a.spec.memory, a.spec.with_params), []) \
-                .append(evals[a.label])
-        rows = []
-        for (kind, memory, wp), ss in groups.items():
-            succ = sum(round(s['success_rate'] * s['episodes']) for s in ss)
-            n = sum(s['episodes'] for s in ss)
-            rows.append({'kind': kind, 'memory': memory, 'with_params': wp,
-                         'seeds': [s['seed'] for s in ss],
-                         'success_rate': float(np.mean([s['success_rate'] for s in ss])),
-                         'success_ci95': list(wilson_interval(succ, n)),
-                         'per_seed_success': [s['success_rate'] for s in ss],
-                         'mean_return': float(np.mean([s['mean_return'] for s in ss])),
-                         'mean_distance_cost': float(np.mean([s['mean_distance_cost']
-                                                              for s in ss])),
-                         'mean_control_cost': float(np.mean([s['mean_control_cost']
-                                                             for s in ss])),
-                         'paper_success': PAPER_SUCCESS.get((kind, wp)) if
-                         kind not in HISTORY or memory == 10 else None})
-        baselines = {n: json.loads((self.out / 'baselines' / f'{n}.json').read_text())
-                     for n in BASELINES}
-        other = {n: json.loads((self.out / 'baselines' / f'{n}@{self.other}.json').read_text())
+            groups.setdefault(group_of(a), []).append(a)
+        rows = {g: self._group_row(g, members, evals) for g, members in groups.items()}
+        baselines = {n: _read_json(self.out / 'baselines' / f'{n}.json') for n in BASELINES}
+        other = {n: _read_json(self.out / 'baselines' / f'{n}@{self.other}.json')
                  for n in BASELINES}
+        comparisons = self._comparisons(groups, evals, rows, baselines)
         robust = {p.stem: json.loads(p.read_text())
                   for p in sorted((self.out / 'robustness').glob('*.json'))}
-        results = {'budget': self.budget.name, 'preset': self.preset, 'agents': rows,
-                   'per_agent': evals, 'baselines': baselines,
-                   'other_preset': {'preset': self.other, 'baselines': other},
-                   'robustness': robust, 'budget_spec': dataclasses.asdict(self.budget),
-                   'stage_wall_s': self.timings, 'command': self.command}
+        strip = (lambda r: {k: v for k, v in r.items() if k != 'success_bits'})
+        b = self.budget
+        results = {
+            'grid': self.grid, 'budget': b.name, 'preset': self.preset,
+            'test_set': {'name': TEST_SET, 'episodes': b.eval_episodes},
+            'validation': ({'name': 'validation', 'episodes': b.validation_episodes,
+                            'every': b.eval_every} if b.eval_every else None),
+            'actor': b.actor, 'equivalence_margin': stats.EQUIVALENCE_MARGIN,
+            'agents': list(rows.values()), 'per_agent': {k: strip(v) for k, v in evals.items()},
+            'comparisons': comparisons,
+            'baselines': {k: strip(v) for k, v in baselines.items()},
+            'other_preset': {'preset': self.other,
+                             'baselines': {k: strip(v) for k, v in other.items()}},
+            'robustness': robust, 'budget_spec': dataclasses.asdict(b),
+            'stage_wall_s': self.timings, 'command': self.command,
+            'train_from': str(self.train_from) if self.train_from else None,
+            'train_command': (_read_json(self.out / 'train' / 'run.json') or {}).get('command'),
+        }
+        from gyre_trainer.report import judge_claims  # noqa: PLC0415 - matplotlib-free part
+        results['claims'] = judge_claims(results)
         _write_json(self.out / 'results.json', results)
         return results
 
+    def _group_row(self, group: str, members: Sequence[AgentSpec], evals: dict) -> dict:
+        spec = members[0].spec
+        seeds = [a.seed for a in members]
+        ev = [evals[a.label] for a in members]
+        per_seed_cost = {k: [float(e[f'mean_{k}']) for e in ev]
+                         for k in ('distance_cost', 'control_cost', 'return')}
+        metrics = [_jsonl(self.out / 'train' / a.label / 'metrics.jsonl') for a in members]
+        valid = [_jsonl(self.out / 'train' / a.label / 'evals.jsonl') for a in members]
+        trained = [len(m) for m in metrics]
+        ma200: dict[str, dict] = {}
+        for at in [*READ_AT, 'end']:
+            e = min(trained) if at == 'end' else at
+            if e == 0 or e > min(trained):
+                continue
+            vals = [float(m[e - 1]['success_ma200']) for m in metrics]
+            ma200[str(at)] = {'episode': e, 'per_seed': vals,
+                              'mean': stats.t_interval(vals).to_dict()}
+        learning = {}
+        if all(valid):
+            for th in THRESHOLDS:
+                reach = [stats.episodes_to_reach(v, th) for v in valid]
+                learning[str(th)] = {'per_seed': reach, 'censored_at': trained,
+                                     'mean': (stats.t_interval(reach).to_dict()
+                                              if None not in reach else None)}
+        return {'group': group, 'kind': spec.kind, 'memory': spec.memory,
+                'with_params': spec.with_params, 'seeds': seeds,
+                'labels': [a.label for a in members], 'trained_episodes': trained,
+                'actor_episodes': [e.get('actor_episodes') for e in ev],
+                'heldout': stats.seed_summary(seeds, [success_of(e) for e in ev]),
+                **{k: {'per_seed': v, 'mean': stats.t_interval(v).to_dict()}
+                   for k, v in per_seed_cost.items()},
+                'training_ma200': ma200, 'learning': learning}
+
+    def _comparisons(self, groups: dict[str, list[AgentSpec]], evals: dict, rows: dict,
+                     baselines: dict) -> dict:
+        """Every pair of groups of the same kind family that a claim can ask about: all pairs
+        of blind M = 10 kinds, each kind blind against with params, the memory sweep against
+        M = 10; success (paired on episodes), costs and learning speed."""
+        main = [g for g, m in groups.items() if not m[0].spec.with_params and
+                (not m[0].spec.is_history or m[0].spec.memory == 10)]
+        pairs = [(a, b) for i, a in enumerate(main) for b in main[i + 1:]]
+        for g, m in groups.items():
+            s = m[0].spec
+            if s.with_params:
+                blind = group_of(AgentSpec(dataclasses.replace(s, with_params=False), 0))
+                if blind in groups:
+                    pairs.append((g, blind))
+            elif s.is_history and s.memory != 10:
+                ten = group_of(AgentSpec(dataclasses.replace(s, memory=10), 0))
+                if ten in groups:
+                    pairs.append((ten, g))
+        out = {}
+        for a, b in pairs:
+            ma, mb = groups[a], groups[b]
+            sa, sb = [x.seed for x in ma], [x.seed for x in mb]
+            entry = {'a': a, 'b': b, 'success': stats.compare(
+                sa, [success_of(evals[x.label]) for x in ma],
+                sb, [success_of(evals[x.label]) for x in mb])}
+            for k in ('distance_cost', 'control_cost'):
+                entry[k] = stats.difference_of_means(sa, rows[a][k]['per_seed'],
+                                                     sb, rows[b][k]['per_seed']).to_dict()
+            for th, la in rows[a]['learning'].items():
+                lb = rows[b]['learning'].get(th)
+                ra, rb = la['per_seed'], lb['per_seed'] if lb else None
+                if rb is not None and None not in ra and None not in rb:
+                    entry[f'episodes_to_{th}'] = stats.difference_of_means(sa, ra, sb,
+                                                                           rb).to_dict()
+            out[f'{a} vs {b}'] = entry
+        for g, m in groups.items():  # every group against the two classical baselines
+            for name in ('straight', 'flow_compensating'):
+                if baselines.get(name):
+                    succ = success_of(baselines[name])
+                    out[f'{g} vs {name}'] = {'a': g, 'b': name, 'success': stats.compare(
+                        [x.seed for x in m], [success_of(evals[x.label]) for x in m],
+                        [x.seed for x in m], [succ] * len(m))}
+        return out
+
 
 def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
-                       steps: int = 50, threads: int = 0) -> dict:
+                       steps: int = 50, threads: int = 0, grid: str = 'paper') -> dict:
     """Time a few batched updates and env steps of the budget's whole grid and project the
     training wall time (updates dominate: 8 envs x 800 steps x utd updates per round)."""
     import torch  # noqa: PLC0415
     if threads:
         torch.set_num_threads(threads)
     b = BUDGETS[budget]
-    agents = grid_agents(b, preset)
+    agents = grid_agents(b, preset, grid)
     cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes, hidden=b.hidden,
                     batch_size=b.batch_size, buffer_size=max(b.batch_size, 10_000),
                     updates_per_step=b.utd, bf16=b.bf16)

@@ -121,7 +121,8 @@ def metrics_files(paths: Sequence[str | pathlib.Path]) -> dict[str, pathlib.Path
     return out
 
 
-def _smooth(y: np.ndarray, window: int) -> np.ndarray:
+def smooth(y: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average over window values (shorter at the start)."""
     if len(y) < window:
         return y
     c = np.cumsum(np.insert(y, 0, 0.0))
@@ -143,7 +144,7 @@ def plot_training_curves(out: str | pathlib.Path, runs: dict[str, str | pathlib.
     for j, (label, d) in enumerate(data.items()):
         c = COLOURS[j % len(COLOURS)] if len(data) > 1 else 'tab:blue'
         for key, _, ax in panels:
-            y = d[key] if key == 'success_ma200' else _smooth(d[key], window)
+            y = d[key] if key == 'success_ma200' else smooth(d[key], window)
             ax.plot(d['episode'], y, color=c, lw=1.5, label=label)
     for key, name, ax in panels:
         ax.set_title(name)

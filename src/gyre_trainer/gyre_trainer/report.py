@@ -1,189 +1,479 @@
-"""Tables, figures and the markdown report of an experiment grid (gyre_trainer.experiment)."""
+"""Tables, figures, the paper's claims judged, and the markdown report of an experiment grid.
+
+Two metrics, never in one column:
+- held-out success: deterministic actor on the test set (its name and size in every table);
+  the statistics of gyre_trainer.stats with the seed as the unit;
+- the paper's metric: success as a moving average over 200 *training* episodes (exploration
+  noise on), read at the paper's episode counts; the paper's numbers stand beside it only.
+
+judge_claims() needs no matplotlib; the figures import it lazily (gyre_trainer.plots).
+"""
 from __future__ import annotations
 
+import math
 import pathlib
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from gyre_agent.policy import Policy
-from gyre_trainer import plots
-from gyre_trainer.evaluation import evaluate
-from gyre_trainer.experiment import PAPER_SUCCESS
+from gyre_trainer import plots, stats
 
 LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
           'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}
+# The paper's success rates (its training metric: moving average of 200 training episodes at
+# the end of 8,000), by (kind, with_params); history agents at M = 10.
+PAPER_SUCCESS = {('naive', False): 0.49, ('velocity', False): 0.60, ('vorticity', False): 0.58,
+                 ('velocity_history', False): 0.71, ('vorticity_history', False): 0.60,
+                 ('naive', True): 0.49, ('velocity', True): 0.49, ('vorticity', True): 0.54}
+NOT_JUDGED = 'not judged'
 
 
-def _name(row: dict) -> str:
+def group_name(kind: str, memory: int | None = None, params: bool = False) -> str:
+    """The group key of experiment.group_of: label without seed."""
+    if memory is None:
+        memory = 10 if kind.endswith('_history') else 1
+    mem = f'_m{memory}' if kind.endswith('_history') else ''
+    return f'{kind}{mem}{"_params" if params else ""}'
+
+
+def display(row: dict) -> str:
     mem = f' M={row["memory"]}' if 'history' in row['kind'] else ''
     return f'{LABELS[row["kind"]]}{mem}{" + params" if row["with_params"] else ""}'
 
 
-def results_table(results: dict) -> str:
-    """Markdown: agents (mean over seeds, per-seed values) beside the paper and baselines."""
-    head = ('| policy | held-out success | 95% CI (pooled) | per seed | paper | return | '
-            'distance cost | control cost |\n|---|---|---|---|---|---|---|---|')
-    lines = [head]
-    for r in sorted(results['agents'], key=lambda r: (r['with_params'], r['kind'], r['memory'])):
-        lo, hi = r['success_ci95']
-        paper = f'{r["paper_success"]:.2f}' if r['paper_success'] is not None else ''
-        seeds = ', '.join(f'{s:.3f}' for s in r['per_seed_success'])
-        lines.append(f'| {_name(r)} | {r["success_rate"]:.3f} | [{lo:.3f}, {hi:.3f}] | {seeds} '
-                     f'| {paper} | {r["mean_return"]:.1f} | {r["mean_distance_cost"]:.1f} | '
-                     f'{r["mean_control_cost"]:.1f} |')
-    for name, s in results['baselines'].items():
-        lo, hi = s['success_ci95']
-        lines.append(f'| baseline: {name} ({s["episodes"]} episodes) | {s["success_rate"]:.3f} '
-                     f'| [{lo:.3f}, {hi:.3f}] | | | {s["mean_return"]:.1f} | '
-                     f'{s["mean_distance_cost"]:.1f} | {s["mean_control_cost"]:.1f} |')
-    return '\n'.join(lines) + '\n'
+def _rows(results: dict) -> dict[str, dict]:
+    return {r['group']: r for r in results['agents']}
 
 
-def _row(results: dict, kind: str, memory: int | None = None, params: bool = False):
-    for r in results['agents']:
-        if r['kind'] == kind and r['with_params'] == params and \
-                (memory is None or r['memory'] == memory):
-            return r
+def _num(x: float, digits: int) -> str:
+    return f'{x + 0.0:.{digits}f}'.replace('-0.' + '0' * digits, '0.' + '0' * digits) \
+        if digits else f'{x + 0.0:.0f}'.replace('-0', '0')
+
+
+def _est(d: dict | None, digits: int = 3) -> str:
+    if d is None:
+        return ''
+    if not math.isfinite(d['lo']):
+        return f'{_num(d["mean"], digits)} (one seed: no interval)'
+    return f'{_num(d["mean"], digits)} [{_num(d["lo"], digits)}, {_num(d["hi"], digits)}]'
+
+
+def _sorted_rows(results: dict) -> list[dict]:
+    order = {k: i for i, k in enumerate(LABELS)}
+    return sorted(results['agents'], key=lambda r: (r['with_params'], order[r['kind']],
+                                                    r['memory']))
+
+
+# ----------------------------------------------------------------------------- claims
+def _difference(results: dict, a: str, b: str, metric: str) -> dict | None:
+    """Estimate dict of metric(A) - metric(B) from the comparisons, either orientation."""
+    cmp = results['comparisons']
+    if f'{a} vs {b}' in cmp:
+        entry = cmp[f'{a} vs {b}']
+        d = entry['success']['difference'] if metric == 'success' else entry.get(metric)
+        return d
+    if f'{b} vs {a}' in cmp:
+        entry = cmp[f'{b} vs {a}']
+        d = entry['success']['difference'] if metric == 'success' else entry.get(metric)
+        if d is None:
+            return None
+        return {**d, 'mean': -d['mean'], 'lo': -d['hi'], 'hi': -d['lo']}
     return None
 
 
-def _versus(a: dict, b: dict) -> str:
-    """'higher', 'lower' or 'not separated': a's pooled 95% interval against b's."""
-    if a['success_ci95'][0] > b['success_ci95'][1]:
-        return 'higher'
-    if a['success_ci95'][1] < b['success_ci95'][0]:
-        return 'lower'
-    return 'not separated'
+METRIC_TEXT = {'success': 'held-out success', 'control_cost': 'control cost',
+               'distance_cost': 'distance cost', 'episodes_to_0.5': 'episodes to 0.5 validation',
+               'episodes_to_0.7': 'episodes to 0.7 validation'}
 
 
-def judge_claim(text: str, a: dict, b: dict, want: str) -> str:
-    """One paper claim 'a is `want` than b' (want: higher | not higher), judged on the
-    intervals: confirmed, contradicted, or not resolved when they overlap."""
-    rel = _versus(a, b)
-    if want == 'higher':
-        verdict = {'higher': 'confirmed', 'lower': 'contradicted'}.get(rel, 'not resolved')
+def _test(results: dict, test: str, a: str, b: str, metric: str) -> tuple[str, str]:
+    """(verdict, evidence) of one pairwise test: 'beats' (higher success, or lower cost or
+    episodes) or 'equivalent' (success within the margin)."""
+    rows = _rows(results)
+    absent = [x for x in (a, b) if x not in rows]
+    if absent:
+        return NOT_JUDGED, f'{" and ".join(absent)} not in this grid'
+    d = _difference(results, a, b, metric)
+    if d is None:
+        why = ('no validation curve, or a seed never reached the level'
+               if metric.startswith('episodes') else 'no comparison')
+        return NOT_JUDGED, f'{display(rows[a])} vs {display(rows[b])}: {why}'
+    lower_better = metric != 'success'
+    if test == 'beats':
+        verdict = stats.superiority(d, higher_is_better=not lower_better)
     else:
-        verdict = 'contradicted' if rel == 'higher' else 'confirmed'
-    seeds = (lambda r: ', '.join(f'{x:.3f}' for x in r['per_seed_success']))
-    return (f'- "{text}": **{verdict}** ({_name(a)} {a["success_rate"]:.3f} '
-            f'[{a["success_ci95"][0]:.3f}, {a["success_ci95"][1]:.3f}], seeds {seeds(a)}; '
-            f'{_name(b)} {b["success_rate"]:.3f} [{b["success_ci95"][0]:.3f}, '
-            f'{b["success_ci95"][1]:.3f}], seeds {seeds(b)}; intervals {rel}).')
+        verdict = stats.equivalence(d, results.get('equivalence_margin',
+                                                   stats.EQUIVALENCE_MARGIN))
+    digits = {'success': 3, 'control_cost': 1, 'distance_cost': 1}.get(metric, 0)
+    return verdict, (f'{display(rows[a])} - {display(rows[b])}: {METRIC_TEXT[metric]} '
+                     f'{_est(d, digits)} ({d["method"]})')
 
 
-def findings(results: dict) -> list[str]:
-    """The paper's claims, each checked against our numbers: a claim that one agent beats
-    another is confirmed only where the pooled 95% intervals separate."""
+def _combine(verdicts: list[str]) -> str:
+    """All parts confirmed: confirmed; any contradicted: contradicted; else not resolved
+    (not judged when no part could be judged)."""
+    judged = [v for v in verdicts if v != NOT_JUDGED]
+    if not judged:
+        return NOT_JUDGED
+    if stats.CONTRADICTED in judged:
+        return stats.CONTRADICTED
+    if len(judged) == len(verdicts) and all(v == stats.CONFIRMED for v in judged):
+        return stats.CONFIRMED
+    return stats.UNRESOLVED
+
+
+def judge_claims(results: dict) -> list[dict]:
+    """The paper's claims (and one of ours), each judged from the comparisons: superiority
+    claims by stats.superiority, 'no difference' claims by stats.equivalence."""
+    g = group_name
+    vh, zh, v, z, n = (g('velocity_history'), g('vorticity_history'), g('velocity'),
+                       g('vorticity'), g('naive'))
+    blind = [vh, zh, v, z, n]
+    claims: list[tuple[str, list[tuple[str, str, str, str]]]] = [
+        ('Velocity history beats every other blind agent (paper: 0.71 against 0.49-0.60)',
+         [('beats', vh, o, 'success') for o in blind if o != vh]),
+        ('Memory helps velocity sensing: velocity history beats velocity (0.71 vs 0.60)',
+         [('beats', vh, v, 'success')]),
+        ('Memory gives vorticity sensing no edge: vorticity history and vorticity are '
+         'equivalent (0.60 vs 0.58)', [('equivalent', zh, z, 'success')]),
+        ('Vorticity and velocity agents succeed comparably (0.58 vs 0.60)',
+         [('equivalent', z, v, 'success')]),
+        ('The naive agent is the worst blind agent (0.49)',
+         [('beats', o, n, 'success') for o in blind if o != n]),
+        ('Sensing the flow beats the naive agent: velocity history beats naive',
+         [('beats', vh, n, 'success')]),
+        ('Velocity sensing is more energy-efficient: lower control cost than vorticity '
+         'sensing (velocity vs vorticity, velocity history vs vorticity history)',
+         [('beats', v, z, 'control_cost'), ('beats', vh, zh, 'control_cost')]),
+        ('Vorticity sensing gets closer to the target: lower distance cost than velocity '
+         'sensing (vorticity vs velocity, vorticity history vs velocity history)',
+         [('beats', z, v, 'distance_cost'), ('beats', zh, vh, 'distance_cost')]),
+        ('Global parameters leave the naive agent unaffected (0.49 both)',
+         [('equivalent', g('naive', params=True), n, 'success')]),
+        ('Global parameters decrease the velocity agent\'s success (0.60 -> 0.49)',
+         [('beats', v, g('velocity', params=True), 'success')]),
+        ('Global parameters decrease the vorticity agent\'s success (0.58 -> 0.54)',
+         [('beats', z, g('vorticity', params=True), 'success')]),
+        ('Global parameters decrease the history agents\' success',
+         [('beats', vh, g('velocity_history', params=True), 'success'),
+          ('beats', zh, g('vorticity_history', params=True), 'success')]),
+        ('M = 10 is the best memory of velocity history (against M = 5 and 15)',
+         [('beats', vh, g('velocity_history', 5), 'success'),
+          ('beats', vh, g('velocity_history', 15), 'success')]),
+        ('M = 10 is the best memory of vorticity history (against M = 5 and 15)',
+         [('beats', zh, g('vorticity_history', 5), 'success'),
+          ('beats', zh, g('vorticity_history', 15), 'success')]),
+        ('Vorticity learns faster than velocity (fewer episodes to 0.5 validation success)',
+         [('beats', z, v, 'episodes_to_0.5')]),
+        ('Ours: vorticity history learns faster than velocity history (episodes to 0.5 and '
+         '0.7 validation success)',
+         [('beats', zh, vh, 'episodes_to_0.5'), ('beats', zh, vh, 'episodes_to_0.7')]),
+        ('Velocity history learns fastest (paper: peak after about 3,000 episodes): fewer '
+         'episodes to 0.7 validation success than every other blind agent',
+         [('beats', vh, o, 'episodes_to_0.7') for o in blind if o != vh]),
+    ]
     out = []
-    blind = [r for r in results['agents'] if not r['with_params'] and
-             ('history' not in r['kind'] or r['memory'] == 10)]
-    vh = _row(results, 'velocity_history', 10)
-    for r in sorted(blind, key=lambda r: -r['success_rate']):
-        if r is not vh:
-            out.append(judge_claim('Velocity history beats every other blind agent', vh, r,
-                              'higher'))
-            break  # against the strongest rival
-    v = _row(results, 'velocity', 1)
-    out.append(judge_claim('Memory helps with velocity sensing', vh, v, 'higher'))
-    zh, z = _row(results, 'vorticity_history', 10), _row(results, 'vorticity', 1)
-    out.append(judge_claim('Memory does not help much with vorticity sensing (0.60 vs 0.58)',
-                           zh, z, 'not higher'))
-    n = _row(results, 'naive', 1)
-    out.append(judge_claim('Sensing the flow beats the naive agent (velocity history)', vh, n,
-                      'higher'))
-    for kind in ('naive', 'velocity', 'vorticity'):
-        b, p = _row(results, kind, None, False), _row(results, kind, None, True)
-        if b and p:
-            out.append(judge_claim(f'Global parameters do not help {LABELS[kind]}', p, b,
-                              'not higher'))
-    base = results['baselines']
-    oracle = base['oracle']['success_rate']
-    out.append(f'- Gap to the oracle (sampling MPC with the flow model and the episode\'s '
-               f'parameters): {oracle - vh["success_rate"]:+.3f} for velocity history '
-               f'(oracle {oracle:.3f}); straight steering {base["straight"]["success_rate"]:.3f}'
-               f', flow compensation {base["flow_compensating"]["success_rate"]:.3f}.')
-    best_paper = max(PAPER_SUCCESS.values())
-    presets = [(results['preset'], base)]
-    other = results.get('other_preset')
-    if other:
-        presets.append((other['preset'], other['baselines']))
-    for name, bl in presets:
-        o = bl['oracle']
-        verdict = 'can' if o['success_ci95'][1] >= best_paper else 'cannot'
-        out.append(f'- Preset `{name}`: the oracle reaches {o["success_rate"]:.3f} '
-                   f'[{o["success_ci95"][0]:.3f}, {o["success_ci95"][1]:.3f}] '
-                   f'({o["episodes"]} episodes; straight {bl["straight"]["success_rate"]:.3f}, '
-                   f'flow compensation {bl["flow_compensating"]["success_rate"]:.3f}). The '
-                   f'paper\'s best agent reached {best_paper:.2f}, so this preset {verdict} be '
-                   'the one behind its numbers: a blind agent cannot beat a controller that '
-                   'knows the whole flow by a wide margin.')
-    spec = results.get('budget_spec')
-    if spec and spec['episodes'] < 8000:
-        out.append(f'- Budget: {spec["episodes"]} training episodes per agent (the paper: 8000), '
-                   f'UTD {spec["utd"]:g}: every agent is far from converged, so these verdicts '
-                   'are about early learning (which agent learns first), not about converged '
-                   'agents; a claim contradicted here is not refuted for the paper budget.')
+    for text, tests in claims:
+        parts = [_test(results, *t) for t in tests]
+        verdicts = [p[0] for p in parts]
+        out.append({'claim': text, 'verdict': _combine(verdicts),
+                    'tests': [{'test': t[0], 'a': t[1], 'b': t[2], 'metric': t[3],
+                               'verdict': pv, 'evidence': ev}
+                              for t, (pv, ev) in zip(tests, parts)]})
     return out
 
 
-def _pyplot():
-    return plots._pyplot()
+def claims_markdown(results: dict) -> list[str]:
+    lines = []
+    for c in results['claims']:
+        lines.append(f'- "{c["claim"]}": **{c["verdict"]}**')
+        for t in c['tests']:
+            lines.append(f'  - {t["evidence"]}: {t["verdict"]}')
+    return lines
 
 
-def plot_bars(out: pathlib.Path, results: dict) -> None:
-    """Blind vs with params, per kind (mean over seeds, per-seed dots)."""
-    plt = _pyplot()
-    kinds = [k for k in LABELS if _row(results, k, 10 if 'history' in k else 1)]
-    fig, ax = plt.subplots(figsize=(10, 5), dpi=plots.DPI)
-    for j, params in enumerate((False, True)):
-        for i, k in enumerate(kinds):
-            r = _row(results, k, 10 if 'history' in k else 1, params)
-            if r is None:
+# ----------------------------------------------------------------------------- tables
+def results_table(results: dict) -> str:
+    """Markdown, metric: deterministic held-out success on the test set. Mean over seeds with
+    the t interval over seeds; per seed with Wilson intervals; the pooled Wilson interval of
+    all episodes (secondary); costs as means over seeds [t interval]."""
+    ts = results['test_set']
+    head = (f'Held-out success (deterministic actor, test set `{ts["name"]}`, '
+            f'{ts["episodes"]} episodes per agent; actor: '
+            f'{"validation-best" if results["actor"] == "best" else "final"}). Mean over seeds '
+            f'[95% t interval over seeds]; per seed with its 95% Wilson interval; pooled: '
+            f'Wilson interval of all seeds\' episodes together (secondary: it ignores the '
+            f'spread between seeds).\n\n'
+            '| agent | seeds | success, mean over seeds [95% CI] | per seed [Wilson 95%] | '
+            'pooled [Wilson 95%] | distance cost | control cost | return |\n'
+            '|---|---|---|---|---|---|---|---|')
+    lines = [head]
+    for r in _sorted_rows(results):
+        h = r['heldout']
+        seeds = '<br>'.join(f's{p["seed"]}: {p["success"]:.3f} [{p["wilson95"][0]:.3f}, '
+                            f'{p["wilson95"][1]:.3f}]' for p in h['per_seed'])
+        lo, hi = h['pooled_wilson95']
+        lines.append(f'| {display(r)} | {len(r["seeds"])} | {_est(h["mean"])} | {seeds} | '
+                     f'[{lo:.3f}, {hi:.3f}] | {_est(r["distance_cost"]["mean"], 1)} | '
+                     f'{_est(r["control_cost"]["mean"], 1)} | {_est(r["return"]["mean"], 1)} |')
+    for name, s in results['baselines'].items():
+        lo, hi = s['success_ci95']
+        lines.append(f'| baseline: {name} | - | {s["success_rate"]:.3f} (one controller) | | '
+                     f'[{lo:.3f}, {hi:.3f}] ({s["episodes"]} episodes) | '
+                     f'{s["mean_distance_cost"]:.1f} | {s["mean_control_cost"]:.1f} | '
+                     f'{s["mean_return"]:.1f} |')
+    return '\n'.join(lines) + '\n'
+
+
+def training_table(results: dict) -> str:
+    """Markdown, metric: the paper's (moving average of 200 training episodes), beside the
+    paper's numbers."""
+    at_keys = []
+    for r in results['agents']:
+        for k in r['training_ma200']:
+            if k not in at_keys:
+                at_keys.append(k)
+    if not at_keys:
+        return ''
+    cols = [f'at {k} episodes' if k != 'end' else 'at the end of our run' for k in at_keys]
+    lines = ['The paper\'s metric: success as a moving average over 200 *training* episodes '
+             '(exploration noise on, every episode a new draw), mean over seeds [95% t '
+             'interval over seeds], per-seed values below. Not comparable to the held-out '
+             'table.', '',
+             '| agent | ' + ' | '.join(cols) + ' | paper (8,000 episodes) |',
+             '|---' * (len(cols) + 2) + '|']
+    for r in _sorted_rows(results):
+        cells = []
+        for k in at_keys:
+            m = r['training_ma200'].get(k)
+            if m is None:
+                cells.append('')
+            else:
+                seeds = ', '.join(f'{x:.3f}' for x in m['per_seed'])
+                end = f' ({m["episode"]})' if k == 'end' else ''
+                cells.append(f'{_est(m["mean"])}{end}<br>{seeds}')
+        paper = PAPER_SUCCESS.get((r['kind'], r['with_params']))
+        paper = f'{paper:.2f}' if paper is not None and (
+            'history' not in r['kind'] or r['memory'] == 10) else ''
+        lines.append(f'| {display(r)} | ' + ' | '.join(cells) + f' | {paper} |')
+    return '\n'.join(lines) + '\n'
+
+
+def comparisons_table(results: dict) -> str:
+    rows = _rows(results)
+    lines = ['Paired on the same held-out episodes. Success: difference of the seed means '
+             '[95% paired t interval over seed pairs], then per seed pair the difference and '
+             'the exact McNemar p. Costs: difference of the seed means [95% interval].', '',
+             '| A vs B | success A - B | per seed pair (McNemar p) | control cost A - B | '
+             'distance cost A - B |', '|---|---|---|---|---|']
+    for key, c in results['comparisons'].items():
+        if c['b'] not in rows:
+            continue  # against a baseline: below
+        pairs = '<br>'.join(f's{p["seed"]}: {p["a"] - p["b"]:+.3f} (p {p["p"]:.2g})'
+                            for p in c['success']['pairs'])
+        lines.append(f'| {display(rows[c["a"]])} vs {display(rows[c["b"]])} | '
+                     f'{_est(c["success"]["difference"])} | {pairs} | '
+                     f'{_est(c.get("control_cost"), 1)} | {_est(c.get("distance_cost"), 1)} |')
+    base = [(k, c) for k, c in results['comparisons'].items() if c['b'] not in rows]
+    if base:
+        lines += ['', '| agent vs baseline | success A - B [95% t over seeds] | per seed '
+                  '(McNemar p) |', '|---|---|---|']
+        for key, c in base:
+            pairs = ', '.join(f's{p["seed"]}: {p["a"] - p["b"]:+.3f} (p {p["p"]:.2g})'
+                              for p in c['success']['pairs'])
+            lines.append(f'| {display(rows[c["a"]])} vs {c["b"]} | '
+                         f'{_est(c["success"]["difference"])} | {pairs} |')
+    return '\n'.join(lines) + '\n'
+
+
+def learning_table(results: dict) -> str:
+    v = results.get('validation')
+    if not v:
+        return ('No validation curve in this run (trained without periodic validation), so '
+                'learning speed is not measured.\n')
+    lines = [f'Training episodes until the deterministic actor first reached a validation '
+             f'success (set `{v["name"]}`, {v["episodes"]} episodes, evaluated every '
+             f'{v["every"]} training episodes); "> N": not reached in N episodes. Mean over '
+             'seeds [95% t interval] where every seed reached it.', '',
+             '| agent | to 0.5: per seed | mean | to 0.7: per seed | mean |',
+             '|---|---|---|---|---|']
+    for r in _sorted_rows(results):
+        cells = []
+        for th in ('0.5', '0.7'):
+            lr = r['learning'].get(th)
+            if lr is None:
+                cells += ['', '']
                 continue
-            x = i + (j - 0.5) * 0.38
-            ax.bar(x, r['success_rate'], 0.36, color=('tab:blue', 'tab:orange')[j],
-                   label=('blind', 'with params')[j] if i == 0 else None)
-            ax.plot([x] * len(r['per_seed_success']), r['per_seed_success'], 'k.', ms=5)
-            if r['paper_success'] is not None:
-                ax.plot([x - 0.18, x + 0.18], [r['paper_success']] * 2, 'r-', lw=2,
-                        label='paper' if i == 0 and j == 0 else None)
-    for name, c in (('oracle', 'green'), ('flow_compensating', 'grey')):
-        ax.axhline(results['baselines'][name]['success_rate'], color=c, ls='--', lw=1,
+            per = ', '.join(str(x) if x is not None else f'> {n}'
+                            for x, n in zip(lr['per_seed'], lr['censored_at']))
+            cells += [per, _est(lr['mean'], 0)]
+        lines.append(f'| {display(r)} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def _groups(results: dict) -> dict[str, list[dict]]:
+    """Robustness results per policy (seeds of one agent kind together)."""
+    by_group: dict[str, list[dict]] = {}
+    for label, conds in results['robustness'].items():
+        key = label.rsplit('_s', 1)[0] if '_s' in label else label
+        by_group.setdefault(key, []).append({k: v for k, v in conds.items()
+                                             if isinstance(v, dict)})
+    return by_group
+
+
+def robustness_table(results: dict) -> str:
+    """Markdown: held-out success per policy (mean over seeds) under each stress condition."""
+    groups = _groups(results)
+    if not groups:
+        return ''
+    conds = list(next(iter(groups.values()))[0])
+    lines = ['| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
+    for key, runs in sorted(groups.items()):
+        lines.append(f'| {key} | ' + ' | '.join(
+            f'{np.mean([r[c]["success_rate"] for r in runs]):.3f}' for c in conds) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def oracle_lines(results: dict) -> list[str]:
+    """What the oracle is and what it reaches under both presets."""
+    out = []
+    presets = [(results['preset'], results['baselines'])]
+    other = results.get('other_preset')
+    if other:
+        presets.append((other['preset'], other['baselines']))
+    best_paper = max(PAPER_SUCCESS.values())
+    for name, bl in presets:
+        o = bl['oracle']
+        cfg = o.get('config') or {}
+        sub = cfg.get('substeps')
+        how = (f'{sub} RK4 substeps per {cfg.get("block")} s block' if sub else
+               'one RK4 step per 0.5 s block')
+        lo, hi = o['success_ci95']
+        out.append(f'- Preset `{name}`: the oracle reaches {o["success_rate"]:.3f} '
+                   f'[{lo:.3f}, {hi:.3f}] ({o["episodes"]} test episodes, {how}); straight '
+                   f'{bl["straight"]["success_rate"]:.3f}, flow compensation '
+                   f'{bl["flow_compensating"]["success_rate"]:.3f}. '
+                   + ('The paper reports blind agents up to 0.71, above what this planner with '
+                      'full flow knowledge reaches, so this preset cannot be the one behind its '
+                      'numbers.' if hi < best_paper else
+                      'The paper\'s agents (up to 0.71) stay below it, as they should.'))
+    return out
+
+
+# ----------------------------------------------------------------------------- figures
+def plot_training_bands(out: pathlib.Path, results: dict, train_dir: pathlib.Path,
+                        params: bool) -> pathlib.Path | None:
+    """The paper's training figure: return (smoothed over 200 episodes) and success (moving
+    average of 200 training episodes) per agent kind, the mean over seeds with a band from
+    the lowest to the highest seed."""
+    rows = [r for r in _sorted_rows(results) if r['with_params'] == params and
+            ('history' not in r['kind'] or r['memory'] == 10)]
+    if not rows:
+        return None
+    plt = plots._pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.0), dpi=plots.DPI)
+    for j, r in enumerate(rows):
+        data = [plots.read_metrics(train_dir / label) for label in r['labels']]
+        n = min(len(d['episode']) for d in data)
+        x = data[0]['episode'][:n] + 1
+        c = plots.COLOURS[j % len(plots.COLOURS)]
+        for ax, key in ((axes[0], 'return'), (axes[1], 'success_ma200')):
+            ys = np.stack([d[key][:n] if key == 'success_ma200' else
+                           plots.smooth(d[key][:n], 200) for d in data])
+            ax.plot(x, ys.mean(0), color=c, lw=1.6, label=f'{display(r)} ({len(data)} seeds)')
+            ax.fill_between(x, ys.min(0), ys.max(0), color=c, alpha=0.2, lw=0)
+    axes[0].set_ylabel('return (smoothed over 200 episodes)')
+    axes[1].set_ylabel('success (moving average of 200 training episodes)')
+    axes[1].set_ylim(0, 1)
+    for ax in axes:
+        ax.set_xlabel('training episode')
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8, loc='upper left')
+    fig.suptitle(f'training, {"with" if params else "without"} global parameters: mean over '
+                 'seeds, band = lowest to highest seed')
+    return plots._save(fig, out)
+
+
+def plot_heldout(out: pathlib.Path, results: dict) -> pathlib.Path:
+    """Held-out success per agent kind: mean over seeds with its t interval, seeds as dots,
+    the baselines as lines."""
+    plt = plots._pyplot()
+    rows = _sorted_rows(results)
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.9 * len(rows) + 3), 5.0), dpi=plots.DPI)
+    for i, r in enumerate(rows):
+        m = r['heldout']['mean']
+        c = 'tab:orange' if r['with_params'] else 'tab:blue'
+        ax.bar(i, m['mean'], 0.6, color=c, alpha=0.5)
+        if math.isfinite(m['lo']):
+            ax.errorbar(i, m['mean'], [[m['mean'] - m['lo']], [m['hi'] - m['mean']]],
+                        color='black', capsize=4, lw=1)
+        ax.plot([i] * len(r['heldout']['per_seed']),
+                [p['success'] for p in r['heldout']['per_seed']], 'k.', ms=7)
+    for name, col in (('oracle', 'green'), ('flow_compensating', 'grey'), ('straight', 'black')):
+        ax.axhline(results['baselines'][name]['success_rate'], color=col, ls='--', lw=1,
                    label=name)
-    ax.set_xticks(range(len(kinds)), [LABELS[k] for k in kinds])
-    ax.set_ylabel('held-out success')
+    ax.set_xticks(range(len(rows)), [display(r).replace(' + ', '\n+ ') for r in rows],
+                  fontsize=8, rotation=30, ha='right')
+    ts = results['test_set']
+    ax.set_ylabel(f'held-out success ({ts["episodes"]} test episodes)')
     ax.set_ylim(0, 1)
     ax.legend(fontsize=8)
-    ax.set_title(f'blind vs with params ({results["preset"]}, budget {results["budget"]})')
-    plots._save(fig, out)
+    ax.set_title('held-out success: mean over seeds (bar), 95% t interval, seeds (dots)')
+    fig.subplots_adjust(bottom=0.25)
+    return plots._save(fig, out)
 
 
-def plot_memory(out: pathlib.Path, results: dict) -> None:
-    plt = _pyplot()
+def plot_costs(out: pathlib.Path, results: dict) -> pathlib.Path:
+    """Control cost against distance cost per agent kind (seeds as points): the paper's
+    energy / proximity trade-off."""
+    plt = plots._pyplot()
+    fig, ax = plt.subplots(figsize=(8.0, 6.0), dpi=plots.DPI)
+    for j, r in enumerate(_sorted_rows(results)):
+        c = plots.COLOURS[j % len(plots.COLOURS)] if j < len(plots.COLOURS) else None
+        ax.plot(r['control_cost']['per_seed'], r['distance_cost']['per_seed'],
+                'o' if not r['with_params'] else 's', color=c, label=display(r), ms=6)
+    for name, s in results['baselines'].items():
+        ax.plot(s['mean_control_cost'], s['mean_distance_cost'], 'k*', ms=10)
+        ax.annotate(name, (s['mean_control_cost'], s['mean_distance_cost']), fontsize=7)
+    ax.set_xlabel('control cost per episode (held-out mean)')
+    ax.set_ylabel('distance cost per episode (held-out mean)')
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title('energy against proximity (one point per seed)')
+    return plots._save(fig, out)
+
+
+def plot_memory(out: pathlib.Path, results: dict) -> pathlib.Path | None:
+    plt = plots._pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=plots.DPI)
+    drawn = False
     for kind, c in (('velocity_history', 'tab:blue'), ('vorticity_history', 'tab:red')):
         rows = sorted([r for r in results['agents'] if r['kind'] == kind and
                        not r['with_params']], key=lambda r: r['memory'])
-        if not rows:
+        if len(rows) < 2:
             continue
+        drawn = True
         m = [r['memory'] for r in rows]
-        ax.plot(m, [r['success_rate'] for r in rows], 'o-', color=c, label=LABELS[kind])
+        ax.plot(m, [r['heldout']['mean']['mean'] for r in rows], 'o-', color=c,
+                label=LABELS[kind])
         for r in rows:
-            ax.plot([r['memory']] * len(r['per_seed_success']), r['per_seed_success'], '.',
-                    color=c, alpha=0.5)
+            seeds = [p['success'] for p in r['heldout']['per_seed']]
+            ax.plot([r['memory']] * len(seeds), seeds, '.', color=c, alpha=0.5)
+    if not drawn:
+        plots._pyplot().close(fig)
+        return None
     ax.set_xlabel('memory M (readings)')
     ax.set_ylabel('held-out success')
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title('memory sweep (blind agents; dots: seeds)')
-    plots._save(fig, out)
+    ax.set_title('memory sweep (blind agents; line: mean over seeds, dots: seeds)')
+    return plots._save(fig, out)
 
 
 def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) -> None:
     """Success against one stress parameter, per agent kind (mean over seeds)."""
-    plt = _pyplot()
+    plt = plots._pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=plots.DPI)
     for key, runs in sorted(_groups(results).items()):
         conds = [c for c in runs[0] if c.startswith(prefix)]
@@ -201,50 +491,32 @@ def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) 
     plots._save(fig, out)
 
 
-def _groups(results: dict) -> dict[str, list[dict]]:
-    """Robustness results per policy (seeds of one agent kind together)."""
-    by_group: dict[str, list[dict]] = {}
-    for label, conds in results['robustness'].items():
-        key = label.rsplit('_s', 1)[0] if '_s' in label else label
-        by_group.setdefault(key, []).append(conds)
-    return by_group
-
-
-def robustness_table(results: dict) -> str:
-    """Markdown: held-out success per policy (mean over seeds) under each stress condition."""
-    groups = _groups(results)
-    if not groups:
-        return ''
-    conds = list(next(iter(groups.values()))[0])
-    lines = ['| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
-    for key, runs in sorted(groups.items()):
-        lines.append(f'| {key} | ' + ' | '.join(
-            f'{np.mean([r[c]["success_rate"] for r in runs]):.3f}' for c in conds) + ' |')
-    return '\n'.join(lines) + '\n'
-
-
+# ----------------------------------------------------------------------------- report
 def write_outputs(exp: Any, results: dict) -> None:
+    from gyre_agent.policy import Policy  # noqa: PLC0415
+    from gyre_trainer.evaluation import evaluate  # noqa: PLC0415
     out = exp.out
     figs = out / 'figures'
     figs.mkdir(exist_ok=True)
     table = results_table(results)
-    (out / 'results.md').write_text(f'# Results ({results["preset"]}, budget '
-                                    f'{results["budget"]})\n\n{table}')
-    train = out / 'train'
-    for params in (False, True):
-        runs = {a.label: train / a.label / 'metrics.jsonl' for a in exp.agents
-                if a.spec.with_params == params and (not a.spec.is_history or
-                                                     a.spec.memory == 10)}
-        plots.plot_training_curves(figs / f'training_{"params" if params else "blind"}.png',
-                                   runs)
-    plot_bars(figs / 'blind_vs_params.png', results)
-    plot_memory(figs / 'memory_sweep.png', results)
-    plot_robustness(figs / 'robustness_velocity_noise.png', results, 'velocity_noise',
-                    'velocity reading noise std (m/s)')
-    plot_robustness(figs / 'robustness_vorticity_noise.png', results, 'vorticity_noise',
-                    'vorticity reading noise std (1/s)')
-    plot_robustness(figs / 'robustness_A.png', results, 'A=', 'flow amplitude A (pinned)')
-    plot_robustness(figs / 'robustness_omega.png', results, 'omega=', 'omega range (rad/s)')
+    (out / 'results.md').write_text(f'# Results ({results["grid"]} grid, preset '
+                                    f'{results["preset"]}, budget {results["budget"]})\n\n'
+                                    f'{table}')
+    makers: list[Callable[[], Any]] = [
+        lambda: plot_training_bands(figs / 'training_blind.png', results, out / 'train', False),
+        lambda: plot_training_bands(figs / 'training_params.png', results, out / 'train', True),
+        lambda: plot_heldout(figs / 'heldout_success.png', results),
+        lambda: plot_costs(figs / 'costs.png', results),
+        lambda: plot_memory(figs / 'memory_sweep.png', results)]
+    for maker in makers:
+        maker()
+    for prefix, name, label in (('velocity_noise', 'velocity_noise',
+                                 'velocity reading noise std (m/s)'),
+                                ('vorticity_noise', 'vorticity_noise',
+                                 'vorticity reading noise std (1/s)'),
+                                ('A=', 'A', 'flow amplitude A (pinned)'),
+                                ('omega=', 'omega', 'omega range (rad/s)')):
+        plot_robustness(figs / f'robustness_{name}.png', results, prefix, label)
     first = {a.spec.kind: a for a in reversed(exp.agents) if not a.spec.with_params
              and (not a.spec.is_history or a.spec.memory == 10)}
     traj = [evaluate(Policy.load(exp.policy_path(first[k])), exp.preset, 1,
@@ -253,19 +525,43 @@ def write_outputs(exp: Any, results: dict) -> None:
     plots.plot_trajectories(figs / 'trajectory_velhist_vs_naive.png', traj, 0)
     b = exp.budget
     walls = results['stage_wall_s']
-    lines = [f'# Experiment report: preset `{results["preset"]}`, budget `{results["budget"]}`',
-             '', f'Command: `{results["command"]}`', '',
-             f'Grid: {len(exp.agents)} agents (five kinds x blind/with params x seeds '
-             f'{", ".join(map(str, b.seeds))}, memory sweep M = '
-             f'{", ".join(map(str, b.memories))} for both history agents), trained as one batch: '
-             f'{b.episodes} episodes each ({b.warmup_episodes} warm-up), UTD {b.utd:g}, '
-             f'{"bf16" if b.bf16 else "fp32"}, replay {b.buffer_size:,} transitions. Held-out '
-             f'evaluation: {b.eval_episodes} episodes per agent and baseline ({b.oracle_episodes} '
-             f'for the oracle), {b.robust_episodes} per robustness condition.', '',
-             f'Wall time: {sum(walls.values()) / 3600:.2f} h in all; per stage (s): '
-             + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items()), '',
-             '## Held-out results', '', table,
-             '## The paper\'s findings against ours', '', *findings(results), '',
+    trained = sorted({e for r in results['agents'] for e in r['trained_episodes']})
+    actor = ('the validation-best actor (best.pt: best success on the '
+             f'{b.validation_episodes}-episode validation set, evaluated every {b.eval_every} '
+             'training episodes; never chosen on the test set)' if b.actor == 'best'
+             else 'the final actor (policy.pt)')
+    train_line = (f'Trained elsewhere (`--train-from {results["train_from"]}`) by: '
+                  f'`{results["train_command"]}`' if results.get('train_from') else
+                  f'Trained by this command.')
+    lines = [f'# Experiment report: {results["grid"]} grid, preset `{results["preset"]}`, '
+             f'budget `{results["budget"]}`', '',
+             f'Command: `{results["command"]}`', '', train_line, '',
+             f'Grid: {len(exp.agents)} agents ({len(results["agents"])} kinds x seeds '
+             f'{", ".join(map(str, b.seeds))}), trained as one batch: '
+             f'{" to ".join(map(str, (trained[0], trained[-1]))) if len(trained) > 1 else trained[0]} '
+             f'episodes each (budget {b.episodes}, {b.warmup_episodes} warm-up), UTD {b.utd:g}, '
+             f'{"bf16" if b.bf16 else "fp32"}, replay {b.buffer_size:,} transitions. Evaluated: '
+             f'{actor}, on {b.eval_episodes} held-out test episodes ({b.oracle_episodes} for the '
+             f'oracle), {b.robust_episodes} per robustness condition.', '',
+             f'Wall time of this folder\'s stages: {sum(walls.values()) / 3600:.2f} h; per stage '
+             '(s): ' + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items()), '',
+             '## Held-out results (metric: deterministic held-out success)', '', table,
+             '## The paper\'s metric (training moving average)', '', training_table(results),
+             '## Comparisons', '', comparisons_table(results),
+             '## Learning speed', '', learning_table(results),
+             '## The paper\'s claims against ours', '',
+             f'Verdicts: "A beats B" is confirmed only when the 95% interval of A - B excludes 0 '
+             f'on A\'s side, contradicted when it excludes 0 on the other side, else not '
+             f'resolved; "no difference" claims are confirmed only when the whole interval lies '
+             f'within the equivalence margin of +-{results["equivalence_margin"]:.2f} and '
+             f'contradicted when it lies wholly outside it. A claim of several parts is '
+             f'confirmed when all are, contradicted when one is. Overlapping intervals never '
+             f'confirm.', '', *claims_markdown(results), '',
+             '## The oracle', '',
+             'A cross-entropy sampling MPC with the exact flow model and the episode\'s '
+             'parameters (gyre_sim.oracle): a heuristic planner with full flow knowledge. What '
+             'it reaches is a lower bound on what full knowledge allows, not an upper bound on '
+             'what an agent can reach.', '', *oracle_lines(results), '',
              '## Robustness (held-out success, mean over seeds)', '', robustness_table(results),
              'Figures: ' + ', '.join(f'[{p.name}](figures/{p.name})'
                                      for p in sorted(figs.glob('*.png'))), '']

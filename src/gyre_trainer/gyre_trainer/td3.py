@@ -49,8 +49,9 @@ class TD3Config:
     """Episodes of uniform random actions before learning starts."""
     episodes: int = 8000
     """Training episodes per agent (warm-up included)."""
-    updates_per_step: float = 0.125
-    """Update-to-data ratio: gradient updates per collected env step (paper: not stated)."""
+    updates_per_step: float = 0.25
+    """Update-to-data ratio: gradient updates per collected env step (paper: not stated).
+    1/4 learned the most per CPU-second of 1, 1/4 and 1/8 (results/utd-study)."""
     envs_per_agent: int = 8
     """Episodes each agent collects in parallel (one vector env per agent)."""
     buffer_size: int = 1_000_000

@@ -12,7 +12,7 @@ import torch
 from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import CheckpointError, Policy
 from gyre_trainer.cli import distinct_labels
-from gyre_trainer.evaluation import evaluate, format_table, wilson_interval
+from gyre_trainer.evaluation import evaluate, format_table
 from gyre_trainer.rerun_export import entity_name
 from gyre_trainer.td3 import TD3Config
 from gyre_trainer.train import REFILL_ROUNDS, AgentSpec, RunConfig, Trainer
@@ -191,12 +191,6 @@ def test_checkpoint_format_errors_and_dimension_check(tmp_path):
     truncated.write_bytes(path.read_bytes()[:200])
     with pytest.raises(CheckpointError, match='trunc.pt'):
         Policy.load(truncated)
-
-
-def test_wilson_interval():
-    lo, hi = wilson_interval(62, 100)
-    assert lo == pytest.approx(0.5222, abs=1e-3) and hi == pytest.approx(0.7091, abs=1e-3)
-    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
 
 
 def test_eval_table_tells_checkpoints_of_the_same_file_name_apart():
