@@ -18,8 +18,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from gyre_agent.conversions import EpisodeInfo, odom_position, stamp_to_ns, twist_command  # noqa
-from gyre_agent.ros import LATCHED_QOS, READINGS_QOS  # noqa: E402
+from gyre_agent.contract.codec import odom_position, stamp_to_ns, twist_command  # noqa
+from gyre_agent.contract.episode import EpisodeInfo  # noqa: E402
+from gyre_agent.base_node import LATCHED_QOS, READINGS_QOS  # noqa: E402
 from gyre_trainer.closed_loop import ros_env  # noqa: E402
 
 

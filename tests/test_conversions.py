@@ -1,11 +1,13 @@
-"""Round trips of every message conversion: gyre_sim encodes, gyre_agent decodes."""
+"""Round trips of every message conversion of the contract's codec, through rclpy's
+serialization (what DDS carries)."""
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from gyre_agent import conversions as dec
-from gyre_agent.conversions import EpisodeInfo
-from gyre_sim import conversions as enc
+from gyre_agent.contract import codec as dec
+from gyre_agent.contract import codec as enc
+from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.sensors import SENSORS
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray, String
@@ -27,17 +29,17 @@ def test_readings_round_trip():
         assert np.array_equal(dec.odom_position(odom), pos)
         assert np.array_equal(dec.odom_ground_velocity(odom), vel)
         assert odom.header.frame_id == 'map' and odom.child_frame_id == 'base_link'
-        v = wire(enc.flow_velocity_msg(ns, vel), Vector3Stamped)
-        assert np.array_equal(dec.flow_velocity(v), vel)
-        z = wire(enc.flow_vorticity_msg(ns, zeta), Vector3Stamped)
-        assert dec.flow_vorticity(z) == zeta
+        v = wire(enc.sensor_msg(SENSORS['velocity'], ns, vel), Vector3Stamped)
+        assert np.array_equal(dec.sensor_value(SENSORS['velocity'], v), vel)
+        z = wire(enc.sensor_msg(SENSORS['vorticity'], ns, zeta), Vector3Stamped)
+        assert dec.sensor_value(SENSORS['vorticity'], z) == [zeta] and z.vector.z == zeta
         goal = wire(enc.goal_msg(ns, g), PoseStamped)
         assert np.array_equal(dec.goal_position(goal), g)
         p = wire(enc.flow_params_msg(0.1, 0.25, 1.5), Float64MultiArray)
         assert dec.flow_params(p) == (0.1, 0.25, 1.5)  # (A, eps, omega); wire [A, omega, eps]
         assert list(p.data) == [0.1, 1.5, 0.25]
         u = rng.uniform(-0.2, 0.2, 2)
-        applied = wire(enc.applied_msg(ns, u), TwistStamped)
+        applied = wire(enc.twist_stamped_msg(ns, u), TwistStamped)
         assert np.array_equal(dec.twist_command(applied), u)
         assert np.array_equal(dec.twist_command(wire(dec.fill_twist(Twist(), u), Twist)), u)
     with pytest.raises(ValueError, match='does not fit'):
@@ -69,11 +71,12 @@ def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():
         if i % 7 == 3:  # another frame id: another message length, read as its own group
             odom.header.frame_id = 'world_frame'
         msgs['odom'].append(bytes(serialize_message(odom)))
-        msgs['flow/velocity'].append(bytes(serialize_message(enc.flow_velocity_msg(ns, vel))))
-        msgs['flow/vorticity'].append(
-            bytes(serialize_message(enc.flow_vorticity_msg(ns, float(rng.normal())))))
+        msgs['flow/velocity'].append(bytes(serialize_message(
+            enc.sensor_msg(SENSORS['velocity'], ns, vel))))
+        msgs['flow/vorticity'].append(bytes(serialize_message(
+            enc.sensor_msg(SENSORS['vorticity'], ns, float(rng.normal())))))
         msgs['cmd_vel/applied'].append(
-            bytes(serialize_message(enc.applied_msg(ns, rng.uniform(-0.2, 0.2, 2)))))
+            bytes(serialize_message(enc.twist_stamped_msg(ns, rng.uniform(-0.2, 0.2, 2)))))
     # same length, another frame id length: its layout differs, so it is not read as a row
     odd = bytearray(msgs['odom'][5])
     odd[12] += 4
@@ -102,13 +105,19 @@ def test_raw_cdr_encoders_equal_rclpy_serialization():
         ns = int(rng.integers(0, 2**31 * 10**9))
         pos, vel, u = rng.uniform(-2, 2, 2), rng.normal(size=2), rng.uniform(-0.2, 0.2, 2)
         zeta = float(rng.normal())
-        pairs = [(enc.clock_cdr(ns), enc.clock_msg(ns)),
-                 (enc.odom_cdr(ns, pos, vel), enc.odom_msg(ns, pos, vel)),
-                 (enc.flow_velocity_cdr(ns, vel), enc.flow_velocity_msg(ns, vel)),
-                 (enc.flow_vorticity_cdr(ns, zeta), enc.flow_vorticity_msg(ns, zeta)),
-                 (enc.applied_cdr(ns, u), enc.applied_msg(ns, u)),
-                 (dec.twist_cdr(u), dec.fill_twist(Twist(), u))]
-        for raw, msg in pairs:
-            assert raw == bytes(serialize_message(msg)), type(msg).__name__
+        for frames in (('map', 'base_link'), ('odom', 'robot1/base_link')):
+            e = enc.Encoder(*frames)
+            vs, zs = SENSORS['velocity'], SENSORS['vorticity']
+            pairs = [(e.clock(ns), enc.clock_msg(ns)),
+                     (e.odom(ns, pos, vel), enc.odom_msg(ns, pos, vel, *frames)),
+                     (e.sensor(vs, ns, vel), enc.sensor_msg(vs, ns, vel, frames[0])),
+                     (e.sensor(zs, ns, zeta), enc.sensor_msg(zs, ns, zeta, frames[0])),
+                     (e.twist_stamped(ns, u), enc.twist_stamped_msg(ns, u, frames[0])),
+                     (dec.twist_cdr(u), dec.fill_twist(Twist(), u))]
+            for raw, msg in pairs:
+                if frames == ('map', 'base_link'):  # no alignment padding: byte for byte
+                    assert raw == bytes(serialize_message(msg)), type(msg).__name__
+                # padding bytes are left unset by Fast CDR: compare what a reader decodes
+                assert deserialize_message(raw, type(msg)) == msg, type(msg).__name__
     with pytest.raises(ValueError, match='does not fit'):
-        enc.odom_cdr(2**31 * 10**9, pos, vel)
+        enc.Encoder().odom(2**31 * 10**9, pos, vel)

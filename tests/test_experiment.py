@@ -8,11 +8,11 @@ import sys
 import numpy as np
 import pytest
 
-from gyre_agent.controllers import make_controller
+from gyre_agent.controllers import ReadingsController, make_controller
 from gyre_trainer.closed_loop import ros_env
 from gyre_trainer.evaluation import evaluate
-from gyre_trainer.experiment import BUDGETS, grid_agents
-from gyre_trainer.report import judge_claims
+from gyre_trainer.experiments.grid import BUDGETS, grid_agents
+from gyre_trainer.experiments.report import judge_claims
 
 FIGURES = ['training_blind.png', 'training_params.png', 'heldout_success.png', 'costs.png',
            'memory_sweep.png', 'robustness_velocity_noise.png', 'robustness_vorticity_noise.png',
@@ -116,11 +116,11 @@ def test_estimate_projects_the_training_time(tmp_path):
     assert not (tmp_path / 'x').exists()  # measuring writes nothing
 
 
-class Recording:
+class Recording(ReadingsController):
     """Wraps the oracle and keeps every command it decides."""
 
     def __init__(self, actor) -> None:
-        self.actor, self.spec, self.uses_readings = actor, actor.spec, True
+        self.actor, self.spec = actor, actor.spec
         self.commands: list[np.ndarray] = []
 
     def reset(self) -> None:

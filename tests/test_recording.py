@@ -13,7 +13,8 @@ import pytest
 from gyre_agent.controllers import make_controller
 from gyre_agent.observations import ObservationSpec
 from gyre_sim.env import DoubleGyreNavEnv
-from gyre_trainer.bags import BagError, build_transitions, read_messages
+from gyre_trainer.data.dataset import build_transitions
+from gyre_trainer.data.mcap import BagError, read_messages
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 SPECS = [ObservationSpec('velocity_history', 4), ObservationSpec('vorticity_history', 3, True),
@@ -43,7 +44,7 @@ def in_process_transitions(spec, controller, seed, episodes, horizon=800):
 
 def record(tmp_path, episodes=2, seed=5, sim_params=None, horizon=800):
     bag = tmp_path / 'bag'
-    rec = node_command('gyre_trainer.recorder_node', ['--out', str(bag)])
+    rec = node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)])
     rows = run_closed_loop(['--controller', 'flow_compensating'], episodes, seed,
                            sim_params={'wait_subscribers': 2, 'horizon': horizon,
                                        **(sim_params or {})},
@@ -82,11 +83,11 @@ def test_builder_batches_replay_and_corrupt_messages(recorded, monkeypatch):
     """Cut into small decode batches, the columnar builder gives the same transitions; its
     readings equal the step-by-step replay's (the ReadingAssembler of policy_node); a corrupt
     per-step message is named."""
-    from gyre_trainer import bags
+    from gyre_trainer.data import dataset
     bag, _ = recorded
     spec = SPECS[1]  # vorticity history with params: every stream the builder reads
     whole, _ = build_transitions(read_messages([bag]), [spec])
-    monkeypatch.setattr(bags, 'BATCH', 97)
+    monkeypatch.setattr(dataset, 'BATCH', 97)
     parts, report = build_transitions(read_messages([bag]), [spec])
     assert report['episodes_complete'] == 2 and not report['skipped']
     for field in ('obs', 'next_obs', 'action', 'reward', 'truncated', 'episode', 'k'):
@@ -100,10 +101,11 @@ def test_builder_batches_replay_and_corrupt_messages(recorded, monkeypatch):
     assert report['episodes_complete'] == 2 and not report['skipped'], report['skipped']
     for field in ('obs', 'next_obs', 'action', 'reward'):
         assert np.array_equal(getattr(whole[0], field), getattr(lagged[0], field)), field
-    steps = [e for e in bags.recorded_steps(read_messages([bag]), spec.needs)
-             if not isinstance(e, bags.Applied)]
-    from gyre_agent.observations import Readings, episode_observations
-    first = Readings(*map(np.concatenate, zip(*(s.readings for s in steps[:801]))))
+    steps = [e for e in dataset.replay_steps(read_messages([bag]), spec.needs)
+             if not isinstance(e, dataset.Applied)]
+    from gyre_agent.contract.readings import Readings
+    from gyre_agent.observations import episode_observations
+    first = Readings.stack([s.readings for s in steps[:801]])
     assert np.array_equal(episode_observations(spec, first)[:-1].astype(np.float32),
                           whole[0].obs[:800])
     msgs = list(read_messages([bag]))
@@ -119,7 +121,7 @@ def test_sigkill_leaves_readable_complete_episodes(tmp_path):
     env = ros_env()
     bag = tmp_path / 'bag'
     cmds = [node_command('gyre_agent.policy_node', ['--controller', 'straight']),
-            node_command('gyre_trainer.recorder_node', ['--out', str(bag)]),
+            node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)]),
             node_command('gyre_sim.sim_node', params={'episodes': 0, 'horizon': 200,
                                                       'wait_subscribers': 2,
                                                       'summary_path': str(tmp_path / 's')})]
@@ -153,7 +155,7 @@ def test_sigint_and_sigterm_mid_stream_close_the_bag(tmp_path):
     from gyre_trainer.closed_loop import processes, ros_env, stop
     bags = [tmp_path / 'bag_int', tmp_path / 'bag_term']
     cmds = [node_command('gyre_agent.policy_node', ['--controller', 'straight']),
-            *[node_command('gyre_trainer.recorder_node', ['--out', str(b)]) for b in bags],
+            *[node_command('gyre_trainer.data.recorder_node', ['--out', str(b)]) for b in bags],
             node_command('gyre_sim.sim_node', params={'episodes': 0, 'horizon': 100,
                                                       'wait_subscribers': 3})]
     with processes(cmds, ros_env(), tmp_path / 'logs') as procs:
@@ -197,7 +199,7 @@ def test_bad_recordings_are_named(tmp_path):
 
 def test_missing_step_contract_version_and_missing_topics(recorded, tmp_path):
     from rosbags.typesys import Stores, get_typestore
-    from gyre_trainer.recorder_node import BagSink
+    from gyre_trainer.data.recorder_node import BagSink
     bag, _ = recorded
     msgs = list(read_messages([bag]))
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -238,10 +240,10 @@ def test_missing_step_contract_version_and_missing_topics(recorded, tmp_path):
 
 def test_td3bc_on_recorded_flow_compensating_beats_random(tmp_path):
     from gyre_trainer.evaluation import evaluate
-    from gyre_trainer.offline import load_transitions, train_offline
-    from gyre_trainer.td3 import TD3Config
+    from gyre_trainer.algo.td3 import TD3Config
+    from gyre_trainer.training.offline import load_transitions, train_offline
     bag = tmp_path / 'bag'
-    rec = node_command('gyre_trainer.recorder_node', ['--out', str(bag)])
+    rec = node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)])
     run_closed_loop(['--controller', 'flow_compensating', '--noise-std', '0.05'], 3, 21,
                     sim_params={'wait_subscribers': 2}, workdir=str(tmp_path / 'loop'),
                     extra=[rec], timeout=240)
@@ -273,14 +275,13 @@ def test_gyre_loop_two_iterations(tmp_path):
 
 
 def test_fast_cdr_decoder_equals_rosbags(recorded):
-    from gyre_agent.conversions import (fast_decode, flow_velocity, flow_vorticity,
-                                        odom_ground_velocity, odom_position, stamp_to_ns,
-                                        twist_command)
-    from gyre_trainer.bags import typestore
+    from gyre_agent.contract.codec import (decode, fast_decode, odom_ground_velocity,
+                                           odom_position, stamp_to_ns)
+    from gyre_trainer.data.mcap import typestore
     bag, _ = recorded
     ts = typestore()
-    slow = {'/odom': odom_position, '/flow/velocity': flow_velocity,
-            '/flow/vorticity': flow_vorticity, '/cmd_vel/applied': twist_command}
+    slow = {t: (lambda msg, t=t: decode(t[1:], msg))
+            for t in ('/odom', '/flow/velocity', '/flow/vorticity', '/cmd_vel/applied')}
     checked = collections.Counter()
     for m in read_messages([bag]):
         if m.topic in slow and checked[m.topic] < 300:
@@ -306,7 +307,7 @@ def test_a_node_that_exits_early_stops_the_loop_with_its_reason(tmp_path):
     with pytest.raises(ClosedLoopError, match='recorder_node exited with 2: .*never overwrites'):
         run_closed_loop(['--controller', 'straight'], 1, 0,
                         sim_params={'wait_subscribers': 2}, workdir=str(tmp_path / 'loop'),
-                        extra=[node_command('gyre_trainer.recorder_node',
+                        extra=[node_command('gyre_trainer.data.recorder_node',
                                             ['--out', str(taken)])])
     assert time.monotonic() - t0 < 60
 

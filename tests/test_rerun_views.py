@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from gyre_sim import viz
-from gyre_trainer.bags import Applied, read_messages, recorded_steps
+from gyre_trainer.data.dataset import Applied, replay_steps
+from gyre_trainer.data.mcap import read_messages
 from gyre_trainer.closed_loop import node_command, ros_env, run_closed_loop
 
 HORIZON = 300
@@ -33,7 +34,7 @@ def live(tmp_path_factory):
     """One lockstep run with both a recorder and a live viz_node."""
     tmp = tmp_path_factory.mktemp('viz')
     bag, rrd = tmp / 'bag', tmp / 'live.rrd'
-    extra = [node_command('gyre_trainer.recorder_node', ['--out', str(bag)]),
+    extra = [node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)]),
              # reliable: the checks below compare every step
              node_command('gyre_sim.viz_node', params={'sink': 'save', 'target': str(rrd),
                                                        'reliable': True})]
@@ -49,7 +50,7 @@ def recorded_readings(bag):
     pos: dict[int, list] = {}
     flow: dict[int, list] = {}
     applied: dict[int, np.ndarray] = {}
-    for ev in recorded_steps(read_messages([bag]), frozenset({'velocity'})):
+    for ev in replay_steps(read_messages([bag]), frozenset({'velocity'})):
         if isinstance(ev, Applied):
             applied[ev.stamp_ns] = ev.command
         else:
@@ -226,7 +227,7 @@ def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
         bags.append(tmp_path / f'bag_{ns}')
         cmds += [node_command('gyre_agent.policy_node', ['--controller', 'straight'],
                               ros_args=remap),
-                 node_command('gyre_trainer.recorder_node', ['--out', str(bags[-1])],
+                 node_command('gyre_trainer.data.recorder_node', ['--out', str(bags[-1])],
                               ros_args=remap),
                  # robot1 reliable, robot2 the default best effort
                  node_command('gyre_sim.viz_node', params={
@@ -265,7 +266,7 @@ def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
 
 def recorded_namespace_positions(bag, ns):
     out: dict[int, list] = {}
-    for ev in recorded_steps(read_messages([bag]), frozenset(), ns):
+    for ev in replay_steps(read_messages([bag]), frozenset(), ns):
         if not isinstance(ev, Applied):
             out.setdefault(ev.episode.index, []).append(ev.readings.position[0])
     return [np.array(v) for _, v in sorted(out.items())]

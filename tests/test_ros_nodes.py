@@ -11,6 +11,7 @@ import pytest
 import torch
 from geometry_msgs.msg import Twist
 
+from gyre_agent.contract import topics as contract_topics
 from gyre_agent.controllers import make_controller
 from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import ActorMLP, Policy, normalisation
@@ -98,8 +99,8 @@ def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listene
         cmds.append(node_command('gyre_agent.policy_node', ['--controller', 'straight'],
                                  ros_args=['-r', f'__ns:={ns}']))
         cmds.append(node_command('gyre_sim.sim_node', params={
-            'episodes': 1, 'seed': 10 + i, 'horizon': 200, 'wait_subscribers': 2},
-            ros_args=['-r', f'__ns:={ns}']))
+            'episodes': 1, 'seed': 10 + i, 'horizon': 200, 'wait_subscribers': 2,
+            'publish_clock': i == 0}, ros_args=['-r', f'__ns:={ns}']))
     with processes(cmds, env, tmp_path / 'logs') as procs:
         deadline = time.monotonic() + 60
         topics = {}
@@ -110,15 +111,15 @@ def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listene
                 break
             time.sleep(0.1)
         assert procs[1].returncode == 0 and procs[3].returncode == 0
-    want = {'clock': 'rosgraph_msgs/msg/Clock', 'odom': 'nav_msgs/msg/Odometry',
-            'goal_pose': 'geometry_msgs/msg/PoseStamped',
-            'flow/velocity': 'geometry_msgs/msg/Vector3Stamped',
-            'flow/vorticity': 'geometry_msgs/msg/Vector3Stamped',
-            'flow/params': 'std_msgs/msg/Float64MultiArray', 'cmd_vel': 'geometry_msgs/msg/Twist'}
-    for ns in ('/robot1', '/robot2'):
-        for name, typ in want.items():
-            assert topics.get(f'{ns}/{name}') == [typ], (ns, name, topics.get(f'{ns}/{name}'))
+    # every topic of the contract's table, relative ones under each namespace, the clock
+    # global (one simulator publishes it)
+    for name, t in contract_topics.table().items():
+        where = [name] if name.startswith('/') else [f'{ns}/{name}' for ns in ('/robot1',
+                                                                               '/robot2')]
+        for full in where:
+            assert topics.get(full) == [t.msg_type], (full, topics.get(full))
     assert '/odom' not in topics and '/cmd_vel' not in topics
+    assert '/robot1/clock' not in topics and '/robot2/clock' not in topics
     for ns in ('/robot1', '/robot2'):
         listener.wait_for_odom(ns, 201)
     straight = make_controller('straight')

@@ -25,5 +25,8 @@ setup(
             'sim_node = gyre_sim.sim_node:main',
             'viz_node = gyre_sim.viz_node:main',
         ],
+        'gyre.controllers': [
+            'oracle = gyre_sim.oracle:make_oracle',
+        ],
     },
 )

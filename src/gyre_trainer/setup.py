@@ -23,7 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'gyre = gyre_trainer.cli:main',
-            'recorder_node = gyre_trainer.recorder_node:main',
+            'recorder_node = gyre_trainer.data.recorder_node:main',
         ],
     },
 )

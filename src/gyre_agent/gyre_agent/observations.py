@@ -1,19 +1,35 @@
-"""Observation vectors of the paper's five agents (DESIGN.md, Observations).
+"""Observation vectors of the agents (docs/design.md, Observations).
 
-One implementation, used by the gymnasium env, the policy node and the bag dataset builder:
-an ObservationBuilder keeps the sensing memory of N robots and turns raw readings (t,
-position, goal, flow velocity, vorticity, A, eps, omega) into (N, dim) float64 vectors in the
-paper's layout. Values are raw SI; any normalisation lives inside the policy.
+One implementation, used by the gymnasium env, the policy node and the dataset builder: an
+ObservationBuilder keeps the sensing memory of N robots and turns raw readings (t, position,
+goal, sensor readings, A, eps, omega) into (N, dim) float64 vectors in the paper's layout:
+
+  [t,] d_x, d_y, s[t], s[t-1], ..., s[t-M+1] [, amplitude, omega]
+
+with d = robot - goal, s the readings of the kind's sensor (all its channels), M the memory
+(1 for a kind without history) and the flow parameters appended when with_params. Which
+sensor a kind reads, and whether it keeps a history or observes t, is the kind table
+(gyre_agent.contract.sensors). Values are raw SI; any normalisation lives inside the policy.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
 
 import numpy as np
 
-KINDS = ('naive', 'velocity', 'vorticity', 'velocity_history', 'vorticity_history')
+from gyre_agent.contract import sensors as table
+from gyre_agent.contract.readings import Readings
+
 PARAM_NAMES = {'eps': ('eps', 'omega'), 'A': ('A', 'omega')}
+
+
+KINDS = ('naive', 'velocity', 'vorticity', 'velocity_history', 'vorticity_history')
+"""The paper's five kinds (its agent grid); table.KINDS may hold more."""
+
+
+def kinds() -> tuple[str, ...]:
+    """Every observation kind of the kind table (the paper's and any registered since)."""
+    return tuple(table.KINDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,8 +43,7 @@ class ObservationSpec:
     """Which amplitude with_params appends beside omega: 'eps' (preset paper) or 'A'."""
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ValueError(f'unknown observation kind {self.kind!r}; choose one of {KINDS}')
+        table.kind(self.kind)  # ValueError naming the kinds there are
         if isinstance(self.memory, bool) or not isinstance(self.memory, (int, np.integer)):
             raise ValueError(f'memory M must be an integer, got {self.memory!r}')
         if self.memory < 1:
@@ -42,39 +57,46 @@ class ObservationSpec:
         object.__setattr__(self, 'with_params', bool(self.with_params))
 
     @property
+    def kind_row(self) -> table.Kind:
+        return table.kind(self.kind)
+
+    @property
     def is_history(self) -> bool:
-        return self.kind.endswith('_history')
+        return table.kind(self.kind).history
+
+    @property
+    def sensor(self) -> table.Sensor | None:
+        """The sensor this kind reads (None: position only)."""
+        name = table.kind(self.kind).sensor
+        return table.SENSORS[name] if name is not None else None
 
     @property
     def channels(self) -> int:
-        """Flow values per reading kept in memory: 2 for velocity, 1 for vorticity, 0 naive."""
-        return {'naive': 0, 'velocity': 2, 'velocity_history': 2}.get(self.kind, 1)
+        """Values per reading kept in memory: the sensor's channels, 0 without a sensor."""
+        s = self.sensor
+        return s.channels if s is not None else 0
 
     @property
     def dim(self) -> int:
-        base = 3 if self.kind == 'naive' else 2 + self.channels * self.memory
+        base = 2 + (1 if table.kind(self.kind).time else 0) + self.channels * self.memory
         return base + (2 if self.with_params else 0)
 
     @property
     def needs(self) -> frozenset[str]:
-        """Sensor streams the agent reads beyond pose and goal."""
+        """Sensor streams the agent reads beyond pose and goal ('params': flow/params)."""
         need = set()
-        if self.channels == 2:
-            need.add('velocity')
-        elif self.channels == 1:
-            need.add('vorticity')
+        if self.sensor is not None:
+            need.add(self.sensor.name)
         if self.with_params:
             need.add('params')
         return frozenset(need)
 
     def feature_names(self) -> list[str]:
-        names = ['t', 'd_x', 'd_y'] if self.kind == 'naive' else ['d_x', 'd_y']
-        for lag in range(self.memory if self.channels else 0):
+        names = (['t'] if table.kind(self.kind).time else []) + ['d_x', 'd_y']
+        s = self.sensor
+        for lag in range(self.memory if s is not None else 0):
             suffix = '[t]' if lag == 0 else f'[t-{lag}]'
-            if self.channels == 2:
-                names += [f'v_x{suffix}', f'v_y{suffix}']
-            else:
-                names.append(f'zeta{suffix}')
+            names += [f'{f}{suffix}' for f in s.features]
         if self.with_params:
             names += list(PARAM_NAMES[self.varied])
         return names
@@ -86,20 +108,6 @@ class ObservationSpec:
     def from_dict(d: dict) -> 'ObservationSpec':
         return ObservationSpec(**{f.name: d[f.name] for f in dataclasses.fields(ObservationSpec)
                                   if f.name in d})
-
-
-class Readings(NamedTuple):
-    """Raw readings of N robots at one time: t (N,) [s], position and goal (N, 2) [m],
-    flow velocity (N, 2) [m/s], vorticity (N,) [1/s], A, eps, omega (N,)."""
-
-    t: np.ndarray
-    position: np.ndarray
-    goal: np.ndarray
-    velocity: np.ndarray
-    vorticity: np.ndarray
-    A: np.ndarray
-    eps: np.ndarray
-    omega: np.ndarray
 
 
 class ObservationBuilder:
@@ -120,9 +128,8 @@ class ObservationBuilder:
         self._started = np.zeros(n, dtype=bool)
 
     def _flow(self, r: Readings) -> np.ndarray:
-        if self.spec.channels == 2:
-            return np.asarray(r.velocity, dtype=np.float64).reshape(self.n, 2)
-        return np.asarray(r.vorticity, dtype=np.float64).reshape(self.n, 1)
+        return np.asarray(r.sensors[self.spec.sensor.name],
+                          dtype=np.float64).reshape(self.n, self.spec.channels)
 
     def reset(self, readings: Readings, mask: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes (all robots, or those in mask) from their first readings: the
@@ -159,9 +166,8 @@ def episode_observations(spec: ObservationSpec, readings: Readings) -> np.ndarra
     window = None
     if spec.channels:
         n = len(readings.t)
-        flow = (np.asarray(readings.velocity, dtype=np.float64).reshape(n, 2)
-                if spec.channels == 2 else
-                np.asarray(readings.vorticity, dtype=np.float64).reshape(n, 1))
+        flow = np.asarray(readings.sensors[spec.sensor.name],
+                          dtype=np.float64).reshape(n, spec.channels)
         # newest first; before the first reading the memory holds the first reading (reset)
         lags = np.maximum(np.arange(n)[:, None] - np.arange(spec.memory)[None, :], 0)
         window = flow[lags]
@@ -176,7 +182,7 @@ def _layout(spec: ObservationSpec, r: Readings, window: np.ndarray | None) -> np
     n = len(d)
     out = np.empty((n, spec.dim))
     col = 0
-    if spec.kind == 'naive':
+    if table.kind(spec.kind).time:
         out[:, 0] = r.t
         col = 1
     out[:, col:col + 2] = d

@@ -11,7 +11,6 @@ A checkpoint is a plain dict read with torch.load(path, weights_only=True):
 """
 from __future__ import annotations
 
-import math
 import os
 import pathlib
 from typing import Any
@@ -20,10 +19,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from gyre_agent.contract.constants import DT, HORIZON, U_MAX
+from gyre_agent.contract.sensors import sensor_of_feature
 from gyre_agent.observations import ObservationSpec
 
 FORMAT = 'gyre.policy/1'
-U_MAX = 0.2
 
 
 class CheckpointError(ValueError):
@@ -31,22 +31,22 @@ class CheckpointError(ValueError):
 
 
 def normalisation(spec: ObservationSpec, A_max: float, eps_max: float = 0.5,
-                  horizon_s: float = 80.0) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed per-feature (loc, scale) so every input is O(1) for the preset's flow strength."""
-    v_scale = max(math.pi * A_max, 1e-3)
-    zeta_scale = max(2.0 * math.pi ** 2 * A_max, 1e-3)
+                  horizon_s: float = HORIZON * DT) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed per-feature (loc, scale) so every input is O(1) for the preset's flow strength:
+    t around the episode's middle, d_y by half the domain height, a sensor's readings by its
+    table scale (flow velocity by pi A_max, vorticity by 2 pi^2 A_max), the parameters around
+    the middle of their ranges."""
     loc, scale = [], []
     for name in spec.feature_names():
-        if name == 't':
+        sensor = sensor_of_feature(name)
+        if sensor is not None:
+            loc.append(0.0), scale.append(sensor.scale(A_max))
+        elif name == 't':
             loc.append(horizon_s / 2), scale.append(horizon_s / 2)
         elif name == 'd_x':
             loc.append(0.0), scale.append(1.0)
         elif name == 'd_y':
             loc.append(0.0), scale.append(0.5)
-        elif name.startswith('v_'):
-            loc.append(0.0), scale.append(v_scale)
-        elif name.startswith('zeta'):
-            loc.append(0.0), scale.append(zeta_scale)
         elif name == 'omega':
             loc.append(1.3), scale.append(0.8)
         elif name == 'eps':
@@ -77,6 +77,40 @@ class ActorMLP(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.net((obs - self.obs_loc) / self.obs_scale)) * self.action_limit
+
+
+def shipped_checkpoint_dirs() -> list[pathlib.Path]:
+    """Where a bare checkpoint name is looked up, in order: $GYRE_CHECKPOINTS, the installed
+    share/gyre_agent/checkpoints (colcon build, the container), and the checkpoints/ folder
+    of the source checkout this package runs from."""
+    dirs = []
+    if os.environ.get('GYRE_CHECKPOINTS'):
+        dirs.append(pathlib.Path(os.environ['GYRE_CHECKPOINTS']))
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,  # noqa: PLC0415
+                                                 get_package_share_directory)
+        try:
+            dirs.append(pathlib.Path(get_package_share_directory('gyre_agent')) / 'checkpoints')
+        except PackageNotFoundError:
+            pass
+    except ImportError:  # no ament index: not a ROS installation
+        pass
+    dirs.append(pathlib.Path(__file__).resolve().parents[3] / 'checkpoints')
+    return dirs
+
+
+def resolve_checkpoint(name: str | os.PathLike) -> pathlib.Path:
+    """A checkpoint path: `name` itself when it exists, else for a bare file name
+    (velhist.pt, or velhist) the shipped checkpoint of that name; else `name` unchanged
+    (loading it then says there is no such file)."""
+    path = pathlib.Path(name)
+    if path.exists() or path.parent != pathlib.Path('.'):
+        return path
+    for folder in shipped_checkpoint_dirs():
+        for candidate in (folder / path.name, folder / f'{path.name}.pt'):
+            if candidate.is_file():
+                return candidate
+    return path
 
 
 def _fail(path, why: str) -> CheckpointError:
@@ -127,6 +161,14 @@ class Policy:
         # float32 tanh * 0.2 can round to 0.2000000030 > 0.2: keep inside the saturation box
         limit = self.actor.action_limit
         return np.clip(u, -limit, limit)
+
+    def predict(self, observation, state=None, episode_start=None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """Stable-Baselines3's interface: (action, None) for one observation (dim,) or a
+        batch (N, dim); the actor is deterministic, so deterministic=False changes nothing."""
+        obs = np.asarray(observation, dtype=np.float32)
+        u = self.act(obs)
+        return (u[0] if obs.ndim == 1 else u).astype(np.float32), None
 
     def reset(self) -> None:
         """The actor is memoryless; memory lives in the observation builder."""

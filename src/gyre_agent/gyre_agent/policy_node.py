@@ -15,33 +15,29 @@ import argparse
 import sys
 
 import numpy as np
-from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
-from nav_msgs.msg import Odometry
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
-from std_msgs.msg import Float64MultiArray
 
-from gyre_agent import conversions as conv
-from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.controllers import CONTROLLER_NAMES, make_controller
+from gyre_agent.base_node import LATCHED_QOS, READINGS_QOS, GyreNode, spin_node, topic_class
+from gyre_agent.contract import codec, topics
+from gyre_agent.contract.assembler import ReadingAssembler
+from gyre_agent.contract.constants import U_MAX
+from gyre_agent.controllers import controller_names, make_controller, uses_readings
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import CheckpointError, Policy
-from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, await_reply, declare_busy_poll,
-                            spin_node, subscribe_episode, subscribe_readings)
 
 
-
-class PolicyNode(Node):
+class PolicyNode(GyreNode):
     def __init__(self, actor, noise_std: float = 0.0, noise_seed: int = 0) -> None:
         super().__init__('policy_node')
         self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        declare_busy_poll(self)  # ValueError: reported by spin_node
+        self.declare_busy_poll()  # ValueError: reported by spin_node
         self.actor = actor
         self.spec = actor.spec
         self.noise_std = noise_std
         self.noise = np.random.default_rng(noise_seed)
-        self.u_max = 0.2
+        self.u_max = U_MAX
+        self.encoder = codec.Encoder()
         self.assembler = ReadingAssembler(self.spec.needs)
         self.builder = ObservationBuilder(self.spec, 1)
         self.episode_start = None
@@ -49,37 +45,35 @@ class PolicyNode(Node):
         self.last_stamp = -1
         self.last_command: tuple[int, np.ndarray] | None = None
         self.gaps = 0
-        self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', READINGS_QOS)
-        self.pub_stamped = self.create_publisher(TwistStamped, 'cmd_vel/stamped', READINGS_QOS)
-        subscribe_episode(self, self.assembler, self._drain)
+        self.pub_cmd = self.create_publisher(topic_class(topics.CMD_VEL), topics.CMD_VEL,
+                                             READINGS_QOS)
+        self.pub_stamped = self.create_publisher(topic_class(topics.CMD_STAMPED),
+                                                 topics.CMD_STAMPED, READINGS_QOS)
+        self.subscribe_episode(self.assembler, self._drain)
         # per-step readings serialized, read straight from CDR (no message objects)
-        subscribe_readings(self, Odometry, 'odom', self._on_odom)
+        self.subscribe_readings(topics.ODOM, self._on_odom)
+        sensor = self.spec.sensor
+        if sensor is not None:
+            self.subscribe_readings(sensor.topic, lambda ns, value, name=sensor.name:
+                                    self._on_sensor(name, ns, value))
         needs = self.spec.needs
-        if 'velocity' in needs:
-            subscribe_readings(self, Vector3Stamped, 'flow/velocity', self._on_velocity)
-        if 'vorticity' in needs:
-            subscribe_readings(self, Vector3Stamped, 'flow/vorticity', self._on_vorticity)
         if 'params' in needs:
-            self.create_subscription(Float64MultiArray, 'flow/params', self._on_params,
-                                     LATCHED_QOS)
+            self.create_subscription(topic_class(topics.PARAMS), topics.PARAMS,
+                                     self._on_params, LATCHED_QOS)
         s = self.spec
         self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
                                f'with_params={s.with_params}; reads {sorted(needs)}')
 
-    def _on_params(self, msg: Float64MultiArray) -> None:
+    def _on_params(self, msg) -> None:
         try:
-            self.assembler.on_params(*conv.flow_params(msg))
+            self.assembler.on_params(*codec.flow_params(msg))
         except ValueError as e:
             self.get_logger().error(f'ignoring flow/params: {e}')
             return
         self._drain()
 
-    def _on_velocity(self, stamp_ns: int, velocity: np.ndarray) -> None:
-        self.assembler.on_velocity(stamp_ns, velocity)
-        self._drain()
-
-    def _on_vorticity(self, stamp_ns: int, vorticity: float) -> None:
-        self.assembler.on_vorticity(stamp_ns, vorticity)
+    def _on_sensor(self, name: str, stamp_ns: int, value: np.ndarray) -> None:
+        self.assembler.on_sensor(name, stamp_ns, value)
         self._drain()
 
     def _on_odom(self, ns: int, position: np.ndarray) -> None:
@@ -112,7 +106,7 @@ class PolicyNode(Node):
             self.last_k = step.k
             if step.k >= step.episode.horizon:
                 continue  # final readings of the episode: nothing to command
-            if getattr(self.actor, 'uses_readings', False):
+            if uses_readings(self.actor):
                 u = self.actor.act_readings(step.readings)[0]
             else:
                 u = self.actor.act(obs.astype(np.float32))[0]
@@ -123,18 +117,18 @@ class PolicyNode(Node):
             self._publish(step.stamp_ns, u)
 
     def _publish(self, ns: int, u: np.ndarray) -> None:
-        # serialized straight from u (no message objects): TwistStamped, frame map
-        self.pub_stamped.publish(conv.twist_stamped_cdr(ns, u))
-        self.pub_cmd.publish(conv.twist_cdr(u))
-        await_reply(self)
+        # serialized straight from u (no message objects)
+        self.pub_stamped.publish(self.encoder.twist_stamped(ns, u))
+        self.pub_cmd.publish(codec.twist_cdr(u))
+        self.await_reply()
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog='policy_node', description=__doc__.split('\n')[0])
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument('--ckpt', help='policy checkpoint (gyre.policy/1)')
-    src.add_argument('--controller', choices=CONTROLLER_NAMES,
-                     help='classical controller instead of a checkpoint')
+    src.add_argument('--controller', help='controller instead of a checkpoint: '
+                     + ', '.join(controller_names()))
     p.add_argument('--noise-std', type=float, default=0.0,
                    help='Gaussian exploration noise on commands, m/s (data collection)')
     p.add_argument('--noise-seed', type=int, default=0)

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyre_agent.assembler import ReadingAssembler
-from gyre_agent.conversions import EpisodeInfo
+from gyre_agent.contract.assembler import ReadingAssembler
+from gyre_agent.contract.episode import EpisodeInfo
 
 
 def _episode(index: int, start_ns: int, A: float) -> EpisodeInfo:
@@ -25,7 +25,7 @@ def test_next_episodes_params_before_the_last_readings_of_this_one():
     asm.on_params(e1.A, e1.eps, e1.omega)  # before any reading of episode 0
     steps = []
     for ns in range(0, 800_000_000, 100_000_000):
-        asm.on_velocity(ns, np.zeros(2))
+        asm.on_sensor('velocity', ns, np.zeros(2))
         asm.on_odom(ns, np.array([ns * 1e-9, 0.5]))
         steps += asm.pop_ready()
     assert [(s.episode.index, s.k) for s in steps] == [(0, k) for k in range(4)] + \

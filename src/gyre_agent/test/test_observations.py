@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from gyre_agent.observations import (KINDS, ObservationBuilder, ObservationSpec, Readings,
-                                    episode_observations)
+from gyre_agent.contract.readings import Readings
+from gyre_agent.observations import KINDS, ObservationBuilder, ObservationSpec, episode_observations
 
 
 def readings(n, k, rng=None):
@@ -10,9 +10,10 @@ def readings(n, k, rng=None):
     rng = rng or np.random.default_rng(k)
     return Readings(t=np.full(n, 0.1 * k), position=rng.uniform(0, 1, (n, 2)),
                     goal=rng.uniform(0, 1, (n, 2)),
-                    velocity=np.stack([np.full(n, 100.0 + k), np.full(n, 200.0 + k)], 1),
-                    vorticity=np.full(n, 300.0 + k), A=np.full(n, 0.3), eps=np.full(n, 0.25),
-                    omega=np.full(n, 1.5))
+                    sensors={'velocity': np.stack([np.full(n, 100.0 + k),
+                                                   np.full(n, 200.0 + k)], 1),
+                             'vorticity': np.full((n, 1), 300.0 + k)},
+                    A=np.full(n, 0.3), eps=np.full(n, 0.25), omega=np.full(n, 1.5))
 
 
 EXPECTED_DIM = {'naive': lambda m: 3, 'velocity': lambda m: 4, 'vorticity': lambda m: 3,
@@ -68,12 +69,14 @@ def test_episode_observations_equal_the_incremental_builder(kind, memory, with_p
     spec = ObservationSpec(kind, memory, with_params, 'A')
     rng = np.random.default_rng(3)
     steps = [Readings(t=np.array([0.1 * k]), position=rng.normal(size=(1, 2)),
-                      goal=np.array([[0.5, 0.25]]), velocity=rng.normal(size=(1, 2)),
-                      vorticity=rng.normal(size=1), A=np.array([0.3]), eps=np.array([0.2]),
-                      omega=np.array([1.1])) for k in range(25)]
+                      goal=np.array([[0.5, 0.25]]),
+                      sensors={'velocity': rng.normal(size=(1, 2)),
+                               'vorticity': rng.normal(size=(1, 1))},
+                      A=np.array([0.3]), eps=np.array([0.2]), omega=np.array([1.1]))
+             for k in range(25)]
     b = ObservationBuilder(spec, 1)
     want = np.concatenate([b.reset(r) if k == 0 else b.push(r) for k, r in enumerate(steps)])
-    got = episode_observations(spec, Readings(*map(np.concatenate, zip(*steps))))
+    got = episode_observations(spec, Readings.stack(steps))
     np.testing.assert_array_equal(got, want)
 
 

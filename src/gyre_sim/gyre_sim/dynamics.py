@@ -8,11 +8,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, PI, flow_terms
+from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y, DT, U_MAX
+from gyre_sim.flow import PI, flow_terms
 
-U_MAX = 0.2
-DT = 0.1
 INTEGRATORS = ('rk4', 'euler')
+
+
+def check_settings(dt: float, horizon: int, integrator: str) -> None:
+    """The one validation of a step length, an episode length and an integrator (the env,
+    the evaluator and sim_node); a ValueError names the bad setting."""
+    if not (isinstance(dt, (int, float)) and dt > 0 and np.isfinite(dt)):
+        raise ValueError(f'dt must be a positive number of seconds, got {dt!r}')
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise ValueError(f'horizon must be an integer >= 1 step, got {horizon!r}')
+    if integrator not in INTEGRATORS:
+        raise ValueError(f'unknown integrator {integrator!r}; choose one of {INTEGRATORS}')
 
 
 def saturate(u: np.ndarray, limit: float = U_MAX) -> np.ndarray:

@@ -13,11 +13,13 @@ import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from gyre_agent.observations import ObservationBuilder, ObservationSpec, Readings
+from gyre_agent.contract.readings import Readings
+from gyre_agent.observations import ObservationBuilder, ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.episodes import HORIZON, PIN_KEYS, Episodes, Preset, draw_episode, get_preset
 from gyre_sim.flow import fields
 from gyre_sim.reward import ALPHA, DELTA, is_success, reward_terms
+from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng, read_sensors
 
 
 def make_spec(observation: str | ObservationSpec, memory: int, with_params: bool,
@@ -38,38 +40,18 @@ def check_actions(action, n: int) -> np.ndarray:
     return a
 
 
-def add_sensor_noise(r: Readings, rng: np.random.Generator, velocity_std: float,
-                     vorticity_std: float) -> Readings:
-    """Readings with Gaussian noise of these stds on flow velocity (m/s) and vorticity (1/s);
-    the same readings (and no draw) where a std is 0."""
-    if velocity_std > 0:
-        r = r._replace(velocity=r.velocity + rng.normal(0.0, velocity_std, r.velocity.shape))
-    if vorticity_std > 0:
-        r = r._replace(vorticity=r.vorticity + rng.normal(0.0, vorticity_std,
-                                                          r.vorticity.shape))
-    return r
-
-
 class NavigationCore:
     """State and physics of N episodes that step together (all arrays float64)."""
 
     def __init__(self, n: int, spec: ObservationSpec, preset: Preset, dt: float = dynamics.DT,
                  horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
                  delta: float = DELTA, u_max: float = dynamics.U_MAX,
-                 sensor_noise: tuple[float, float] = (0.0, 0.0), noise_seed: int = 0) -> None:
-        if integrator not in dynamics.INTEGRATORS:
-            raise ValueError(f'unknown integrator {integrator!r}; '
-                             f'choose one of {dynamics.INTEGRATORS}')
-        if not (dt > 0 and np.isfinite(dt)):
-            raise ValueError(f'dt must be a positive number, got {dt}')
-        if horizon < 1:
-            raise ValueError(f'horizon must be >= 1 step, got {horizon}')
+                 sensor_noise: Mapping[str, float] | None = None, noise_seed: int = 0) -> None:
+        dynamics.check_settings(dt, horizon, integrator)
         if not u_max > 0:
             raise ValueError(f'u_max must be > 0, got {u_max}')
-        if not (sensor_noise[0] >= 0 and sensor_noise[1] >= 0):
-            raise ValueError(f'sensor noise std must be >= 0, got {sensor_noise}')
-        self.sensor_noise = (float(sensor_noise[0]), float(sensor_noise[1]))
-        self.noise_rng = np.random.default_rng([noise_seed, 0x6E6F6973])
+        self.sensor_noise = check_noise(sensor_noise)
+        self.noise_rng = noise_rng(noise_seed)
         self.n, self.spec, self.preset = n, spec, preset
         self.dt, self.horizon, self.integrator = float(dt), int(horizon), integrator
         self.alpha, self.delta, self.u_max = float(alpha), float(delta), float(u_max)
@@ -81,6 +63,7 @@ class NavigationCore:
         self.episodes = Episodes(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros(n),
                                  np.zeros(n))
         self.last_readings: Readings | None = None  # readings at the current step
+        self._flow_now: tuple[np.ndarray, np.ndarray] | None = None  # flow there (x, y)
 
     @property
     def t(self) -> np.ndarray:
@@ -93,12 +76,14 @@ class NavigationCore:
     def readings(self) -> Readings:
         ep, t = self.episodes, self.t
         ff = fields(self.x, self.y, t, ep.A, ep.eps, ep.omega)
-        return Readings(t, self.position, ep.goal, np.stack([ff.vx, ff.vy], axis=1),
-                        ff.vorticity, ep.A, ep.eps, ep.omega)
+        self._flow_now = (ff.vx, ff.vy)
+        return Readings(t, self.position, ep.goal,
+                        read_sensors(self.x, self.y, t, ep.A, ep.eps, ep.omega, ff),
+                        ep.A, ep.eps, ep.omega)
 
     def sensed(self, r: Readings) -> Readings:
         """The readings as the sensors report them (the physics keeps the exact ones)."""
-        return add_sensor_noise(r, self.noise_rng, *self.sensor_noise)
+        return add_sensor_noise(r, self.noise_rng, self.sensor_noise)
 
     def start(self, episodes: Episodes, mask: np.ndarray) -> np.ndarray:
         """Begin `episodes` (one per True in mask) in those slots; returns all observations."""
@@ -115,10 +100,9 @@ class NavigationCore:
         """Apply (N, 2) commands; returns observations after the step and per-step terms."""
         u = dynamics.saturate(check_actions(action, self.n), self.u_max)
         ep = self.episodes
-        now = self.last_readings.velocity
         self.x, self.y = dynamics.step(self.x, self.y, self.t, u[:, 0], u[:, 1], ep.A, ep.eps,
                                        ep.omega, self.dt, self.integrator,
-                                       flow_now=(now[:, 0], now[:, 1]))
+                                       flow_now=self._flow_now)
         self.k += 1
         terms = reward_terms(self.position, ep.goal, u, self.alpha, self.delta)
         self.hits += terms.bonus.astype(np.int64)
@@ -251,6 +235,23 @@ class DoubleGyreNavVectorEnv(VectorEnv):
         ep = self.core.episodes
         return {'start': ep.start.copy(), 'goal': ep.goal.copy(), 'A': ep.A.copy(),
                 'eps': ep.eps.copy(), 'omega': ep.omega.copy()}
+
+    def get_state(self) -> tuple[list[dict], Episodes]:
+        """The bit-generator states of the envs' episode streams and the episodes they run:
+        what a trainer saves at an episode boundary to resume exactly."""
+        return [r.bit_generator.state for r in self._rngs], self.core.episodes
+
+    def set_state(self, rng_states: Sequence[dict], episodes: Episodes) -> np.ndarray:
+        """Restore get_state() of an env of the same size: the streams, and the episodes
+        started afresh at step 0. Returns the observations."""
+        if len(rng_states) != self.num_envs or len(episodes) != self.num_envs:
+            raise ValueError(f'state of {len(rng_states)} envs for a vector env of '
+                             f'{self.num_envs}')
+        for r, state in zip(self._rngs, rng_states):
+            r.bit_generator.state = state
+        obs = self.core.start(episodes, np.ones(self.num_envs, dtype=bool))
+        self._started = True
+        return obs.astype(np.float32)
 
     def step(self, actions):
         if not self._started:

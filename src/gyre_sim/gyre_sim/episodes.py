@@ -14,9 +14,8 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from gyre_sim.flow import DOMAIN_X, DOMAIN_Y
+from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y, HORIZON
 
-HORIZON = 800
 HELDOUT_TAG = 0x67797265  # 'gyre': first entropy word of every held-out episode stream
 
 

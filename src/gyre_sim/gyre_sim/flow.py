@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-DOMAIN_X = 2.0
-DOMAIN_Y = 1.0
+from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y  # noqa: F401 - re-exported
+
 PI = np.pi
 
 

@@ -21,7 +21,9 @@ import dataclasses
 
 import numpy as np
 
-from gyre_agent.observations import ObservationSpec, Readings
+from gyre_agent.contract.readings import Readings
+from gyre_agent.controllers import ReadingsController
+from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.reward import reward_terms
 
@@ -95,11 +97,10 @@ def rollout_costs(x0: np.ndarray, t0: np.ndarray, goal: np.ndarray, A, eps, omeg
     return cost
 
 
-class Oracle:
+class Oracle(ReadingsController):
     """Sampling MPC with full knowledge of the flow (see the module docstring)."""
 
     name = 'oracle'
-    uses_readings = True
     spec = ObservationSpec('naive')  # not read: the oracle acts on readings
 
     def __init__(self, config: OracleConfig = OracleConfig()) -> None:
@@ -111,9 +112,6 @@ class Oracle:
     def reset(self) -> None:
         self.plan = self.plan_t = None
         self.rng = np.random.default_rng(self.cfg.seed)
-
-    def act(self, obs) -> np.ndarray:
-        raise TypeError('the oracle acts on readings (act_readings), not on observations')
 
     def act_readings(self, r: Readings) -> np.ndarray:
         cfg, n = self.cfg, len(r.t)
@@ -152,3 +150,9 @@ class Oracle:
             best_c = np.where(better, top, best_c)
             best_u[better] = u[rows[:, 0], elite[:, 0]][better]
         return best_u
+
+
+def make_oracle(spec: ObservationSpec | None = None) -> Oracle:
+    """The `oracle` of the controller registry (entry point gyre.controllers): it reads the
+    flow parameters, whatever observation spec it is offered."""
+    return Oracle()

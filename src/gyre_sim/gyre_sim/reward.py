@@ -8,9 +8,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gyre_agent.contract.constants import SUCCESS_HITS
+
 ALPHA = 10.0
+"""Weight of the control cost."""
 DELTA = 0.055
-SUCCESS_HITS = 100
+"""Radius of the target circle (m): steps that end inside it earn the bonus."""
 
 
 class RewardTerms(NamedTuple):
@@ -35,5 +38,5 @@ def reward_terms(next_position: np.ndarray, goal: np.ndarray, action: np.ndarray
 
 
 def is_success(hits) -> np.ndarray:
-    """An episode succeeds when more than 100 of its steps earned the bonus."""
+    """An episode succeeds when more than SUCCESS_HITS (100) of its steps earned the bonus."""
     return np.asarray(hits) > SUCCESS_HITS

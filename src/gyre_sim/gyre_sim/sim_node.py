@@ -19,26 +19,18 @@ import sys
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
-from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
-from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from gyre_agent.conversions import twist_command
-from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, await_reply, declare_busy_poll,
-                            spin_node, subscribe_readings)
-from gyre_sim import conversions as conv
+from gyre_agent.base_node import (COMMANDS_QOS, LATCHED_QOS, READINGS_QOS, GyreNode, spin_node,
+                                  topic_class)
+from gyre_agent.contract import codec, topics
+from gyre_agent.contract.constants import DT, HORIZON
+from gyre_agent.contract.sensors import SENSORS
 from gyre_sim.simulator import RANGE_KEYS, SimConfig, Simulator
-
-COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                         history=HistoryPolicy.KEEP_LAST)
 
 PARAMETERS = [
     # name, default, description
@@ -54,11 +46,11 @@ PARAMETERS = [
     ('omega', float('nan'), 'pinned angular frequency omega (rad/s); nan draws it'),
     *[(f'ranges.{k}', [float('nan')], f'range [low, high] of {k}; [nan] keeps the preset\'s')
       for k in RANGE_KEYS],
-    ('dt', 0.1, 'control step in s'),
-    ('horizon', 800, 'steps per episode'),
+    ('dt', DT, 'control step in s'),
+    ('horizon', HORIZON, 'steps per episode'),
     ('integrator', 'rk4', 'rk4 or euler'),
-    ('noise.velocity_std', 0.0, 'std (m/s) of Gaussian noise on flow/velocity readings'),
-    ('noise.vorticity_std', 0.0, 'std (1/s) of Gaussian noise on flow/vorticity readings'),
+    *[(s.noise_parameter, 0.0, f'std ({s.unit}) of Gaussian noise on {s.topic} readings')
+      for s in SENSORS.values()],
     ('cmd_timeout', 0.5, 'realtime: wall seconds without cmd_vel after which u = 0'),
     ('lockstep_source', 'stamped', 'lockstep answers: stamped (cmd_vel/stamped) or cmd_vel'),
     ('lockstep_resend', 1.0, 'lockstep: resend the readings after this many wall seconds'),
@@ -67,8 +59,10 @@ PARAMETERS = [
      'once)'),
     ('start_delay', 1.0, 'wall seconds to wait after that (both modes), so the other nodes '
                          '(e.g. a recorder) finish discovering each other'),
+    ('publish_clock', True, 'publish the global /clock (false for a second simulator on the '
+                            'same domain: one clock per domain, as with Gazebo)'),
 ]
-STARTUP_ONLY = {'mode', 'lockstep_source'}
+STARTUP_ONLY = {'mode', 'lockstep_source', 'publish_clock'}
 
 
 def _nan_list(v) -> bool:
@@ -109,40 +103,43 @@ def config_from(values: dict) -> SimConfig:
         seed=int(values['seed']), episodes=int(values['episodes']), preset=values['preset'],
         pinned=tuple(pinned), ranges=tuple(ranges), dt=float(values['dt']),
         horizon=int(values['horizon']), integrator=values['integrator'],
-        velocity_noise_std=float(values['noise.velocity_std']),
-        vorticity_noise_std=float(values['noise.vorticity_std']),
+        sensor_noise=tuple((name, float(values[sensor.noise_parameter]))
+                           for name, sensor in SENSORS.items()),
         cmd_timeout=float(values['cmd_timeout']))
 
 
-class SimNode(Node):
+class SimNode(GyreNode):
     def __init__(self) -> None:
         super().__init__('sim_node')
         for name, default, description in PARAMETERS:
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self.values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
         self.cfg = config_from(self.values)  # raises ValueError: reported by main()
-        declare_busy_poll(self)
+        self.declare_busy_poll()
         self.sim = Simulator(self.cfg)
+        self.encoder = codec.Encoder()
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.pub_clock = self.create_publisher(ClockMsg, 'clock', READINGS_QOS)
-        self.pub_odom = self.create_publisher(Odometry, 'odom', READINGS_QOS)
-        self.pub_vel = self.create_publisher(Vector3Stamped, 'flow/velocity', READINGS_QOS)
-        self.pub_vort = self.create_publisher(Vector3Stamped, 'flow/vorticity', READINGS_QOS)
-        self.pub_goal = self.create_publisher(PoseStamped, 'goal_pose', LATCHED_QOS)
-        self.pub_params = self.create_publisher(Float64MultiArray, 'flow/params', LATCHED_QOS)
-        self.pub_episode = self.create_publisher(String, 'episode', LATCHED_QOS)
-        self.pub_applied = self.create_publisher(TwistStamped, 'cmd_vel/applied', READINGS_QOS)
+        def publisher(name: str, qos=READINGS_QOS):
+            return self.create_publisher(topic_class(name), name, qos)
+
+        self.pub_clock = publisher(topics.CLOCK) if self.values['publish_clock'] else None
+        self.pub_odom = publisher(topics.ODOM)
+        self.pub_sensors = {name: publisher(s.topic) for name, s in SENSORS.items()}
+        self.pub_goal = publisher(topics.GOAL, LATCHED_QOS)
+        self.pub_params = publisher(topics.PARAMS, LATCHED_QOS)
+        self.pub_episode = publisher(topics.EPISODE, LATCHED_QOS)
+        self.pub_applied = publisher(topics.CMD_APPLIED)
         # lockstep reads one of the two command topics; a subscription to the other would
         # cost both nodes a delivery per step for a message that is dropped
         source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
         if source != 'stamped':
-            self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+            self.create_subscription(topic_class(topics.CMD_VEL), topics.CMD_VEL,
+                                     self._on_cmd_vel, COMMANDS_QOS)
         if source != 'cmd_vel':
             # read straight from the CDR bytes, like the readings in policy_node
-            subscribe_readings(self, TwistStamped, 'cmd_vel/stamped', self._on_cmd_stamped,
-                               qos=COMMAND_QOS)
-        self.create_service(Trigger, 'reset', self._on_reset)
+            self.subscribe_readings(topics.CMD_STAMPED, self._on_cmd_stamped, qos=COMMANDS_QOS)
+        self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
 
         self.done = Future()
         self.counts = {'rejected_nonfinite': 0, 'stale': 0, 'duplicate': 0, 'resent': 0}
@@ -191,39 +188,40 @@ class SimNode(Node):
     # ------------------------------------------------------------------ publishing
     def _publish_episode(self) -> None:
         info = self.sim.begin_episode()
-        ns = info.start_ns
-        self.pub_episode.publish(conv.episode_msg(info))
-        self.pub_goal.publish(conv.goal_msg(ns, np.array(info.goal)))
-        self.pub_params.publish(conv.flow_params_msg(info.A, info.eps, info.omega))
+        self.pub_episode.publish(codec.episode_msg(info))
+        self.pub_goal.publish(codec.goal_msg(info.start_ns, np.array(info.goal)))
+        self.pub_params.publish(codec.flow_params_msg(info.A, info.eps, info.omega))
 
     def _publish_readings(self) -> None:
-        sim = self.sim
+        sim, enc = self.sim, self.encoder
         ns = sim.stamp_ns
         r = sim.readings()
         # serialized straight from the values: no message objects on the per-step path
-        self._last_messages = (conv.clock_cdr(ns),
-                               conv.flow_velocity_cdr(ns, r.velocity[0]),
-                               conv.flow_vorticity_cdr(ns, float(r.vorticity[0])),
-                               conv.odom_cdr(ns, r.position[0], sim.ground_velocity()))
+        self._last_messages = (
+            enc.clock(ns),
+            [(self.pub_sensors[name], enc.sensor(s, ns, r.sensors[name][0]))
+             for name, s in SENSORS.items()],
+            enc.odom(ns, r.position[0], sim.ground_velocity()))
         self._send_last_messages()
 
     def _send_last_messages(self) -> None:
-        clock, vel, vort, odom = self._last_messages
-        self.pub_vel.publish(vel)
-        self.pub_vort.publish(vort)
+        clock, sensed, odom = self._last_messages
+        for pub, data in sensed:
+            pub.publish(data)
         # odom last of the readings: a policy that has odom for a stamp has all of them
         self.pub_odom.publish(odom)
         self.last_sent = time.monotonic()
-        self.pub_clock.publish(clock)  # while the policy computes (nobody waits for it)
+        if self.pub_clock is not None:  # while the policy computes (nobody waits for it)
+            self.pub_clock.publish(clock)
         if self.cfg.mode == 'lockstep':
-            await_reply(self)
+            self.await_reply()
 
     def _advance(self, u: np.ndarray) -> None:
         """Apply u to the current step, publish what follows (next step or next episode)."""
         applied_ns = self.sim.stamp_ns
         result = self.sim.step(u)
         self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
-        self.pub_applied.publish(conv.applied_cdr(applied_ns, result.applied))  # as clock
+        self.pub_applied.publish(self.encoder.twist_stamped(applied_ns, result.applied))
         if result.done:
             self._finish_episode()
 
@@ -261,7 +259,8 @@ class SimNode(Node):
         listener slower than the policy misses the tail of the final episode.
         """
         deadline = time.monotonic() + timeout_s
-        for pub in (self.pub_clock, self.pub_vel, self.pub_vort, self.pub_odom,
+        pubs = [self.pub_clock] if self.pub_clock is not None else []
+        for pub in (*pubs, *self.pub_sensors.values(), self.pub_odom,
                     self.pub_applied, self.pub_goal, self.pub_params, self.pub_episode):
             left = max(0.0, deadline - time.monotonic())
             if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
@@ -276,8 +275,8 @@ class SimNode(Node):
         if self.cfg.mode == 'realtime':  # holds u = 0 until a command comes
             return True
         if self.values['lockstep_source'] == 'stamped':
-            return self.count_publishers(self.resolve_topic_name('cmd_vel/stamped')) > 0
-        return self.count_publishers(self.resolve_topic_name('cmd_vel')) > 0
+            return self.count_publishers(self.resolve_topic_name(topics.CMD_STAMPED)) > 0
+        return self.count_publishers(self.resolve_topic_name(topics.CMD_VEL)) > 0
 
     def _start_due(self) -> bool:
         """Step 0 goes out once the peers have been there for start_delay seconds (a
@@ -309,9 +308,9 @@ class SimNode(Node):
         # The same messages again (same stamp, same noise draw); the latched ones too, for a
         # late joiner.
         info = self.sim.info
-        self.pub_episode.publish(conv.episode_msg(info))
-        self.pub_goal.publish(conv.goal_msg(info.start_ns, np.array(info.goal)))
-        self.pub_params.publish(conv.flow_params_msg(info.A, info.eps, info.omega))
+        self.pub_episode.publish(codec.episode_msg(info))
+        self.pub_goal.publish(codec.goal_msg(info.start_ns, np.array(info.goal)))
+        self.pub_params.publish(codec.flow_params_msg(info.A, info.eps, info.omega))
         self._send_last_messages()
 
     def _finite(self, u: np.ndarray) -> bool:
@@ -337,8 +336,8 @@ class SimNode(Node):
             return
         self._answer(u)
 
-    def _on_cmd_vel(self, msg: Twist) -> None:
-        u = twist_command(msg)
+    def _on_cmd_vel(self, msg) -> None:
+        u = codec.twist_command(msg)
         if self.cfg.mode == 'realtime':
             self._hold(u)
             return

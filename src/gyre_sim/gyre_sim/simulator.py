@@ -13,11 +13,14 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium.utils import seeding
 
-from gyre_agent.conversions import NS_PER_S, EpisodeInfo
-from gyre_agent.observations import ObservationSpec, Readings
+from gyre_agent.contract.constants import NS_PER_S
+from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.readings import Readings
+from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
-from gyre_sim.env import NavigationCore, add_sensor_noise, check_actions
+from gyre_sim.env import NavigationCore, check_actions
 from gyre_sim.episodes import HORIZON, PIN_KEYS, draw_episode, get_preset
+from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
 MODES = ('lockstep', 'realtime')
 RANGE_KEYS = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
@@ -40,8 +43,8 @@ class SimConfig:
     dt: float = dynamics.DT
     horizon: int = HORIZON
     integrator: str = 'rk4'
-    velocity_noise_std: float = 0.0
-    vorticity_noise_std: float = 0.0
+    sensor_noise: tuple[tuple[str, float], ...] = ()
+    """(sensor name, std) of the Gaussian noise on its readings (sensor units)."""
     cmd_timeout: float = 0.5
     """realtime: seconds (wall) after the last command at which the command drops to zero."""
 
@@ -52,19 +55,10 @@ class SimConfig:
             raise ValueError(f'real_time_factor must be > 0, got {self.real_time_factor}')
         if self.episodes < 0:
             raise ValueError(f'episodes must be >= 0 (0 = forever), got {self.episodes}')
-        if not (self.dt > 0 and math.isfinite(self.dt)):
-            raise ValueError(f'dt must be > 0, got {self.dt}')
+        dynamics.check_settings(self.dt, self.horizon, self.integrator)
         if round(self.dt * NS_PER_S) <= 0 or abs(round(self.dt * 1e9) - self.dt * 1e9) > 1e-3:
             raise ValueError(f'dt must be a whole number of nanoseconds, got {self.dt}')
-        if self.horizon < 1:
-            raise ValueError(f'horizon must be >= 1, got {self.horizon}')
-        if self.integrator not in dynamics.INTEGRATORS:
-            raise ValueError(f'integrator {self.integrator!r} is not one of '
-                             f'{dynamics.INTEGRATORS}')
-        for name in ('velocity_noise_std', 'vorticity_noise_std'):
-            v = getattr(self, name)
-            if not (v >= 0 and math.isfinite(v)):
-                raise ValueError(f'{name} must be >= 0, got {v}')
+        check_noise(dict(self.sensor_noise))
         if not (self.cmd_timeout > 0):
             raise ValueError(f'cmd_timeout must be > 0, got {self.cmd_timeout}')
         for key, _ in self.pinned:
@@ -104,7 +98,7 @@ class Simulator:
         self.core = NavigationCore(1, ObservationSpec('naive'), self.preset, cfg.dt,
                                    cfg.horizon, cfg.integrator)
         self.rng = seeding.np_random(cfg.seed)[0]
-        self.noise_rng = np.random.default_rng([cfg.seed, 0x6E6F6973])
+        self.noise_rng = noise_rng(cfg.seed)
         self.episode_index = -1
         self.next_start_ns = 0
         self.info: EpisodeInfo | None = None
@@ -151,7 +145,7 @@ class Simulator:
     def readings(self) -> Readings:
         """Readings at the current step, with sensor noise where configured."""
         return add_sensor_noise(self.core.last_readings, self.noise_rng,
-                                self.cfg.velocity_noise_std, self.cfg.vorticity_noise_std)
+                                check_noise(dict(self.cfg.sensor_noise)))
 
     def ground_velocity(self) -> np.ndarray:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""

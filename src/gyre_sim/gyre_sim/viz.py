@@ -29,9 +29,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from gyre_agent.assembler import Step
-from gyre_agent.conversions import EpisodeInfo
-from gyre_sim.flow import DOMAIN_X, DOMAIN_Y, fields, sample_grid, velocity
+from gyre_agent.contract.assembler import Step
+from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
+from gyre_sim.flow import fields, sample_grid, velocity
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
 SIM_TIME = 'sim_time'

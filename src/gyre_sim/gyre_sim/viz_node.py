@@ -20,16 +20,13 @@ import sys
 import time
 
 import numpy as np
-from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from gyre_agent.assembler import ReadingAssembler
-from gyre_agent import conversions as conv
-from gyre_agent.ros import (READINGS_QOS, polled_subscription, spin_node, steady_timer,
-                            subscribe_episode)
+from gyre_agent.base_node import READINGS_QOS, GyreNode, spin_node, topic_class
+from gyre_agent.contract import codec, topics
+from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_sim import viz
 
 POLL_PERIOD = 0.1
@@ -68,7 +65,7 @@ class VizNodeConfig:
     reliable: bool = False
 
 
-class VizNode(Node):
+class VizNode(GyreNode):
     def __init__(self) -> None:
         super().__init__('viz_node')
         for name, default, description in PARAMETERS:
@@ -88,7 +85,7 @@ class VizNode(Node):
         viz.colourise(np.zeros(1), 1.0)
         viz.time_colours(2)
         self.cpu0, self.main0 = time.process_time(), time.thread_time()
-        subscribe_episode(self, self.assembler, self._assemble)
+        self.subscribe_episode(self.assembler, self._assemble)
         # odom alone carries what is drawn per step: position, and in twist.linear the ground
         # velocity, which gives the command held over the step before (one message per step
         # instead of two: the node takes half the CPU). Kept as bytes and decoded, assembled
@@ -102,11 +99,12 @@ class VizNode(Node):
         if self.config.poll_period > 0:
             # taken in batches: one wake-up per message would cost the lockstep loop, which
             # shares the CPU, a third of its speed
-            self.drain_odom = polled_subscription(self, Odometry, 'odom', self.raw.append, qos)
-            steady_timer(self, self.config.poll_period, self._take_odom)
+            self.drain_odom = self.polled_subscription(topics.ODOM, self.raw.append, qos)
+            self.steady_timer(self.config.poll_period, self._take_odom)
         else:
             self.drain_odom = None
-            self.create_subscription(Odometry, 'odom', self._on_odom, qos, raw=True)
+            self.create_subscription(topic_class(topics.ODOM), topics.ODOM, self._on_odom, qos,
+                                     raw=True)
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
@@ -137,11 +135,11 @@ class VizNode(Node):
 
     def _assemble(self) -> None:
         if self.raw:
-            stamps, states, ok = conv.fast_decode_many('odom/state', self.raw)
+            stamps, states, ok = codec.fast_decode_many('odom/state', self.raw)
             for i in np.flatnonzero(~ok):  # another layout: as a message
-                msg = deserialize_message(self.raw[i], Odometry)
-                stamps[i] = conv.stamp_to_ns(msg.header.stamp)
-                states[i] = np.concatenate(conv.DECODERS['odom/state'](msg))
+                msg = deserialize_message(self.raw[i], topic_class(topics.ODOM))
+                stamps[i] = codec.stamp_to_ns(msg.header.stamp)
+                states[i] = np.concatenate(codec.decode('odom/state', msg))
             self.raw.clear()
             stamps = np.concatenate([self.stamps, stamps])
             stamps, first = np.unique(stamps, return_index=True)  # sorted, resends once

@@ -30,7 +30,8 @@ def test_stamps_steps_and_summary():
 @pytest.mark.parametrize('kw, match', [
     ({'mode': 'fast'}, 'mode'), ({'real_time_factor': 0.0}, 'real_time_factor'),
     ({'episodes': -1}, 'episodes'), ({'dt': -0.1}, 'dt'), ({'horizon': 0}, 'horizon'),
-    ({'integrator': 'rk45'}, 'integrator'), ({'velocity_noise_std': -1.0}, 'noise'),
+    ({'integrator': 'rk45'}, 'integrator'), ({'sensor_noise': (('velocity', -1.0),)}, 'noise'),
+    ({'sensor_noise': (('sonar', 0.1),)}, 'no such sensor'),
     ({'pinned': (('goal', (3.0, 0.5)),)}, 'outside the domain'),
     ({'ranges': (('omega', (2.0, 1.0)),)}, 'empty'), ({'preset': 'x'}, 'unknown preset'),
 ])
@@ -41,7 +42,7 @@ def test_config_validation(kw, match):
 
 def test_sensor_noise_only_on_readings():
     clean = Simulator(SimConfig(seed=2))
-    noisy = Simulator(SimConfig(seed=2, velocity_noise_std=0.05))
+    noisy = Simulator(SimConfig(seed=2, sensor_noise=(('velocity', 0.05),)))
     clean.begin_episode()
     noisy.begin_episode()
     rc, rn = clean.readings(), noisy.readings()

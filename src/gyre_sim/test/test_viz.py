@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gyre_agent.conversions import EpisodeInfo
+from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import viz
 from gyre_sim.flow import sample_grid
 from gyre_sim.reward import reward_terms
@@ -103,8 +103,8 @@ def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
     """The blueprint is re-sent at every episode start with at most blueprint_tabs tabs, so
     a long live run does not pay for all its past episodes each time."""
     import dataclasses
-    from gyre_agent.assembler import Step
-    from gyre_agent.observations import Readings
+    from gyre_agent.contract.assembler import Step
+    from gyre_agent.contract.readings import Readings
     sent = []
     real = viz.episode_blueprint
     monkeypatch.setattr(viz, 'episode_blueprint', lambda roots, *a, **k: (
@@ -116,7 +116,8 @@ def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
         info = dataclasses.replace(INFO, index=e, start_ns=INFO.start_ns + e * 41 * INFO.dt_ns)
         for k in range(3):
             r = Readings(np.array([k * info.dt]), np.array([[0.5, 0.5]]), np.array([info.goal]),
-                         np.zeros((1, 2)), z, z + info.A, z + info.eps, z + info.omega)
+                         {'velocity': np.zeros((1, 2)), 'vorticity': np.zeros((1, 1))},
+                         z + info.A, z + info.eps, z + info.omega)
             logger.on_step(Step(info.start_ns + k * info.dt_ns, info, k, r))
     logger.finish()
     rec.disconnect()

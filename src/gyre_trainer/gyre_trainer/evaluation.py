@@ -6,21 +6,26 @@ autoreset); the policy sees (N, dim) float32 observations, exactly as in the gym
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Mapping, NamedTuple, Protocol
 
 import numpy as np
 
 from gymnasium.utils import seeding
 
+from gyre_agent.controllers import uses_readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim.env import NavigationCore
 from gyre_sim.episodes import Episodes, Preset, draw_episode, get_preset, heldout_episodes
-from gyre_trainer.stats import wilson_interval
+from gyre_trainer.experiments.stats import wilson_interval
+from gyre_trainer.progress import progress as make_progress
 
 DEFAULT_EPISODES = 1000
 
 
 class Actor(Protocol):
+    """A Policy, an ObservationController or a ReadingsController (gyre_agent.controllers),
+    or any object with spec and act (reset, if it has one, is called before the episodes)."""
+
     spec: ObservationSpec
 
     def act(self, obs: np.ndarray) -> np.ndarray: ...
@@ -70,15 +75,15 @@ def seeded_episodes(preset: str | Preset, n: int, seed: int) -> Episodes:
 def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAULT_EPISODES,
              seed: int | None = None, name: str = 'policy', keep_trace: bool = False,
              pinned: Episodes | None = None, integrator: str = 'rk4',
-             sensor_noise: tuple[float, float] = (0.0, 0.0), action_delay: int = 0,
-             noise_seed: int = 0) -> EvalResult:
+             sensor_noise: Mapping[str, float] | None = None, action_delay: int = 0,
+             noise_seed: int = 0, progress: bool = False) -> EvalResult:
     """Roll out `actor` deterministically on a fixed set of episodes, all at once.
 
     pinned given: exactly those episodes; else seed None: the first `episodes` of the
     held-out set; else the first episodes of envs seeded seed + i, as training envs are.
-    Robustness: sensor_noise = (velocity std m/s, vorticity std 1/s) on the readings the
-    actor sees; action_delay = steps between a decision and its application (zero command
-    until the first decision arrives).
+    Robustness: sensor_noise = {sensor name: std in its unit} on the readings the actor
+    sees; action_delay = steps between a decision and its application (zero command until
+    the first decision arrives). progress: a progress bar (or lines) on stderr.
     """
     if action_delay < 0:
         raise ValueError(f'action_delay must be >= 0 steps, got {action_delay}')
@@ -90,15 +95,20 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
     core = NavigationCore(n, actor.spec, preset, integrator=integrator,
                           sensor_noise=sensor_noise, noise_seed=noise_seed)
     obs = core.start(pinned, np.ones(n, dtype=bool))
-    if hasattr(actor, 'reset'):
-        actor.reset()
+    reset = getattr(actor, 'reset', None)  # optional for a user's own actor
+    if reset is not None:
+        reset()
     returns = np.zeros(n)
     dist = np.zeros(n)
     ctrl = np.zeros(n)
     positions, flows, commands = [core.position], [core.last_readings.velocity], []
-    on_readings = getattr(actor, 'uses_readings', False)  # the oracle
+    on_readings = uses_readings(actor)
     queue = [np.zeros((n, 2))] * action_delay
+    bar = make_progress(core.horizon, f'eval {name} ({n} episodes)', 'steps', progress,
+                        interval=10.0)
     for _ in range(core.horizon):
+        if bar is not None:
+            bar.update(1)
         u = actor.act_readings(core.sensed(core.last_readings)) if on_readings else \
             actor.act(obs.astype(np.float32))
         if action_delay:
@@ -112,6 +122,8 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
             positions.append(core.position)
             flows.append(core.last_readings.velocity)
             commands.append(info['applied_action'])
+    if bar is not None:
+        bar.close()
     trace = Trace(np.stack(positions), np.stack(flows), np.stack(commands), pinned) \
         if keep_trace else None
     return EvalResult(name, returns, dist, ctrl, info['hits'], info['is_success'], trace)

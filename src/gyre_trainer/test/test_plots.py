@@ -1,9 +1,9 @@
-"""gyre_trainer.plots: which metrics files a `gyre plot curves` call draws, under which label."""
+"""gyre_trainer.experiments.plots: which metrics files a `gyre plot curves` call draws, under which label."""
 from __future__ import annotations
 
 import pytest
 
-from gyre_trainer.plots import metrics_files
+from gyre_trainer.experiments.plots import metrics_files
 
 
 def test_same_agent_in_two_runs_gets_two_labels(tmp_path):

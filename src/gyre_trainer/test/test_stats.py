@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from gyre_trainer import stats
+from gyre_trainer.experiments import stats
 
 
 def bits(rate: float, n: int, rng: np.random.Generator | None = None) -> np.ndarray:

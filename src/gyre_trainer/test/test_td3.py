@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from gyre_trainer.td3 import (BatchedTD3, ReplayBuffer, StackedMLP, TD3Config, actor_loss,
+from gyre_trainer.algo.replay import ReplayBuffer
+from gyre_trainer.algo.td3 import (BatchedTD3, StackedMLP, TD3Config, actor_loss,
                               critic_target, huber, polyak_update, relu_, scale_action,
                               smoothed_target_action)
 

@@ -13,9 +13,10 @@ from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import CheckpointError, Policy
 from gyre_trainer.cli import distinct_labels
 from gyre_trainer.evaluation import evaluate, format_table
-from gyre_trainer.rerun_export import entity_name
-from gyre_trainer.td3 import TD3Config
-from gyre_trainer.train import REFILL_ROUNDS, AgentSpec, RunConfig, Trainer
+from gyre_trainer.experiments.rerun_export import entity_name
+from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.training.online import REFILL_ROUNDS, RunConfig, Trainer
 
 
 class RandomActor:
@@ -153,7 +154,8 @@ def test_cli_rejects_bad_input(tmp_path):
     assert p.returncode == 2 and "invalid choice: 'sonar'" in out
     p = run_cli('train', '--memory', '0', '--out', str(tmp_path / 'x'))
     out, _ = p.communicate(timeout=60)
-    assert p.returncode == 2 and 'M must be >= 1, got 0' in out and 'Traceback' not in out
+    assert p.returncode == 2 and 'argument --memory: 0 must be >= 1' in out
+    assert 'Traceback' not in out
     bad = tmp_path / 'bad.pt'
     bad.write_bytes(b'not a checkpoint at all')
     p = run_cli('eval', '--ckpt', str(bad))

@@ -15,8 +15,8 @@ from gyre_agent.observations import ObservationSpec
 from gyre_sim.episodes import get_preset
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 from gyre_trainer.evaluation import evaluate
-from gyre_trainer.offline import load_transitions, train_offline
-from gyre_trainer.td3 import TD3Config
+from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.training.offline import load_transitions, train_offline
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +54,7 @@ def run_loop(cfg: LoopConfig, td3: TD3Config) -> list[dict]:
         rows = run_closed_loop(
             policy_args, cfg.episodes_per_iteration, cfg.seed + 1000 * it,
             sim_params={'preset': cfg.preset, 'wait_subscribers': 2}, workdir=str(d),
-            extra=[node_command('gyre_trainer.recorder_node', ['--out', str(bag)])],
+            extra=[node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)])],
             timeout=60 + 30 * cfg.episodes_per_iteration)
         collect_s = time.perf_counter() - t0
         bags.append(str(bag))

@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gyre_trainer import plots, stats
+from gyre_trainer.experiments import plots, stats
 
 LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
           'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}

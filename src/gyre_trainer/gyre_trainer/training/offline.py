@@ -13,9 +13,13 @@ import torch
 from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset
-from gyre_trainer.bags import Transitions, build_transitions, read_messages
-from gyre_trainer.td3 import BatchedTD3, ReplayBuffer, TD3Config
-from gyre_trainer.train import U_MAX, agent_normalisation, export_policy, normalise
+from gyre_agent.contract.constants import U_MAX
+from gyre_trainer.algo.replay import ReplayBuffer
+from gyre_trainer.algo.td3 import BatchedTD3, TD3Config
+from gyre_trainer.data.dataset import Transitions, build_transitions
+from gyre_trainer.data.mcap import read_messages
+from gyre_trainer.progress import progress as make_progress
+from gyre_trainer.training.agents import agent_normalisation, export_policy, normalise
 
 
 def load_transitions(bags: Sequence[str], spec: ObservationSpec, namespace: str = ''
@@ -36,8 +40,9 @@ def load_transitions(bags: Sequence[str], spec: ObservationSpec, namespace: str 
 
 def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
                   preset: str = 'paper', metadata: dict | None = None,
-                  init: Policy | None = None) -> Policy:
-    """`updates` TD3 (cfg.bc_alpha = 0) or TD3+BC updates on a fixed dataset."""
+                  progress: bool = False) -> Policy:
+    """`updates` TD3 (cfg.bc_alpha = 0) or TD3+BC updates on a fixed dataset. Refuses a
+    dataset with a non-finite value, and never returns an actor with non-finite weights."""
     spec = data.spec
     p = get_preset(preset)
     loc, scale = agent_normalisation([spec], p)
@@ -51,6 +56,7 @@ def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
     t0 = time.perf_counter()
     chunk = 256
     done = 0
+    bar = make_progress(updates, 'train-offline', 'updates', progress)
     while done < updates:
         n = min(chunk, updates - done)
         idx = buf.sample_indices(td3.generators, cfg.batch_size, n)
@@ -58,6 +64,10 @@ def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
         for u in range(n):
             td3.update(buf.gather(idx[u]), noise[u])
         done += n
+        if bar is not None:
+            bar.update(n)
+    if bar is not None:
+        bar.close()
     meta = {'name': f'offline_{"td3bc" if cfg.bc_alpha else "td3"}_{spec.kind}',
             'seed': seed, 'preset': p.name, 'config': dataclasses.asdict(cfg),
             'updates': updates, 'transitions': len(data),

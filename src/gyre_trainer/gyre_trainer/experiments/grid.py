@@ -35,10 +35,11 @@ from gyre_agent.controllers import make_controller
 from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
-from gyre_trainer import stats
+from gyre_trainer.experiments import stats
 from gyre_trainer.evaluation import evaluate
-from gyre_trainer.td3 import TD3Config
-from gyre_trainer.train import AgentSpec, RunConfig, Trainer
+from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.training.online import RunConfig, Trainer
 
 BASELINES = ('straight', 'flow_compensating', 'oracle')
 HISTORY = ('velocity_history', 'vorticity_history')
@@ -236,7 +237,7 @@ class Experiment:
                                            + time.perf_counter() - t0, 1)
                 _write_json(timings_path, self.timings)
         results = self.collect()
-        from gyre_trainer.report import write_outputs  # noqa: PLC0415 - matplotlib
+        from gyre_trainer.experiments.report import write_outputs  # noqa: PLC0415 - matplotlib
         write_outputs(self, results)
         return results
 
@@ -363,9 +364,11 @@ class Experiment:
         n = b.robust_episodes
         out = []
         for v in b.velocity_noise:
-            out.append((f'velocity_noise={v}', {'sensor_noise': (v, 0.0), 'episodes': n}))
+            out.append((f'velocity_noise={v}', {'sensor_noise': {'velocity': v},
+                                                'episodes': n}))
         for z in b.vorticity_noise:
-            out.append((f'vorticity_noise={z}', {'sensor_noise': (0.0, z), 'episodes': n}))
+            out.append((f'vorticity_noise={z}', {'sensor_noise': {'vorticity': z},
+                                                 'episodes': n}))
         for A in b.A_values:
             p = dataclasses.replace(base, name=f'{base.name}+A={A}', A=(A, A))
             out.append((f'A={A}', {'pinned': heldout_episodes(n, p, name='robustness'),
@@ -431,7 +434,7 @@ class Experiment:
             'train_from': str(self.train_from) if self.train_from else None,
             'train_command': (_read_json(self.out / 'train' / 'run.json') or {}).get('command'),
         }
-        from gyre_trainer.report import judge_claims  # noqa: PLC0415 - matplotlib-free part
+        from gyre_trainer.experiments.report import judge_claims  # noqa: PLC0415 - matplotlib-free part
         results['claims'] = judge_claims(results)
         _write_json(self.out / 'results.json', results)
         return results

@@ -13,9 +13,10 @@ import time
 import numpy as np
 
 from gyre_agent.observations import ObservationSpec
-from gyre_sim.dynamics import DT  # sim_node's default dt: real_time_factor = steps/s * DT
-from gyre_trainer.bags import build_transitions, read_messages, recorded_steps, typestore
-from gyre_trainer.bench_ros import print_cost, rates_with_and_without
+from gyre_agent.contract.constants import DT  # sim_node's default dt: real_time_factor = steps/s * DT
+from gyre_trainer.data.dataset import build_transitions, replay_steps
+from gyre_trainer.data.mcap import read_messages, typestore
+from gyre_trainer.bench.ros import print_cost, rates_with_and_without
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
@@ -27,7 +28,7 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
     bag = work / 'bag'
     rows = run_closed_loop(['--controller', controller], episodes, 0,
                            sim_params={'wait_subscribers': 2}, workdir=str(work),
-                           extra=[node_command('gyre_trainer.recorder_node',
+                           extra=[node_command('gyre_trainer.data.recorder_node',
                                                ['--out', str(bag)])])
     wall = sum(r['wall_s'] for r in rows)
     counts = collections.Counter(m.topic for m in read_messages([bag]))
@@ -40,7 +41,7 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
     read = median_time(lambda: collections.deque(read_messages([bag]), 0))
     build = median_time(lambda: build_transitions(read_messages([bag]), specs))
     needs = frozenset().union(*(s.needs for s in specs))
-    replay = median_time(lambda: collections.deque(recorded_steps(read_messages([bag]), needs),
+    replay = median_time(lambda: collections.deque(replay_steps(read_messages([bag]), needs),
                                                    0))
     trans, report = build_transitions(read_messages([bag]), specs)
     print(f'{episodes} lockstep episodes recorded: {total} messages in the bag, '
@@ -51,12 +52,12 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
           f'builder, file to transitions of 3 observation kinds at once, {total / build:,.0f} '
           f'messages/s ({report["messages"] / build:,.0f} of them decoded, '
           f'{sum(len(t) for t in trans) / build:,.0f} transitions/s)')
-    print(f'step-by-step replay of the same readings (recorded_steps, the ReadingAssembler '
+    print(f'step-by-step replay of the same readings (replay_steps, the ReadingAssembler '
           f'path of `gyre viz BAG`): {total / replay:,.0f} messages/s; builder / replay '
           f'{replay / build:.2f}x')
     args = ['--controller', controller]
     rates, cpu = rates_with_and_without(args, episodes, rounds, 0, 'recorder_node', lambda w, r: [
-        node_command('gyre_trainer.recorder_node', ['--out', str(w / f'round{r}')])])
+        node_command('gyre_trainer.data.recorder_node', ['--out', str(w / f'round{r}')])])
     cost = print_cost('recorder_node', args, episodes, rounds, rates, cpu)
     return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
             'parse_messages_per_s': total / read, 'builder_messages_per_s': total / build,
@@ -86,7 +87,7 @@ def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
                                            'real_time_factor': rate * DT,
                                            'wait_subscribers': 2},
                                workdir=str(bag.parent),
-                               extra=[node_command('gyre_trainer.recorder_node',
+                               extra=[node_command('gyre_trainer.data.recorder_node',
                                                    ['--out', str(bag)])])
         achieved = float(np.median([800 / r['wall_s'] for r in rows]))
         counts = collections.Counter(m.topic for m in read_messages([bag]))

@@ -12,7 +12,7 @@ import numpy as np
 
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
-from gyre_agent.ros import BUSY_POLL
+from gyre_agent.contract.constants import BUSY_POLL
 from gyre_sim.env import DoubleGyreNavEnv
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 

@@ -17,28 +17,20 @@ the stream stopped everything is. SIGINT or SIGTERM closes the bag cleanly.
 from __future__ import annotations
 
 import argparse
-import importlib
 import pathlib
 import sys
 import time
 
-from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
-from gyre_agent.ros import (LATCHED_QOS, READINGS_QOS, polled_subscription, spin_node,
-                            steady_timer)
-from gyre_trainer.bags import LATCHED_TOPICS, TOPICS
+from gyre_agent.base_node import LATCHED_QOS, READINGS_QOS, GyreNode, spin_node, topic_class
+from gyre_agent.contract import topics
+from gyre_trainer.data.mcap import typestore
 
 
 CHECKPOINT_DELAY = 10  # odom messages after an episode start
 IDLE_FLUSH_S = 0.5  # flush the open chunk after this long without a message
-
-
-def _msg_class(msgtype: str):
-    pkg, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
 class BagSink:
@@ -51,7 +43,7 @@ class BagSink:
         self.out = out
         self.split_bytes, self.split_seconds = split_bytes, split_seconds
         self.split = bool(split_bytes or split_seconds)
-        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.typestore = typestore()
         self.part = -1
         self.writer: Writer | None = None
         self.connections: dict[str, object] = {}
@@ -105,8 +97,8 @@ class BagSink:
             self.writer = None
 
 
-class RecorderNode(Node):
-    def __init__(self, sink: BagSink, topics: list[str], poll_period: float = 0.05) -> None:
+class RecorderNode(GyreNode):
+    def __init__(self, sink: BagSink, names: list[str], poll_period: float = 0.05) -> None:
         super().__init__('recorder_node')
         self.sink = sink
         self.latched_cache: dict[str, tuple[str, bytes]] = {}
@@ -115,25 +107,26 @@ class RecorderNode(Node):
         self._unflushed = False
         self._last_write = 0.0
         self.drains: list = []
+        table = topics.table()
+        self.latched = topics.latched()
         # latched topics first: in a batch, an episode message is written before its steps
-        for topic in sorted(topics, key=lambda t: t not in LATCHED_TOPICS):
-            msgtype = TOPICS[topic]
-            qos = LATCHED_QOS if topic in LATCHED_TOPICS else READINGS_QOS
+        for topic in sorted(names, key=lambda t: t not in self.latched):
+            msgtype = table[topic].msg_type
+            qos = LATCHED_QOS if topic in self.latched else READINGS_QOS
             name = self.resolve_topic_name(topic)
             if poll_period > 0:
                 on_data = (lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b, data))
-                self.drains.append(polled_subscription(self, _msg_class(msgtype), topic,
-                                                       on_data, qos))
+                self.drains.append(self.polled_subscription(topic, on_data, qos))
             else:  # one message is a batch
                 def on_message(data: bytes, n=name, t=msgtype, b=topic) -> None:
                     self._on(n, t, b, data)
                     self._after_batch()
-                self.create_subscription(_msg_class(msgtype), topic, on_message, qos, raw=True)
+                self.create_subscription(topic_class(topic), topic, on_message, qos, raw=True)
         if self.drains:
-            steady_timer(self, poll_period, self.drain)
-        steady_timer(self, IDLE_FLUSH_S / 2, self._flush_when_idle)
+            self.steady_timer(poll_period, self.drain)
+        self.steady_timer(IDLE_FLUSH_S / 2, self._flush_when_idle)
         self.cpu0 = time.process_time()
-        self.get_logger().info(f'recording {len(topics)} topics to {sink.out}')
+        self.get_logger().info(f'recording {len(names)} topics to {sink.out}')
 
     def drain(self) -> None:
         """Take every queued message, topic by topic (polled mode)."""
@@ -151,15 +144,15 @@ class RecorderNode(Node):
     def _on(self, name: str, msgtype: str, base: str, data: bytes) -> None:
         self.sink.write(name, msgtype, time.time_ns(), data)
         self._unflushed, self._last_write = True, time.monotonic()
-        if base in LATCHED_TOPICS:
+        if base in self.latched:
             self.latched_cache[name] = (msgtype, data)
-        if base == 'episode' and self.sink.counts.get(name, 0) > 1:
+        if base == topics.EPISODE and self.sink.counts.get(name, 0) > 1:
             # A new episode began. The last readings of the previous one can still arrive
             # on other topics just after this message, so make the data durable a few odom
             # messages later (after the batch they are in), when the previous episode is
             # surely complete.
             self._checkpoint_in = CHECKPOINT_DELAY
-        elif base == 'odom' and self._checkpoint_in > 0:
+        elif base == topics.ODOM and self._checkpoint_in > 0:
             self._checkpoint_in -= 1
             self._checkpoint_due = self._checkpoint_in == 0
 
@@ -189,7 +182,8 @@ def main(args: list[str] | None = None) -> int:
     p.add_argument('--out', required=True, help='bag directory to create')
     p.add_argument('--split-size-mb', type=float, default=0.0, help='split at this size')
     p.add_argument('--split-duration', type=float, default=0.0, help='split after seconds')
-    p.add_argument('--topics', nargs='+', default=sorted(TOPICS), choices=sorted(TOPICS))
+    p.add_argument('--topics', nargs='+', default=topics.recorded(), choices=topics.recorded(),
+                   help='contract topics to record (default: all)')
     p.add_argument('--poll-period', type=float, default=0.05,
                    help='wall seconds between takes of the queued messages (0: a callback per '
                         'message, which costs more CPU)')

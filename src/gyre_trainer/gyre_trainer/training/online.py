@@ -28,33 +28,22 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from gyre_agent.observations import ObservationSpec
-from gyre_agent.policy import ActorMLP, Policy, normalisation
+from gyre_agent.contract.constants import HORIZON, U_MAX
+from gyre_agent.policy import Policy
 from gyre_sim.env import DoubleGyreNavVectorEnv
-from gyre_sim.episodes import HORIZON, Episodes, get_preset, heldout_episodes
+from gyre_sim.episodes import Episodes, get_preset, heldout_episodes
+from gyre_sim.reward import is_success
+from gyre_trainer.algo.replay import ReplayBuffer
+from gyre_trainer.algo.td3 import BatchedTD3, TD3Config, scale_action
 from gyre_trainer.evaluation import evaluate
-from gyre_trainer.td3 import BatchedTD3, ReplayBuffer, TD3Config, scale_action
+from gyre_trainer.progress import progress
+from gyre_trainer.training.agents import (AgentSpec, agent_normalisation, env_seeds,
+                                          export_policy, normalise)
 
 STATE_FORMAT = 'gyre.train_state/1'
-U_MAX = 0.2
 MA_WINDOW = 200
 REFILL_ROUNDS = 2
 """Collection rounds after a resume without replay buffer before updates start again."""
-
-
-@dataclasses.dataclass(frozen=True)
-class AgentSpec:
-    """One learner of a batch: what it observes and its seed."""
-
-    spec: ObservationSpec
-    seed: int
-
-    @property
-    def label(self) -> str:
-        s = self.spec
-        mem = f'_m{s.memory}' if s.is_history else ''
-        par = '_params' if s.with_params else ''
-        return f'{s.kind}{mem}{par}_s{self.seed}'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,46 +62,6 @@ class RunConfig:
     threads: int = 0
     """torch intra-op threads (0: leave torch's default)."""
     progress: bool = True
-
-
-def agent_normalisation(specs, preset) -> tuple[np.ndarray, np.ndarray]:
-    """Padded (K, W) loc and scale of the policies' fixed input normalisation."""
-    width = max(s.dim for s in specs)
-    loc = np.zeros((len(specs), width), np.float32)
-    scale = np.ones((len(specs), width), np.float32)
-    for i, spec in enumerate(specs):
-        lo, sc = normalisation(spec, preset.A[1], preset.eps[1])
-        loc[i, :spec.dim], scale[i, :spec.dim] = lo, sc
-    return loc, scale
-
-
-def normalise(obs_list: Sequence[np.ndarray], loc: np.ndarray, scale: np.ndarray) -> torch.Tensor:
-    """Per-agent float32 obs (n, d_i) -> normalised, zero-padded (K, n, W) tensor."""
-    k, width = loc.shape
-    n = obs_list[0].shape[0]
-    out = np.zeros((k, n, width), np.float32)
-    for i, o in enumerate(obs_list):
-        d = o.shape[1]
-        out[i, :, :d] = (o - loc[i, :d]) / scale[i, :d]
-    return torch.from_numpy(out)
-
-
-def export_policy(td3: BatchedTD3, i: int, spec: ObservationSpec, loc: np.ndarray,
-                  scale: np.ndarray, metadata: dict) -> Policy:
-    """Agent i of a batch as a standalone Policy (DESIGN checkpoint format)."""
-    hidden = (td3.cfg.hidden, td3.cfg.hidden)
-    actor = ActorMLP(spec.dim, hidden, U_MAX)
-    state = td3.actor_member(i)
-    state['obs_loc'] = torch.from_numpy(loc[:spec.dim].copy())
-    state['obs_scale'] = torch.from_numpy(scale[:spec.dim].copy())
-    actor.load_state_dict(state)
-    return Policy(spec, actor, metadata, hidden)
-
-
-def env_seeds(agent_seed: int, n: int) -> list[int]:
-    """Per-env seeds of an agent: one-word ints from SeedSequence([seed, i]) (never the
-    three-word held-out stream)."""
-    return [int(np.random.SeedSequence([agent_seed, i]).generate_state(1)[0]) for i in range(n)]
 
 
 class Trainer:
@@ -170,9 +119,9 @@ class Trainer:
     def state_dict(self) -> dict[str, Any]:
         envs = []
         for env in self.envs:
-            ep = env.core.episodes
-            envs.append({'rngs': [json.dumps(r.bit_generator.state) for r in env._rngs],
-                         'episodes': [torch.from_numpy(np.array(f)) for f in ep]})
+            rngs, episodes = env.get_state()
+            envs.append({'rngs': [json.dumps(r) for r in rngs],
+                         'episodes': [torch.from_numpy(np.array(f)) for f in episodes]})
         return {'format': STATE_FORMAT, 'labels': [a.label for a in self.agents],
                 'config': dataclasses.asdict(self.cfg), 'round': self.round,
                 'env_steps': self.env_steps, 'update_credit': self.update_credit,
@@ -192,11 +141,8 @@ class Trainer:
         self.recent = [deque(r, maxlen=MA_WINDOW) for r in s['recent']]
         self.td3.load_state_dict(s['td3'])
         for env, es in zip(self.envs, s['envs']):
-            for r, st in zip(env._rngs, es['rngs']):
-                r.bit_generator.state = json.loads(st)
-            ep = Episodes(*(t.numpy() for t in es['episodes']))
-            env.core.start(ep, np.ones(env.num_envs, dtype=bool))
-            env._started = True
+            env.set_state([json.loads(st) for st in es['rngs']],
+                          Episodes(*(t.numpy() for t in es['episodes'])))
         if s['buffer'] is not None:
             self.buffer.load_state_dict(s['buffer'])
         else:
@@ -266,8 +212,10 @@ class Trainer:
         obs = self._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
                                for env in self.envs])
         logs = [open(self._agent_dir(i) / 'metrics.jsonl', 'a') for i in range(self.k)]
-        bar = Progress(self.rounds * n, self.round * n, enabled=self.run.progress)
-        last_save = time.monotonic()
+        bar = progress(self.rounds * n, 'train', 'episodes', self.run.progress,
+                       initial=self.round * n)
+        last_save = t_round = time.monotonic()
+        updates_before = self.td3.updates
         try:
             while self.round < self.rounds:
                 ret = np.zeros((self.k, n))
@@ -300,11 +248,16 @@ class Trainer:
                     ctrl += np.stack([o[4]['control_cost'] for o in outs])
                     if not warm:
                         self._learn(n)
-                    bar.tick_steps(self.k * n, self.td3.updates)
                 hits = np.stack([o[4]['hits'] for o in outs])
                 self._log_round(logs, ret, dist, ctrl, hits)
                 self.round += 1
-                bar.episodes(self.round * n, [np.mean(r) if r else 0.0 for r in self.recent])
+                if bar is not None:
+                    now = time.monotonic()
+                    ups = (self.td3.updates - updates_before) / max(now - t_round, 1e-9)
+                    t_round, updates_before = now, self.td3.updates
+                    ma = ' '.join(f'{np.mean(r):.2f}' for r in self.recent[:6] if r)
+                    bar.set_postfix_str(f'{ups:,.0f} updates/s, success(ma200) {ma}')
+                    bar.update(n)
                 if self.run.eval_every and (self.round * n) % self.run.eval_every == 0:
                     self._evaluate()
                 for i in range(self.k):
@@ -319,7 +272,8 @@ class Trainer:
         finally:
             for f in logs:
                 f.close()
-            bar.close()
+            if bar is not None:
+                bar.close()
 
     def _learn(self, n: int) -> None:
         if self.buffer.size < self.refill_to:
@@ -340,7 +294,7 @@ class Trainer:
         for i in range(self.k):
             lines = []
             for j in range(n):
-                success = bool(hits[i, j] > 100)
+                success = bool(is_success(hits[i, j]))
                 self.recent[i].append(success)
                 lines.append(json.dumps({
                     'episode': base + j, 'return': round(float(ret[i, j]), 6),
@@ -366,57 +320,3 @@ class Trainer:
                 self.best[i] = s['success_rate']
                 policy.metadata['validation'] = s
                 policy.save(self._agent_dir(i) / 'best.pt')
-
-
-class Progress:
-    """A one-line progress bar on stderr: episodes, env-steps/s, updates/s, ETA, success."""
-
-    def __init__(self, total_episodes: int, done: int, enabled: bool = True) -> None:
-        self.total, self.done, self.enabled = total_episodes, done, enabled
-        self.t0 = time.perf_counter()
-        self.last = self.t0
-        self.steps = 0
-        self.updates0: int | None = None
-        self.updates = 0
-        self.success: list[float] = []
-        self.start_done = done
-
-    def tick_steps(self, n: int, updates: int) -> None:
-        self.steps += n
-        if self.updates0 is None:
-            self.updates0 = updates
-        self.updates = updates
-        now = time.perf_counter()
-        if self.enabled and now - self.last > 1.0:
-            self.last = now
-            self._draw(now)
-
-    def episodes(self, done: int, success: list[float]) -> None:
-        self.done, self.success = done, success
-        if self.enabled:
-            self._draw(time.perf_counter())
-
-    def _draw(self, now: float) -> None:
-        el = max(now - self.t0, 1e-9)
-        frac = self.done / self.total
-        rate_ep = (self.done - self.start_done) / el
-        eta = (self.total - self.done) / rate_ep if rate_ep > 0 else float('nan')
-        ups = (self.updates - (self.updates0 or 0)) / el
-        succ = ' '.join(f'{s:.2f}' for s in self.success[:6])
-        bar = '#' * int(30 * frac)
-        sys.stderr.write(f'\r[{bar:<30}] {self.done}/{self.total} ep  '
-                         f'{self.steps / el:,.0f} steps/s  {ups:,.0f} upd/s  '
-                         f'ETA {_hms(eta)}  success(ma200) {succ}   ')
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write('\n')
-
-
-def _hms(s: float) -> str:
-    if not np.isfinite(s):
-        return '--:--:--'
-    s = int(s)
-    return f'{s // 3600:02d}:{s % 3600 // 60:02d}:{s % 60:02d}'
-

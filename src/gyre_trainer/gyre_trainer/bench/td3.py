@@ -14,7 +14,8 @@ import time
 import torch
 from torch import nn
 
-from gyre_trainer.td3 import BatchedTD3, ReplayBuffer, TD3Config
+from gyre_trainer.algo.replay import ReplayBuffer
+from gyre_trainer.algo.td3 import BatchedTD3, TD3Config
 
 DIM = 22
 BATCH = 256

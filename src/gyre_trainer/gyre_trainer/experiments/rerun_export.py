@@ -8,9 +8,11 @@ from typing import Iterable, Sequence
 
 import rerun as rr
 
-from gyre_agent.conversions import NS_PER_S, EpisodeInfo
+from gyre_agent.contract.constants import NS_PER_S
+from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import viz
-from gyre_trainer.bags import Applied, read_messages, recorded_steps
+from gyre_trainer.data.dataset import Applied, replay_steps
+from gyre_trainer.data.mcap import read_messages
 from gyre_trainer.evaluation import EvalResult
 
 
@@ -29,7 +31,7 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
     steps, roots = {}, []
     for ns in spaces:
         logger = viz.StreamLogger(rec, ns, config, blueprint='none')
-        for event in recorded_steps(read_messages(paths), frozenset(), ns):
+        for event in replay_steps(read_messages(paths), frozenset(), ns):
             if isinstance(event, Applied):
                 logger.on_applied(event.stamp_ns, event.command)
             else:

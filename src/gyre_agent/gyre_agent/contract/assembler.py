@@ -1,9 +1,9 @@
 """Assemble per-stamp readings from the topic streams of the contract (pure; no rclpy).
 
 Messages of one step arrive on several topics in any order. The assembler keeps them by
-stamp and releases a step once everything the observation spec needs is there: odom, the flow
-readings it senses, the goal of the episode, and (with_params) flow/params matching the
-episode. Steps come out in stamp order with their episode and step index, so the policy node
+stamp and releases a step once everything the observation spec needs is there: odom, the
+sensors it reads, the goal of the episode, and (with_params) flow/params matching the
+episode. Sensors it does not read are zero in the released readings. Steps come out in stamp order with their episode and step index, so the policy node
 and the bag dataset builder treat episode boundaries the same way.
 """
 from __future__ import annotations
@@ -12,8 +12,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gyre_agent.conversions import EpisodeInfo
-from gyre_agent.observations import Readings
+from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.readings import Readings
+from gyre_agent.contract.sensors import SENSORS
 
 
 class Step(NamedTuple):
@@ -24,9 +25,14 @@ class Step(NamedTuple):
 
 
 class ReadingAssembler:
-    """needs: the sensor streams to wait for (ObservationSpec.needs, or a union of them)."""
+    """needs: the sensors (and 'params') to wait for (ObservationSpec.needs, or a union of
+    them)."""
 
     def __init__(self, needs: frozenset[str], keep: int = 10000) -> None:
+        unknown = set(needs) - set(SENSORS) - {'params'}
+        if unknown:
+            raise ValueError(f'the assembler knows no sensor {sorted(unknown)}; the sensor '
+                             f'table has {sorted(SENSORS)}')
         self.needs = frozenset(needs)
         self.keep = keep
         self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info
@@ -35,8 +41,8 @@ class ReadingAssembler:
         # before the last readings of the current one)
         self.params: dict[tuple[float, float, float], None] = {}
         self.odom: dict[int, np.ndarray] = {}
-        self.velocity: dict[int, np.ndarray] = {}
-        self.vorticity: dict[int, float] = {}
+        self.sensed: dict[str, dict[int, np.ndarray]] = {
+            name: {} for name in sorted(self.needs - {'params'})}
 
     # ---------------------------------------------------------------- inputs
     def on_episode(self, info: EpisodeInfo) -> None:
@@ -54,13 +60,11 @@ class ReadingAssembler:
     def on_odom(self, stamp_ns: int, position: np.ndarray) -> None:
         self.odom[stamp_ns] = position
 
-    def on_velocity(self, stamp_ns: int, velocity: np.ndarray) -> None:
-        if 'velocity' in self.needs:
-            self.velocity[stamp_ns] = velocity
-
-    def on_vorticity(self, stamp_ns: int, vorticity: float) -> None:
-        if 'vorticity' in self.needs:
-            self.vorticity[stamp_ns] = vorticity
+    def on_sensor(self, name: str, stamp_ns: int, value: np.ndarray) -> None:
+        """A reading (channels,) of sensor `name`; ignored when not needed."""
+        store = self.sensed.get(name)
+        if store is not None:
+            store[stamp_ns] = np.atleast_1d(np.asarray(value, dtype=np.float64))
 
     # ---------------------------------------------------------------- output
     def episode_of(self, stamp_ns: int) -> EpisodeInfo | None:
@@ -76,22 +80,18 @@ class ReadingAssembler:
         info = self.episode_of(ns)
         if info is None or info.start_ns not in self.goals:
             return None
-        needs = self.needs
-        if 'velocity' in needs and ns not in self.velocity:
-            return None
-        if 'vorticity' in needs and ns not in self.vorticity:
+        if any(ns not in store for store in self.sensed.values()):
             return None
         A, eps, omega = info.A, info.eps, info.omega
-        if 'params' in needs:
+        if 'params' in self.needs:
             if (A, eps, omega) not in self.params:
                 return None  # flow/params of this episode not received yet
         k = info.step_of(ns)
-        zero2 = np.zeros(2)
+        values = {name: (self.sensed[name][ns] if name in self.sensed
+                         else np.zeros(s.channels))[None] for name, s in SENSORS.items()}
         r = Readings(t=np.array([k * info.dt]), position=self.odom[ns][None],
-                     goal=self.goals[info.start_ns][None],
-                     velocity=self.velocity.get(ns, zero2)[None],
-                     vorticity=np.array([self.vorticity.get(ns, 0.0)]), A=np.array([A]),
-                     eps=np.array([eps]), omega=np.array([omega]))
+                     goal=self.goals[info.start_ns][None], sensors=values,
+                     A=np.array([A]), eps=np.array([eps]), omega=np.array([omega]))
         return Step(ns, info, k, r)
 
     def pop_ready(self) -> list[Step]:
@@ -106,8 +106,8 @@ class ReadingAssembler:
                 break  # keep stamp order: a later step never overtakes an incomplete one
             out.append(step)
             del self.odom[ns]
-            self.velocity.pop(ns, None)
-            self.vorticity.pop(ns, None)
+            for store in self.sensed.values():
+                store.pop(ns, None)
         self._forget_old()
         return out
 
@@ -148,7 +148,7 @@ class ReadingAssembler:
             for start in sorted(self.episodes)[:-4]:
                 del self.episodes[start]
                 self.goals.pop(start, None)
-        for d in (self.velocity, self.vorticity):
+        for d in self.sensed.values():
             if len(d) > self.keep:
                 for ns in sorted(d)[:len(d) - self.keep]:
                     del d[ns]

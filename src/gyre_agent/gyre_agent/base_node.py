@@ -1,0 +1,307 @@
+"""GyreNode, the base class of gyre's nodes, and the one main() they share.
+
+The main() is the ros2/demos idiom for Jazzy, written once: rclpy.init(args=...), the node
+created before `try:`, spin, KeyboardInterrupt and ExternalShutdownException end it quietly,
+`finally:` runs the node's on_exit (close a bag, save a recording), destroys the node and
+try_shutdown().
+
+One departure, on purpose: SIGINT and SIGTERM only set a flag that the spin loop checks
+(every 0.1 s when idle, after every callback when busy), instead of rclpy's handlers. Those
+shut the context down from the signal thread while a callback may be running and raise
+KeyboardInterrupt at whatever bytecode the main thread is on, for instance in the middle of
+a bag write. With the flag, a stop always happens between callbacks, and on_exit runs on a
+consistent node. A second signal interrupts at once (the user insists). The executor is
+rclpy's EventsExecutor unless GYRE_ROS_EXECUTOR=single (make_executor).
+
+GyreNode adds what several nodes need: the contract's QoS profiles, per-step topics read
+straight from their CDR bytes, polled subscriptions (one batch per timer tick instead of one
+executor dispatch per message), wall-clock timers, and the busy poll of a lockstep loop.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable, TypeVar
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from gyre_agent.contract import codec, topics
+from gyre_agent.contract.assembler import ReadingAssembler
+from gyre_agent.contract.constants import BUSY_POLL
+from gyre_agent.contract.episode import EpisodeInfo
+
+N = TypeVar('N', bound='GyreNode')
+
+def qos_profile(spec: topics.QosSpec) -> QoSProfile:
+    """The rclpy profile of a QoS of the topic table."""
+    return QoSProfile(depth=spec.depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=(ReliabilityPolicy.RELIABLE if spec.reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
+                                  else DurabilityPolicy.VOLATILE))
+
+
+READINGS_QOS = qos_profile(topics.READINGS)
+LATCHED_QOS = qos_profile(topics.LATCHED)
+COMMANDS_QOS = qos_profile(topics.COMMANDS)
+
+
+def msg_class(msg_type: str):
+    """The message class of a type name such as 'nav_msgs/msg/Odometry'."""
+    pkg, _, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def topic_class(name: str):
+    """The message class of a topic of the contract."""
+    return msg_class(topics.topic(name).msg_type)
+
+
+class GyreNode(Node):
+    """A Node with the contract's subscriptions and the lockstep busy poll."""
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self._polled: Node | None = None  # hidden helper node of the polled subscriptions
+        self.busy_poll = 0.0
+        self.poll_until = 0.0
+
+    def subscribe_episode(self, assembler: ReadingAssembler, then: Callable[[], None]) -> None:
+        """The latched episode and goal_pose topics into a ReadingAssembler, then() after
+        each (a bad episode message, e.g. of another contract version, is logged and
+        ignored)."""
+        def on_episode(msg) -> None:
+            try:
+                assembler.on_episode(EpisodeInfo.from_json(msg.data))
+            except ValueError as e:
+                self.get_logger().error(f'ignoring episode message: {e}')
+                return
+            then()
+
+        def on_goal(msg) -> None:
+            assembler.on_goal(codec.stamp_to_ns(msg.header.stamp), codec.goal_position(msg))
+            then()
+
+        self.create_subscription(topic_class(topics.EPISODE), topics.EPISODE, on_episode,
+                                 LATCHED_QOS)
+        self.create_subscription(topic_class(topics.GOAL), topics.GOAL, on_goal, LATCHED_QOS)
+
+    def polled_subscription(self, topic: str, callback: Callable[[Any], None],
+                            qos: QoSProfile, raw: bool = True) -> Callable[[], int]:
+        """A subscription no executor serves; the returned drain() hands every queued
+        message to callback and returns how many. The owner calls it from a timer: one batch
+        per period instead of one executor dispatch per message, which costs more than a
+        recorder or a viewer spends on the message.
+
+        The subscription lives on a hidden helper node (`_<name>_polled`, no parameter
+        services, no rosout) that is never added to an executor, under the topic name as
+        this node resolves it (namespace and remapping included)."""
+        if self._polled is None:
+            self._polled = Node(f'_{self.get_name()}_polled', context=self.context,
+                                use_global_arguments=False, enable_rosout=False,
+                                start_parameter_services=False)
+        msg_type = topic_class(topic)
+        sub = self._polled.create_subscription(msg_type, self.resolve_topic_name(topic),
+                                               callback, qos, raw=raw)
+
+        def drain() -> int:
+            taken = 0
+            with sub.handle:
+                while (msg_info := sub.handle.take_message(msg_type, raw)) is not None:
+                    callback(msg_info[0])
+                    taken += 1
+            return taken
+
+        return drain
+
+    def steady_timer(self, period: float, callback: Callable[[], Any]):
+        """A timer on wall time, also under use_sim_time (a lockstep sim runs its clock 50x
+        faster than the wall)."""
+        return self.create_timer(period, callback,
+                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def subscribe_readings(self, topic: str, sink: Callable[[int, Any], None],
+                           read_as: str | None = None, poll_period: float = 0.0,
+                           qos: QoSProfile = READINGS_QOS) -> Callable[[], int] | None:
+        """Subscribe a per-step topic (odom, a sensor topic, cmd_vel/applied,
+        cmd_vel/stamped) serialized and hand sink(stamp_ns, value) the value codec.fast_decode
+        reads straight from the CDR bytes: no Python message objects on the hot path. Other
+        encodings take the message-object path. read_as: the codec key when it is not the
+        topic ('odom/state').
+
+        poll_period > 0 (for a node that wants throughput, not latency: a live viewer): a
+        polled_subscription drained every poll_period seconds of wall time. Returns its
+        drain function (call it once more before closing, for the last messages), else
+        None."""
+        key = read_as or topic
+        msg_type = topic_class(topic)
+
+        def on_data(data: bytes) -> None:
+            decoded = codec.fast_decode(key, data)
+            if decoded is None:
+                msg = deserialize_message(data, msg_type)
+                decoded = (codec.stamp_to_ns(msg.header.stamp), codec.decode(key, msg))
+            sink(*decoded)
+
+        if poll_period <= 0:
+            self.create_subscription(msg_type, topic, on_data, qos, raw=True)
+            return None
+        drain = self.polled_subscription(topic, on_data, qos)
+        self.steady_timer(poll_period, drain)
+        return drain
+
+    def declare_busy_poll(self) -> float:
+        """Declare the node's busy_poll parameter (await_reply uses it), validated at start
+        (ValueError) and when set at runtime."""
+        def check(value: float) -> str:
+            return '' if 0 <= value <= 0.1 else f'busy_poll = {value} must be in [0, 0.1] s'
+
+        def on_set(params) -> SetParametersResult:
+            for p in params:
+                if p.name == 'busy_poll':
+                    if reason := check(p.value):
+                        return SetParametersResult(successful=False, reason=reason)
+                    self.busy_poll = p.value
+            return SetParametersResult(successful=True)
+
+        value = self.declare_parameter(
+            'busy_poll', BUSY_POLL, ParameterDescriptor(description=BUSY_POLL_DESCRIPTION)
+        ).value
+        if reason := check(value):
+            raise ValueError(reason)
+        self.busy_poll = value
+        self.add_on_set_parameters_callback(on_set)
+        return value
+
+    def await_reply(self) -> None:
+        """The node has published what another node answers within about a millisecond:
+        the spin loop polls for callbacks without sleeping for busy_poll seconds. On a VM a
+        process that sleeps between the steps of a lockstep loop wakes late (an idle virtual
+        CPU halts), a third of the step (docs/performance.md)."""
+        self.poll_until = time.monotonic() + self.busy_poll
+
+    def destroy_node(self) -> None:
+        if self._polled is not None:
+            self._polled.destroy_node()
+            self._polled = None
+        super().destroy_node()
+
+
+class StopRequest:
+    """SIGINT / SIGTERM as a flag for the spin loop; a second signal raises
+    KeyboardInterrupt. Installed only in the main thread (where Python runs handlers)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+
+EXECUTORS = ('events', 'single')
+
+
+def make_executor():
+    """rclpy's EventsExecutor (C++, rclpy.experimental in Jazzy), or with GYRE_ROS_EXECUTOR=
+    single the SingleThreadedExecutor. The events executor does no per-wake-up Python work
+    (the single-threaded one rebuilds its wait set from every entity of the node each time,
+    about half a millisecond here): the lockstep loop runs about 1.5x faster with it
+    (`GYRE_ROS_EXECUTOR=single gyre bench ros` against `gyre bench ros`)."""
+    choice = os.environ.get('GYRE_ROS_EXECUTOR', 'events')
+    if choice not in EXECUTORS:
+        raise ValueError(f'GYRE_ROS_EXECUTOR = {choice!r} is not one of {EXECUTORS}')
+    if choice == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - only if chosen
+        except ImportError:  # an rclpy older than 7.1 (Jazzy's early releases)
+            print('gyre: rclpy has no EventsExecutor; using the SingleThreadedExecutor',
+                  file=sys.stderr)
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+YIELD_TAKEN = 50e-6
+"""A sched_yield that returns later than this ran another thread: the CPU is contended."""
+sched_yield = getattr(os, 'sched_yield', lambda: time.sleep(0))  # not on macOS
+BUSY_POLL_DESCRIPTION = (
+    'wall seconds to poll for the answer to what the node just published (lockstep) before '
+    'sleeping: polling keeps the CPU awake, so the answer is taken at once instead of '
+    'after the wake-up of an idle CPU (0: always sleep)')
+
+
+def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,
+              on_exit: Callable[[N], None] | None = None,
+              until: Callable[[N], Future] | None = None) -> int:
+    """Run one node until SIGINT / SIGTERM or shutdown (or until the future `until(node)`
+    completes).
+
+    Returns the exit status: 0, or 2 when make_node rejects a parameter (ValueError), with
+    the message on stderr.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
+    try:
+        executor = make_executor()
+        node = make_node()
+    except ValueError as e:
+        print(f'{prog}: invalid parameter: {e}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
+        if rclpy.ok() and not stop.requested:  # not a shutdown racing the start-up
+            raise
+        rclpy.try_shutdown()
+        return 0
+    try:
+        executor.add_node(node)
+        future = until(node) if until is not None else None
+        # the timeout bounds how long an idle node takes to notice the flag
+        while not stop.requested and rclpy.ok() and not (future is not None and future.done()):
+            if time.monotonic() < node.poll_until:
+                executor.spin_once(timeout_sec=0.0)  # see await_reply
+                yielded = time.perf_counter()
+                sched_yield()  # the CPU stays awake, yet the DDS threads run at once
+                if time.perf_counter() - yielded > YIELD_TAKEN:
+                    # another process took this CPU: sleep instead, so that the answer
+                    # wakes this thread (a wake-up preempts; a polling thread would wait
+                    # for the other one's time slice)
+                    node.poll_until = 0.0
+            else:
+                executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+    finally:
+        try:
+            if on_exit is not None:
+                on_exit(node)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
+    return 0

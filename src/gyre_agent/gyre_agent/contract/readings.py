@@ -1,0 +1,43 @@
+"""Readings: what N robots sense at one time, in SI units (the observation builder's input)."""
+from __future__ import annotations
+
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+
+class Readings(NamedTuple):
+    """Raw readings of N robots at one time: t (N,) [s], position and goal (N, 2) [m], one
+    (N, channels) array per sensor of the sensor table, and the flow parameters A, eps,
+    omega (N,)."""
+
+    t: np.ndarray
+    position: np.ndarray
+    goal: np.ndarray
+    sensors: Mapping[str, np.ndarray]
+    A: np.ndarray
+    eps: np.ndarray
+    omega: np.ndarray
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The flow velocity reading (N, 2)."""
+        return self.sensors['velocity']
+
+    @property
+    def vorticity(self) -> np.ndarray:
+        """The vorticity reading (N,)."""
+        return self.sensors['vorticity'][:, 0]
+
+    def with_sensors(self, **values: np.ndarray) -> 'Readings':
+        return self._replace(sensors={**self.sensors, **values})
+
+    @staticmethod
+    def stack(steps: 'list[Readings]') -> 'Readings':
+        """Readings of one robot over T steps (each N = 1) as one (T, ...) Readings."""
+        names = steps[0].sensors.keys()
+        return Readings(*(np.concatenate([getattr(s, f) for s in steps])
+                          for f in ('t', 'position', 'goal')),
+                        {n: np.concatenate([s.sensors[n] for s in steps]) for n in names},
+                        *(np.concatenate([getattr(s, f) for s in steps])
+                          for f in ('A', 'eps', 'omega')))

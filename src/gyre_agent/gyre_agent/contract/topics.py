@@ -1,0 +1,98 @@
+"""The topic table of the contract: every topic's name, message type, QoS, rhythm and who
+publishes it (docs/design.md, ROS 2 topic contract; docs/ros.md).
+
+Names are relative (a namespace or remap moves them), except /clock, which is global like
+Gazebo's. QoS is given as plain data (QosSpec); base_node turns it into rclpy profiles, so
+this table is importable without ROS. Sensor topics come from the sensor table
+(contract.sensors): one row per sensor.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from gyre_agent.contract import sensors
+
+
+@dataclasses.dataclass(frozen=True)
+class QosSpec:
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+    """Latched: the last message reaches a subscriber that joins late."""
+
+
+READINGS = QosSpec(depth=1000)
+"""Per-step topics. Deep history: a slow reader (a recorder) falls behind by up to 1000
+samples without a drop."""
+LATCHED = QosSpec(depth=1, transient_local=True)
+"""Episode, goal and params: the last value reaches a node that joins late."""
+COMMANDS = QosSpec(depth=50)
+"""The simulator's command subscriptions."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Topic:
+    name: str
+    msg_type: str
+    qos: QosSpec
+    per_step: bool
+    """One message per control step (else per episode, latched)."""
+    publisher: str
+    meaning: str
+
+
+_BASE = (
+    Topic('/clock', 'rosgraph_msgs/msg/Clock', READINGS, True, 'sim_node',
+          'simulation time, global whatever the namespace (parameter publish_clock)'),
+    Topic('odom', 'nav_msgs/msg/Odometry', READINGS, True, 'sim_node',
+          'pose.position = (x, y, 0); twist.linear = ground velocity (flow + command)'),
+    Topic('goal_pose', 'geometry_msgs/msg/PoseStamped', LATCHED, False, 'sim_node',
+          'target of the current episode, stamped with its start'),
+    Topic('flow/params', 'std_msgs/msg/Float64MultiArray', LATCHED, False, 'sim_node',
+          '[A, omega, eps] of the current episode'),
+    Topic('episode', 'std_msgs/msg/String', LATCHED, False, 'sim_node',
+          'JSON EpisodeInfo: boundaries and flow time recoverable from a recording'),
+    Topic('cmd_vel', 'geometry_msgs/msg/Twist', READINGS, True, 'policy_node',
+          'commanded u in linear.x, linear.y (m/s, odometry frame)'),
+    Topic('cmd_vel/stamped', 'geometry_msgs/msg/TwistStamped', READINGS, True, 'policy_node',
+          'the command with the stamp of the readings it answers (lockstep)'),
+    Topic('cmd_vel/applied', 'geometry_msgs/msg/TwistStamped', READINGS, True, 'sim_node',
+          'the command integrated over the step with that stamp, after saturation'),
+)
+
+
+def table() -> dict[str, Topic]:
+    """Every topic of the contract, sensor topics included (name -> Topic)."""
+    rows = list(_BASE)
+    for s in sensors.SENSORS.values():
+        rows.append(Topic(s.topic, s.msg_type, READINGS, True, 'sim_node',
+                          f'{s.description} ({", ".join(s.features)}, {s.unit})'))
+    return {t.name: t for t in rows}
+
+
+def topic(name: str) -> Topic:
+    try:
+        return table()[name]
+    except KeyError:
+        raise ValueError(f'{name!r} is not a topic of the contract') from None
+
+
+def latched() -> frozenset[str]:
+    return frozenset(n for n, t in table().items() if not t.per_step)
+
+
+def recorded() -> list[str]:
+    """What a recording holds: every topic (/clock included)."""
+    return sorted(table())
+
+
+EPISODE = 'episode'
+GOAL = 'goal_pose'
+PARAMS = 'flow/params'
+ODOM = 'odom'
+CLOCK = '/clock'
+CMD_VEL = 'cmd_vel'
+CMD_STAMPED = 'cmd_vel/stamped'
+CMD_APPLIED = 'cmd_vel/applied'
+RESET_SERVICE = 'reset'
+"""std_srvs/srv/Trigger: start a new episode."""

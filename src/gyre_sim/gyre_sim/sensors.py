@@ -1,0 +1,81 @@
+"""The flow-model side of the sensor table (gyre_agent.contract.sensors): the function that
+produces each sensor's reading from the flow, and sensor noise.
+
+A reading function maps robot positions and the flow at them, (x, y, t, A, eps, omega) as
+(N,) arrays and their FlowFields (velocity and vorticity, computed once per step for the
+integrator anyway), to an (N, channels) array. Registering a sensor is one row in the
+contract's table plus one register_reading() here (docs/recipes.md).
+"""
+from __future__ import annotations
+
+from typing import Callable, Mapping
+
+import numpy as np
+
+from gyre_agent.contract.readings import Readings
+from gyre_agent.contract.sensors import SENSORS
+from gyre_sim.flow import FlowFields
+
+ReadingFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                            np.ndarray, FlowFields], np.ndarray]
+READERS: dict[str, ReadingFunction] = {}
+NOISE_STREAM = 0x6E6F6973  # 'nois': second entropy word of every sensor-noise stream
+
+
+def register_reading(name: str, fn: ReadingFunction) -> None:
+    READERS[name] = fn
+
+
+def unregister_reading(name: str) -> None:
+    READERS.pop(name, None)
+
+
+register_reading('velocity', lambda x, y, t, A, eps, omega, ff: np.stack([ff.vx, ff.vy], 1))
+register_reading('vorticity', lambda x, y, t, A, eps, omega, ff: ff.vorticity[:, None])
+
+
+def read_sensors(x, y, t, A, eps, omega, ff: FlowFields) -> dict[str, np.ndarray]:
+    """Every sensor of the table at the robots: name -> (N, channels)."""
+    out = {}
+    for name, sensor in SENSORS.items():
+        fn = READERS.get(name)
+        if fn is None:
+            raise LookupError(f'sensor {name!r} is in the sensor table but gyre_sim has no '
+                              'reading function for it (gyre_sim.sensors.register_reading)')
+        value = np.asarray(fn(x, y, t, A, eps, omega, ff), dtype=np.float64)
+        out[name] = value.reshape(len(x), sensor.channels)
+    return out
+
+
+def noise_rng(seed: int) -> np.random.Generator:
+    """The sensor-noise stream of a seed (env, evaluation and simulator alike)."""
+    return np.random.default_rng([seed, NOISE_STREAM])
+
+
+def check_noise(stds: Mapping[str, float] | None) -> dict[str, float]:
+    """Validated noise stds by sensor name ({} for none)."""
+    out = {}
+    for name, std in (stds or {}).items():
+        if name not in SENSORS:
+            raise ValueError(f'sensor noise for {name!r}: no such sensor ({sorted(SENSORS)})')
+        std = float(std)
+        if not (std >= 0 and np.isfinite(std)):
+            raise ValueError(f'sensor noise std of {name} must be >= 0, got {std}')
+        if std > 0:
+            out[name] = std
+    return out
+
+
+def add_sensor_noise(r: Readings, rng: np.random.Generator,
+                     stds: Mapping[str, float]) -> Readings:
+    """Readings with Gaussian noise of these stds (sensor units) on the sensors named; the
+    same readings (and no draw) where a std is 0 or absent. Draws in the table's order."""
+    if not stds:
+        return r
+    noisy = {}
+    for name in SENSORS:
+        std = stds.get(name, 0.0)
+        if std > 0:
+            value = r.sensors[name]
+            noisy[name] = value + rng.normal(0.0, std, value.shape)
+    return r.with_sensors(**noisy) if noisy else r

@@ -1,0 +1,5 @@
+import sys
+
+from gyre_trainer.cli import main
+
+sys.exit(main())

@@ -1,0 +1,54 @@
+"""`gyre bench {env,td3,ros,bag}`: benchmarks that print ratios against a baseline run in the
+same process (docs/performance.md)."""
+from __future__ import annotations
+
+import argparse
+import os
+
+from gyre_trainer.cli.common import CliError, float_at_least, int_at_least
+
+
+def cmd_bench(args) -> int:
+    if args.what == 'env':
+        from gyre_trainer.bench.env import bench_env
+        bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
+    elif args.what == 'td3':
+        from gyre_trainer.bench.td3 import bench_td3
+        bench_td3(seconds=args.seconds, rounds=args.rounds or 5)
+    elif args.what == 'ros':
+        from gyre_agent.policy import resolve_checkpoint
+        from gyre_trainer.bench.ros import bench_ros, bench_viz
+        ckpt = None if args.controller else resolve_checkpoint(args.ckpt)
+        if ckpt is not None and not os.path.exists(ckpt):
+            raise CliError(f'--ckpt {args.ckpt}: no such checkpoint')
+        rounds = args.rounds or (8 if args.viz else 2)
+        if args.viz:
+            bench_viz(ckpt, args.controller, args.episodes, rounds)
+        else:
+            bench_ros(ckpt, args.controller, args.episodes, rounds=rounds)
+    else:
+        from gyre_trainer.bench.bag import bench_bag, recorder_headroom
+        if not args.rates:
+            bench_bag(args.episodes, rounds=args.rounds or 3)
+        recorder_headroom(args.rates or (1000, 2000), episodes=min(args.episodes, 2))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    b = sub.add_parser('bench', help='benchmarks (ratios against a baseline in the same run)',
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b.add_argument('what', choices=['env', 'td3', 'ros', 'bag'])
+    b.add_argument('--ckpt', default='velhist.pt', help='policy (bench ros)')
+    b.add_argument('--controller', help='controller instead of --ckpt (bench ros)')
+    b.add_argument('--episodes', type=int_at_least(1), default=3, help='episodes (bench ros)')
+    b.add_argument('--viz', action='store_true',
+                   help='bench ros: lockstep rate with and without a live viz_node')
+    b.add_argument('--rounds', type=int_at_least(1), help='interleaved rounds (bench td3: 5, '
+                   'bench ros: 2, with --viz: 8; bench bag: 3)')
+    b.add_argument('--n', type=int_at_least(1), nargs='+', help='env counts (bench env)')
+    b.add_argument('--rates', type=float_at_least(0, strict=True), nargs='+',
+                   help='bench bag: only the realtime streams at these steps/s (default: the '
+                   'whole benchmark, then 1000 and 2000)')
+    b.add_argument('--seconds', type=float_at_least(0, strict=True), default=1.0,
+                   help='length of each timed window')
+    b.set_defaults(func=cmd_bench)

@@ -1,0 +1,76 @@
+"""What the command families share: errors, value checks, output paths, labels."""
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+
+
+class CliError(Exception):
+    """A bad command-line value or input file: printed as `gyre: error: ...`, exit 2."""
+
+
+def command_line() -> str:
+    return 'gyre ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def int_at_least(low: int):
+    """argparse type: an integer >= low (the message names the bound)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f'{value} must be >= {low}')
+        return value
+    parse.__name__ = f'integer >= {low}'
+    return parse
+
+
+def int_between(low: int, high: int):
+    def parse(text: str) -> int:
+        value = int_at_least(low)(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f'{value} must be <= {high}')
+        return value
+    parse.__name__ = f'integer in [{low}, {high}]'
+    return parse
+
+
+def float_at_least(low: float, strict: bool = False):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        if not (value > low if strict else value >= low) or value != value:
+            raise argparse.ArgumentTypeError(f'{value} must be {">" if strict else ">="} {low}')
+        return value
+    parse.__name__ = f'number {">" if strict else ">="} {low}'
+    return parse
+
+
+def output_file(path: str, option: str, suffix: str | None = None) -> str:
+    """Check, before any work, that an output file can be written: its folder exists and
+    its name ends in suffix."""
+    if suffix and not path.endswith(suffix):
+        raise CliError(f'{option} {path}: the file name must end in {suffix}')
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise CliError(f'{option} {path}: directory {parent} does not exist')
+    if not os.access(parent, os.W_OK):
+        raise CliError(f'{option} {path}: directory {parent} is not writable')
+    return path
+
+
+def distinct_labels(paths: list[str]) -> list[str]:
+    """The shortest trailing parts of the paths that tell them apart: run/a/best.pt and
+    run/b/best.pt -> a/best.pt, b/best.pt (the same path twice keeps its full form)."""
+    parts = [os.path.normpath(p).split(os.sep) for p in paths]
+    for n in range(1, max((len(q) for q in parts), default=1) + 1):
+        labels = [os.path.join(*q[-n:]) for q in parts]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [os.path.normpath(p) for p in paths]

@@ -1,0 +1,45 @@
+"""`gyre viz`: recordings into rerun."""
+from __future__ import annotations
+
+import argparse
+import os
+
+from gyre_trainer.cli.common import CliError, int_between, output_file
+
+
+def cmd_viz(args) -> int:
+    """Replay recorded bag(s) into a rerun recording (no ROS graph needed)."""
+    from gyre_sim.viz import VizConfig, open_recording
+    from gyre_trainer.data.mcap import BagError
+    from gyre_trainer.experiments.rerun_export import log_bag
+    output_file(args.out, '--out', '.rrd')
+    if os.path.exists(args.out) and not args.force:
+        raise CliError(f'{args.out} exists; pass --force to overwrite it')
+    tmp = args.out + '.partial.rrd'
+    rec = open_recording('gyre', 'save', tmp)
+    try:
+        steps = log_bag(rec, args.bags, args.namespace, VizConfig(field_nx=args.field_nx))
+    except (BagError, FileNotFoundError, ValueError) as e:
+        rec.disconnect()
+        os.unlink(tmp)
+        raise CliError(str(e)) from None
+    rec.flush()
+    rec.disconnect()
+    os.replace(tmp, args.out)
+    for ns, n in steps.items():
+        print(f'# {ns}: {n} steps')
+    print(f'# wrote {args.out}; open it with: rerun {args.out}')
+    return 0
+
+
+def add_parsers(sub) -> None:
+    v = sub.add_parser('viz', help='replay recorded bags into a rerun .rrd',
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    v.add_argument('bags', nargs='+', help='rosbag2 directories or .mcap files')
+    v.add_argument('--out', required=True, help='the .rrd file to write')
+    v.add_argument('--namespace', action='append',
+                   help='robot namespace to draw (repeatable; default: all in the bag)')
+    v.add_argument('--field-nx', type=int_between(2, 2000), default=120,
+                   help='columns of the field image')
+    v.add_argument('--force', action='store_true', help='overwrite --out')
+    v.set_defaults(func=cmd_viz)

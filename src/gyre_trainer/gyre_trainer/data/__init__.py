@@ -1,0 +1,1 @@
+"""Recordings: the recorder node (rosbag2 MCAP), the MCAP reader, datasets and replay."""

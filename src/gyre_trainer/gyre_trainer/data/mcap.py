@@ -1,0 +1,172 @@
+"""rosbag2 MCAP recordings, read record by record (pure; no rclpy).
+
+read_messages() streams (topic, log time, type, CDR bytes) from the MCAP files of bags (a bag
+directory, a folder of split parts, or .mcap files), record by record, so a recording larger
+than memory converts; it tolerates a file cut short by a killed recorder (the complete chunks
+are read, a warning names what was lost). The one reading path of every consumer: the
+dataset builder, the step replay of `gyre viz`, the benchmarks.
+"""
+from __future__ import annotations
+
+import functools
+import pathlib
+import struct
+import warnings
+from typing import Iterable, Iterator, NamedTuple
+
+from rosbags.typesys import Stores, get_typestore
+
+MAGIC = b'\x89MCAP0\r\n'
+
+
+@functools.lru_cache(maxsize=1)
+def typestore():
+    """The Jazzy message types (built once per process: rosbags generates code for them)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+class BagError(ValueError):
+    """A recording that cannot be converted, naming the file and the reason."""
+
+
+class BagMessage(NamedTuple):
+    topic: str
+    log_ns: int
+    msgtype: str
+    data: bytes
+
+
+def bag_files(paths: Iterable[str | pathlib.Path]) -> list[pathlib.Path]:
+    """MCAP files of bags (a bag dir, a folder of split parts, or .mcap files), in order."""
+    out: list[pathlib.Path] = []
+    for p in map(pathlib.Path, paths):
+        if p.is_file():
+            out.append(p)
+        elif p.is_dir():
+            files = sorted(p.rglob('*.mcap'))
+            if not files:
+                raise BagError(f'{p}: no .mcap file in this directory (sqlite3 bags are not '
+                               f'supported; record with -s mcap)')
+            out.extend(files)
+        else:
+            raise BagError(f'{p}: no such bag')
+    return out
+
+
+def _u16(b, o):
+    return struct.unpack_from('<H', b, o)[0], o + 2
+
+
+def _u32(b, o):
+    return struct.unpack_from('<I', b, o)[0], o + 4
+
+
+def _u64(b, o):
+    return struct.unpack_from('<Q', b, o)[0], o + 8
+
+
+def _str(b, o):
+    n, o = _u32(b, o)
+    return bytes(b[o:o + n]).decode(), o + n
+
+
+def _decompress(kind: str, data: bytes, size: int, path) -> bytes:
+    if kind == '':
+        return data
+    if kind == 'zstd':
+        try:
+            from compression import zstd  # type: ignore[import-not-found]
+        except ImportError:
+            from backports import zstd  # type: ignore[no-redef]
+        return zstd.decompress(data)
+    if kind == 'lz4':
+        from lz4.frame import decompress
+        return decompress(data)
+    raise BagError(f'{path}: unsupported chunk compression {kind!r}')
+
+
+def read_mcap(path: pathlib.Path) -> Iterator[BagMessage]:
+    """Messages of one MCAP file in file order; stops at a truncated record with a warning."""
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    with open(path, 'rb') as f:
+        head = f.read(8)
+        if head != MAGIC:
+            raise BagError(f'{path}: not an MCAP file (bad magic {head!r})')
+        while True:
+            hdr = f.read(9)
+            if len(hdr) == 0:
+                warnings.warn(f'{path}: file ends without an MCAP footer (recorder killed?); '
+                              f'read all complete records', stacklevel=2)
+                return
+            if len(hdr) < 9:
+                warnings.warn(f'{path}: truncated record header at the end: lost the '
+                              f'unfinished chunk (messages after the last complete one)',
+                              stacklevel=2)
+                return
+            op, length = hdr[0], struct.unpack_from('<Q', hdr, 1)[0]
+            if op == 0x02:  # footer: the end
+                return
+            body = f.read(length)
+            if len(body) < length:
+                warnings.warn(f'{path}: truncated record (opcode {op:#x}, {len(body)} of '
+                              f'{length} bytes): lost the unfinished chunk', stacklevel=2)
+                return
+            if op == 0x06:  # chunk
+                o = 16
+                usize, o = _u64(body, o)
+                _, o = _u32(body, o)
+                comp, o = _str(body, o)
+                n, o = _u64(body, o)
+                records = _decompress(comp, bytes(body[o:o + n]), usize, path)
+                yield from _records(records, schemas, channels, path)
+            elif op in (0x03, 0x04, 0x05):
+                yield from _records(hdr + body, schemas, channels, path)
+
+
+_RECORD = struct.Struct('<BQ')
+_MESSAGE = struct.Struct('<BQHIQ')  # opcode, length, channel, sequence, log time
+
+
+def _records(buf: bytes, schemas, channels, path) -> Iterator[BagMessage]:
+    o, size = 0, len(buf)
+    record, message = _RECORD.unpack_from, _MESSAGE.unpack_from
+    routes: dict[int, tuple[str, str]] = {}
+    while o + 9 <= size:
+        if buf[o] == 0x05 and o + 31 <= size:  # a message: most records, one unpack
+            _, length, cid, _, log_ns = message(buf, o)
+            e = o + 9 + length
+            if e > size or length < 22:
+                raise BagError(f'{path}: corrupt chunk (message record of {length} bytes)')
+            try:
+                topic, msgtype = routes[cid]
+            except KeyError:
+                if cid not in channels:
+                    raise BagError(f'{path}: message on unknown channel {cid}') from None
+                topic, msgtype = routes[cid] = channels[cid]
+            yield BagMessage(topic, log_ns, msgtype, buf[o + 31:e])
+            o = e
+            continue
+        op, length = record(buf, o)
+        s = o + 9
+        e = s + length
+        if e > size:
+            raise BagError(f'{path}: corrupt chunk (record overruns it)')
+        if op == 0x03:
+            sid, p = _u16(buf, s)
+            name, p = _str(buf, p)
+            schemas[sid] = name
+        elif op == 0x04:
+            cid, p = _u16(buf, s)
+            sid, p = _u16(buf, p)
+            topic, p = _str(buf, p)
+            channels[cid] = (topic, schemas.get(sid, ''))
+            routes.pop(cid, None)
+        elif op == 0x05:  # shorter than its fixed fields
+            raise BagError(f'{path}: corrupt chunk (message record of {length} bytes)')
+        o = e
+
+
+def read_messages(paths: Iterable[str | pathlib.Path]) -> Iterator[BagMessage]:
+    for path in bag_files(paths):
+        yield from read_mcap(path)
