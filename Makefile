@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-stamp
 PKG_FILES := $(wildcard src/*/setup.py src/*/setup.cfg)
 export RERUN_TELEMETRY_ENABLED := false
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test unit demo bench clean
 
 setup: $(STAMP)
 
@@ -18,6 +18,9 @@ $(STAMP): requirements.lock $(PKG_FILES)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+unit: $(STAMP)
+	$(BIN)/python -m pytest -m unit
 
 demo: $(STAMP)
 	$(BIN)/gyre demo

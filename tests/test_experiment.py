@@ -14,6 +14,8 @@ from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.grid import BUDGETS, grid_agents
 from gyre_trainer.experiments.report import judge_claims
 
+pytestmark = pytest.mark.slow
+
 FIGURES = ['training_blind.png', 'training_params.png', 'heldout_success.png', 'costs.png',
            'memory_sweep.png', 'robustness_velocity_noise.png', 'robustness_vorticity_noise.png',
            'robustness_A.png', 'robustness_omega.png', 'trajectory_velhist_vs_naive.png']

@@ -17,6 +17,8 @@ from gyre_trainer.data.dataset import build_transitions
 from gyre_trainer.data.mcap import BagError, read_messages
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
+pytestmark = pytest.mark.ros
+
 SPECS = [ObservationSpec('velocity_history', 4), ObservationSpec('vorticity_history', 3, True),
          ObservationSpec('naive')]
 

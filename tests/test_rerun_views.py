@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+import rrd_reader
 from gyre_sim import viz
 from gyre_trainer.data.dataset import Applied, replay_steps
 from gyre_trainer.data.mcap import read_messages
@@ -19,6 +20,8 @@ from gyre_trainer.closed_loop import node_command, ros_env, run_closed_loop
 
 HORIZON = 300
 EPISODES = 2
+
+pytestmark = pytest.mark.ros
 
 
 def gyre(*args, check=True):
@@ -61,7 +64,7 @@ def recorded_readings(bag):
 
 
 def check_episodes(rrd, bag, rows, track='robot', live=False):
-    paths = viz.entity_paths(str(rrd))
+    paths = rrd_reader.entity_paths(str(rrd))
     positions, flows, applied = recorded_readings(bag)
     assert sorted(positions) == [r['episode'] for r in rows]
     for r in rows:
@@ -73,7 +76,7 @@ def check_episodes(rrd, bag, rows, track='robot', live=False):
                     f'metrics/{track}/cumulative_reward', f'metrics/{track}/control_effort'):
             assert f'{root}/{sub}' in paths, sub
         # the timeline is simulation time: step k at the episode's start stamp + k dt
-        t, pos = viz.read_entity(str(rrd), f'{root}/map/{track}/position',
+        t, pos = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/position',
                                  'Points2D:positions')
         ref = positions[r['episode']]
         assert len(t) == HORIZON + 1
@@ -81,30 +84,30 @@ def check_episodes(rrd, bag, rows, track='robot', live=False):
         np.testing.assert_array_equal(np.array([p[0] for p in pos]),
                                       ref.astype(np.float32))
         # the local-flow arrow (flow model at the robot) equals the noise-free reading
-        _, vec = viz.read_entity(str(rrd), f'{root}/map/{track}/flow_here', 'Arrows2D:vectors')
+        _, vec = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/flow_here', 'Arrows2D:vectors')
         np.testing.assert_allclose(np.array([v[0] for v in vec]), flows[r['episode']],
                                    atol=1e-6)
         # command arrows: the applied commands (viz_node derives them from odom's ground
         # velocity, the replay reads cmd_vel/applied)
-        tc, cmd = viz.read_entity(str(rrd), f'{root}/map/{track}/command', 'Arrows2D:vectors')
+        tc, cmd = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/command', 'Arrows2D:vectors')
         assert len(tc) == HORIZON
         np.testing.assert_allclose(np.array([c[0] for c in cmd]),
                                    np.array([applied[int(ns)] for ns in tc]), atol=1e-6)
         # the last trajectory strip holds the whole path
-        _, strips = viz.read_entity(str(rrd), f'{root}/map/{track}/trajectory',
+        _, strips = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/trajectory',
                                     'LineStrips2D:strips')
         seg = np.array(strips[-1], dtype=np.float64)
         path = np.concatenate([seg[:, 0], seg[-1:, 1]])
         np.testing.assert_array_equal(path, ref.astype(np.float32))
         # scalars recomputed from the topics agree with sim_node's own episode summary
-        _, hits = viz.read_entity(str(rrd), f'{root}/metrics/{track}/hits', 'Scalars:scalars')
+        _, hits = rrd_reader.read_entity(str(rrd), f'{root}/metrics/{track}/hits', 'Scalars:scalars')
         assert hits[-1] == [float(r['hits'])]
-        _, ret = viz.read_entity(str(rrd), f'{root}/metrics/{track}/cumulative_reward',
+        _, ret = rrd_reader.read_entity(str(rrd), f'{root}/metrics/{track}/cumulative_reward',
                                  'Scalars:scalars')
         assert ret[-1][0] == pytest.approx(r['return'], rel=1e-9, abs=1e-9)
-        _, fmt = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:format')
+        _, fmt = rrd_reader.read_entity(str(rrd), f'{root}/map/field', 'Image:format')
         assert (fmt[0][0]['width'], fmt[0][0]['height']) == (120, 60)
-        tf, buf = viz.read_entity(str(rrd), f'{root}/map/field', 'Image:buffer')
+        tf, buf = rrd_reader.read_entity(str(rrd), f'{root}/map/field', 'Image:buffer')
         assert len(buf[0][0]) == 120 * 60 * 3
         grid = [int(t[0]) + k * 500_000_000 for k in range(int(HORIZON * 0.1 / 0.5) + 1)]
         if live:  # at most 10 refreshes per wall second: gaps of 0.5 s or more, first at t = 0
@@ -118,7 +121,7 @@ def test_viz_node_logs_live_episodes(live):
     assert rrd.exists()
     check_episodes(rrd, bag, rows, live=True)
     # a saved file gets its blueprint once, at close: one map view per episode
-    assert viz.blueprint_map_views(str(rrd)) == [viz.episode_root(r['episode']) for r in rows]
+    assert rrd_reader.blueprint_map_views(str(rrd)) == [viz.episode_root(r['episode']) for r in rows]
 
 
 def test_gyre_viz_replays_a_bag_into_the_same_views(live):
@@ -141,6 +144,7 @@ def test_gyre_viz_bad_input(tmp_path):
 
 SERVE = """
 import os, sys, time, urllib.request
+import rrd_reader
 from gyre_sim import viz
 import rerun as rr
 rec = viz.open_recording('t', 'serve', sys.argv[1])
@@ -170,7 +174,7 @@ def test_eval_rerun_logs_policies_side_by_side(tmp_path):
     gyre('eval', '--controller', 'straight', '--controller', 'flow_compensating',
          '--episodes', 3, '--rerun', out, '--rerun-episodes', 2, '--json', js)
     summaries = json.loads(js.read_text())
-    paths = viz.entity_paths(str(out))
+    paths = rrd_reader.entity_paths(str(out))
     assert not any(p.startswith('episode_0002') for p in paths)  # only the first two
     from gyre_agent.controllers import make_controller
     from gyre_trainer.evaluation import evaluate
@@ -179,12 +183,12 @@ def test_eval_rerun_logs_policies_side_by_side(tmp_path):
         assert res.summary()['mean_return'] == pytest.approx(s['mean_return'])
         for i in range(2):
             root = viz.episode_root(i)
-            t, pos = viz.read_entity(str(out), f'{root}/map/{name}/position',
+            t, pos = rrd_reader.read_entity(str(out), f'{root}/map/{name}/position',
                                      'Points2D:positions')
             assert t[0] == 0 and len(t) == 801
             np.testing.assert_array_equal(np.array([p[0] for p in pos]),
                                           res.trace.positions[:, i].astype(np.float32))
-            _, ret = viz.read_entity(str(out), f'{root}/metrics/{name}/cumulative_reward',
+            _, ret = rrd_reader.read_entity(str(out), f'{root}/metrics/{name}/cumulative_reward',
                                      'Scalars:scalars')
             assert ret[-1][0] == pytest.approx(res.returns[i], rel=1e-9)
 
@@ -245,15 +249,15 @@ def test_two_namespaced_robots_get_their_own_subtrees(tmp_path):
         time.sleep(1.0)  # the recorders and viz_nodes take the last messages
     out = tmp_path / 'both.rrd'
     gyre('viz', *bags, '--out', out)
-    paths = viz.entity_paths(str(out))
+    paths = rrd_reader.entity_paths(str(out))
     for ns, bag in zip(('robot1', 'robot2'), bags):
         live = tmp_path / f'live_{ns}.rrd'
         assert not any(p.startswith('robot2' if ns == 'robot1' else 'robot1')
-                       for p in viz.entity_paths(str(live)))
+                       for p in rrd_reader.entity_paths(str(live)))
         (ref,) = recorded_namespace_positions(bag, ns)
         for rrd in (out, live):
-            assert f'{ns}/episode_0000/map/robot/position' in viz.entity_paths(str(rrd))
-            _, pos = viz.read_entity(str(rrd), f'{ns}/episode_0000/map/robot/position',
+            assert f'{ns}/episode_0000/map/robot/position' in rrd_reader.entity_paths(str(rrd))
+            _, pos = rrd_reader.read_entity(str(rrd), f'{ns}/episode_0000/map/robot/position',
                                      'Points2D:positions')
             pos = np.array([p[0] for p in pos])
             if rrd == live and ns == 'robot2':  # best effort may drop a step, never alter one

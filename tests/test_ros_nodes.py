@@ -18,6 +18,8 @@ from gyre_agent.policy import ActorMLP, Policy, normalisation
 from gyre_sim.env import DoubleGyreNavEnv
 from gyre_trainer.closed_loop import node_command, processes, run_closed_loop, stop
 
+pytestmark = pytest.mark.ros
+
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED = REPO / 'checkpoints' / 'velhist.pt'
 

@@ -225,10 +225,9 @@ EXECUTORS = ('events', 'single')
 
 def make_executor():
     """rclpy's EventsExecutor (C++, rclpy.experimental in Jazzy), or with GYRE_ROS_EXECUTOR=
-    single the SingleThreadedExecutor. The events executor does no per-wake-up Python work
-    (the single-threaded one rebuilds its wait set from every entity of the node each time,
-    about half a millisecond here): the lockstep loop runs about 1.5x faster with it
-    (`GYRE_ROS_EXECUTOR=single gyre bench ros` against `gyre bench ros`)."""
+    single the SingleThreadedExecutor. The events executor does no per-wake-up Python work;
+    the single-threaded one rebuilds its wait set from every entity of the node each time
+    (docs/performance.md compares them: `GYRE_ROS_EXECUTOR=single gyre bench ros`)."""
     choice = os.environ.get('GYRE_ROS_EXECUTOR', 'events')
     if choice not in EXECUTORS:
         raise ValueError(f'GYRE_ROS_EXECUTOR = {choice!r} is not one of {EXECUTORS}')

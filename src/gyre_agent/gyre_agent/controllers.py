@@ -26,7 +26,7 @@ import numpy as np
 
 from gyre_agent.contract.constants import U_MAX
 from gyre_agent.contract.readings import Readings
-from gyre_agent.observations import ObservationSpec
+from gyre_agent.observations import ObservationSpec, check_observations
 
 ENTRY_POINT_GROUP = 'gyre.controllers'
 
@@ -42,13 +42,7 @@ class ObservationController(abc.ABC):
         self.u_max = u_max
 
     def _check(self, obs) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float64)
-        if obs.ndim == 1:
-            obs = obs[None]
-        if obs.ndim != 2 or obs.shape[1] != self.spec.dim:
-            raise ValueError(f'{self.name}: observation must be (N, {self.spec.dim}) for '
-                             f'{self.spec.kind}, got {np.shape(obs)}')
-        return obs
+        return check_observations(obs, self.spec, self.name)
 
     @abc.abstractmethod
     def act(self, obs) -> np.ndarray:

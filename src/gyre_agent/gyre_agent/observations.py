@@ -110,6 +110,20 @@ class ObservationSpec:
                                   if f.name in d})
 
 
+def check_observations(obs, spec: ObservationSpec, name: str,
+                       dtype: type = np.float64) -> np.ndarray:
+    """obs as an (N, dim) array of the spec's layout (one vector becomes N = 1), or a
+    ValueError naming the actor, the spec and the shape it got."""
+    obs = np.asarray(obs, dtype=dtype)
+    if obs.ndim == 1:
+        obs = obs[None]
+    if obs.ndim != 2 or obs.shape[1] != spec.dim:
+        raise ValueError(f'{name}: observation must be (N, {spec.dim}) for {spec.kind} '
+                         f'M={spec.memory} with_params={spec.with_params}, got '
+                         f'{np.shape(obs)}')
+    return obs
+
+
 class ObservationBuilder:
     """Incremental observations for N robots that step together.
 

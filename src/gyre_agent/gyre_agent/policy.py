@@ -21,7 +21,7 @@ from torch import nn
 
 from gyre_agent.contract.constants import DT, HORIZON, U_MAX
 from gyre_agent.contract.sensors import sensor_of_feature
-from gyre_agent.observations import ObservationSpec
+from gyre_agent.observations import ObservationSpec, check_observations
 
 FORMAT = 'gyre.policy/1'
 
@@ -138,7 +138,7 @@ class Policy:
     def _act_one(self, obs: np.ndarray) -> np.ndarray:
         """The actor on one float32 observation (1, dim) in numpy: what a node calls every
         step. Same weights and float32 arithmetic as the module, within float32 rounding of
-        it; torch's per-call dispatch cost the lockstep loop 1.3x in steps/s (README)."""
+        it, without torch's per-call dispatch (docs/performance.md, Inference)."""
         h = (obs - self._loc) / self._scale
         for w, b in self._layers[:-1]:
             h = np.maximum(h @ w + b, np.float32(0))
@@ -146,13 +146,7 @@ class Policy:
         return (np.tanh(h @ w + b) * np.float32(self.actor.action_limit)).astype(np.float64)
 
     def act(self, obs) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim == 1:
-            obs = obs[None]
-        if obs.ndim != 2 or obs.shape[1] != self.spec.dim:
-            raise ValueError(f'{self.name}: observation must be (N, {self.spec.dim}) for '
-                             f'{self.spec.kind} M={self.spec.memory} '
-                             f'with_params={self.spec.with_params}, got {np.shape(obs)}')
+        obs = check_observations(obs, self.spec, self.name, np.float32)
         if len(obs) == 1:
             u = self._act_one(obs)
         else:  # batches (evaluation): torch

@@ -123,13 +123,15 @@ class SimNode(GyreNode):
         def publisher(name: str, qos=READINGS_QOS):
             return self.create_publisher(topic_class(name), name, qos)
 
-        self.pub_clock = publisher(topics.CLOCK) if self.values['publish_clock'] else None
         self.pub_odom = publisher(topics.ODOM)
-        self.pub_sensors = {name: publisher(s.topic) for name, s in SENSORS.items()}
-        self.pub_goal = publisher(topics.GOAL, LATCHED_QOS)
-        self.pub_params = publisher(topics.PARAMS, LATCHED_QOS)
-        self.pub_episode = publisher(topics.EPISODE, LATCHED_QOS)
         self.pub_applied = publisher(topics.CMD_APPLIED)
+        self.publishers_by_topic = {
+            topics.ODOM: self.pub_odom, topics.CMD_APPLIED: self.pub_applied,
+            **{s.topic: publisher(s.topic) for s in SENSORS.values()},
+            **{name: publisher(name, LATCHED_QOS)
+               for name in (topics.EPISODE, topics.GOAL, topics.PARAMS)}}
+        if self.values['publish_clock']:
+            self.publishers_by_topic[topics.CLOCK] = publisher(topics.CLOCK)
         # lockstep reads one of the two command topics; a subscription to the other would
         # cost both nodes a delivery per step for a message that is dropped
         source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
@@ -187,32 +189,26 @@ class SimNode(GyreNode):
 
     # ------------------------------------------------------------------ publishing
     def _publish_episode(self) -> None:
-        info = self.sim.begin_episode()
-        self.pub_episode.publish(codec.episode_msg(info))
-        self.pub_goal.publish(codec.goal_msg(info.start_ns, np.array(info.goal)))
-        self.pub_params.publish(codec.flow_params_msg(info.A, info.eps, info.omega))
+        self.sim.begin_episode()
+        self._publish_latched()
+
+    def _publish_latched(self) -> None:
+        for name, msg in self.sim.episode_messages():
+            self.publishers_by_topic[name].publish(msg)
 
     def _publish_readings(self) -> None:
-        sim, enc = self.sim, self.encoder
-        ns = sim.stamp_ns
-        r = sim.readings()
         # serialized straight from the values: no message objects on the per-step path
-        self._last_messages = (
-            enc.clock(ns),
-            [(self.pub_sensors[name], enc.sensor(s, ns, r.sensors[name][0]))
-             for name, s in SENSORS.items()],
-            enc.odom(ns, r.position[0], sim.ground_velocity()))
+        self._last_messages = self.sim.reading_messages(self.encoder)
         self._send_last_messages()
 
     def _send_last_messages(self) -> None:
-        clock, sensed, odom = self._last_messages
-        for pub, data in sensed:
-            pub.publish(data)
-        # odom last of the readings: a policy that has odom for a stamp has all of them
-        self.pub_odom.publish(odom)
-        self.last_sent = time.monotonic()
-        if self.pub_clock is not None:  # while the policy computes (nobody waits for it)
-            self.pub_clock.publish(clock)
+        # the readings first (odom last of them), /clock while the policy computes
+        for name, data in self._last_messages:
+            if name == topics.CLOCK:
+                self.last_sent = time.monotonic()
+            pub = self.publishers_by_topic.get(name)
+            if pub is not None:
+                pub.publish(data)
         if self.cfg.mode == 'lockstep':
             self.await_reply()
 
@@ -259,9 +255,7 @@ class SimNode(GyreNode):
         listener slower than the policy misses the tail of the final episode.
         """
         deadline = time.monotonic() + timeout_s
-        pubs = [self.pub_clock] if self.pub_clock is not None else []
-        for pub in (*pubs, *self.pub_sensors.values(), self.pub_odom,
-                    self.pub_applied, self.pub_goal, self.pub_params, self.pub_episode):
+        for pub in self.publishers_by_topic.values():
             left = max(0.0, deadline - time.monotonic())
             if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
                 self.get_logger().warning(
@@ -288,17 +282,20 @@ class SimNode(GyreNode):
             self.ready_since = time.monotonic()
         return time.monotonic() - self.ready_since >= self.values['start_delay']
 
-    def _lockstep_tick(self) -> None:
-        if self.done.done():
-            return
-        if not self.started:
-            if not self._start_due():
-                return
+    def _start(self) -> bool:
+        """Publish the first episode once the peers are ready; True while not started."""
+        if self.started:
+            return False
+        if self._start_due():
             self.started = True
             self.episode_wall = time.monotonic()
             self._publish_episode()
             self._publish_readings()
-            self.waiting = True
+            self.waiting = self.cfg.mode == 'lockstep'
+        return True
+
+    def _lockstep_tick(self) -> None:
+        if self.done.done() or self._start():
             return
         if self.waiting and time.monotonic() - self.last_sent > self.values['lockstep_resend']:
             self.counts['resent'] += 1
@@ -307,10 +304,7 @@ class SimNode(GyreNode):
     def _publish_readings_again(self) -> None:
         # The same messages again (same stamp, same noise draw); the latched ones too, for a
         # late joiner.
-        info = self.sim.info
-        self.pub_episode.publish(codec.episode_msg(info))
-        self.pub_goal.publish(codec.goal_msg(info.start_ns, np.array(info.goal)))
-        self.pub_params.publish(codec.flow_params_msg(info.A, info.eps, info.omega))
+        self._publish_latched()
         self._send_last_messages()
 
     def _finite(self, u: np.ndarray) -> bool:
@@ -363,15 +357,7 @@ class SimNode(GyreNode):
             self.latest_cmd_time = time.monotonic()
 
     def _realtime_tick(self) -> None:
-        if self.done.done():
-            return
-        if not self.started:
-            if not self._start_due():
-                return
-            self.started = True
-            self.episode_wall = time.monotonic()
-            self._publish_episode()
-            self._publish_readings()
+        if self.done.done() or self._start():
             return
         fresh = time.monotonic() - self.latest_cmd_time <= self.cfg.cmd_timeout
         self._advance(self.latest_cmd if fresh else np.zeros(2))

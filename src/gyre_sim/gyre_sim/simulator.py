@@ -13,7 +13,9 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium.utils import seeding
 
+from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import NS_PER_S
+from gyre_agent.contract.sensors import SENSORS
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.readings import Readings
 from gyre_agent.observations import ObservationSpec
@@ -147,6 +149,25 @@ class Simulator:
         return add_sensor_noise(self.core.last_readings, self.noise_rng,
                                 check_noise(dict(self.cfg.sensor_noise)))
 
+    def reading_messages(self, encoder: codec.Encoder) -> list[tuple[str, bytes]]:
+        """The per-step messages of the current step as (topic, CDR bytes), in the order
+        sim_node publishes them: every sensor of the table, odom (a policy that has odom for
+        a stamp has all of that stamp's readings), then /clock."""
+        ns = self.stamp_ns
+        r = self.readings()
+        out = [(s.topic, encoder.sensor(s, ns, r.sensors[name][0]))
+               for name, s in SENSORS.items()]
+        out.append((topics.ODOM, encoder.odom(ns, r.position[0], self.ground_velocity())))
+        out.append((topics.CLOCK, encoder.clock(ns)))
+        return out
+
+    def episode_messages(self) -> list[tuple[str, object]]:
+        """The latched messages of the running episode as (topic, message object)."""
+        info = self.info
+        return [(topics.EPISODE, codec.episode_msg(info)),
+                (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal))),
+                (topics.PARAMS, codec.flow_params_msg(info.A, info.eps, info.omega))]
+
     def ground_velocity(self) -> np.ndarray:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""
         return self.core.last_readings.velocity[0] + self.last_applied
@@ -162,7 +183,8 @@ class Simulator:
         if done:
             hits = int(info['hits'][0])
             self.finished.append({
-                'episode': self.episode_index, 'return': float(self.totals[0]),
+                'episode': self.episode_index, 'steps': self.info.horizon,
+                'return': float(self.totals[0]),
                 'distance_cost': float(self.totals[1]), 'control_cost': float(self.totals[2]),
                 'hits': hits, 'success': bool(info['is_success'][0]),
                 'start': list(self.info.start), 'goal': list(self.info.goal),

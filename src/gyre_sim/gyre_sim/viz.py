@@ -55,13 +55,13 @@ class VizConfig:
     flush_seconds: float = 0.5
     """Wall seconds after which buffered steps are sent anyway: a live view lags at most
     this much, and a fast lockstep loop is sent in few large batches (a flush costs a few
-    milliseconds whatever its size: at 0.25 s a live viz_node spent a quarter more CPU)."""
+    milliseconds whatever its size)."""
     arrow_seconds: float = 1.0
     """Arrows show a velocity as the distance it covers in this many seconds."""
     blueprint_tabs: int = 10
     """Most recent episodes with a tab in the blueprint (older ones stay in the recording's
     entity tree): the blueprint is re-sent at every episode start and its cost grows with
-    the tabs (15 ms for 5, 230 ms for 200), which a long live run would pay per episode."""
+    the tabs, which a long live run would pay per episode."""
     field_max_hz: float = 0.0
     """Live views: most field refreshes per wall second (0: no cap). A lockstep loop runs
     the simulation 30-50x faster than real time, so field_period alone would redraw the
@@ -442,7 +442,7 @@ class StreamLogger:
                  sensed_flow: bool = False) -> None:
         """blueprint: when the blueprint of the last blueprint_tabs episodes is sent: at
         every episode start (`episode`, what a watching viewer needs), once at finish()
-        (`finish`: a file, looked at once written; 26 ms of CPU per send with 10 tabs), or
+        (`finish`: a file, looked at once written: one send instead of one per episode), or
         never (`none`: the caller sends its own). sensed_flow: draw the flow/velocity
         readings (steps must carry them) instead of the model's flow at the robot."""
         if blueprint not in BLUEPRINT_WHEN:
@@ -533,50 +533,3 @@ def episode_blueprint(roots: Sequence[str], tracks: Sequence[str] = ('robot',),
 
 
 # ----------------------------------------------------------------------------- reading back
-def entity_paths(path: str) -> set[str]:
-    """Entity paths in an .rrd (rerun's own reader; without the leading '/')."""
-    from rerun.chunk import RrdReader  # noqa: PLC0415
-    return {c.entity_path.lstrip('/') for c in RrdReader(path).stream()}
-
-
-def blueprint_map_views(path: str) -> list[str]:
-    """The origins of the map views in an .rrd's blueprint (rerun's own reader), sorted."""
-    from rerun.chunk import RrdReader  # noqa: PLC0415
-    reader = RrdReader(path)
-    origins = []
-    for store in reader.blueprints():
-        for chunk in reader.stream(store=store):
-            batch = chunk.to_record_batch()
-            if 'ViewBlueprint:class_identifier' not in batch.schema.names:
-                continue
-            kinds = batch.column('ViewBlueprint:class_identifier').to_pylist()
-            where = batch.column('ViewBlueprint:space_origin').to_pylist()
-            origins += [o[0] for k, o in zip(kinds, where)
-                        if k == ['2D'] and o and not o[0].endswith('colour_bar')]
-    return sorted(set(origins))
-
-
-def read_entity(path: str, entity: str, component: str) -> tuple[np.ndarray, list]:
-    """The rows of one component of one entity on the sim_time timeline, in time order:
-    (stamps in ns, values), e.g. read_entity(p, 'episode_0000/map/robot/position',
-    'Points2D:positions'). Static rows are not included."""
-    from rerun.chunk import RrdReader  # noqa: PLC0415
-    want = '/' + entity.strip('/')
-    times: list[np.ndarray] = []
-    values: list = []
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path != want or SIM_TIME not in chunk.timeline_names:
-            continue
-        batch = chunk.to_record_batch()
-        if component not in batch.schema.names:
-            continue
-        t = batch.column(SIM_TIME).cast('int64').to_numpy()
-        v = batch.column(component).to_pylist()
-        keep = [i for i, x in enumerate(v) if x is not None]
-        times.append(t[keep])
-        values += [v[i] for i in keep]
-    if not times:
-        return np.zeros(0, dtype=np.int64), []
-    t = np.concatenate(times)
-    order = np.argsort(t, kind='stable')
-    return t[order], [values[i] for i in order]

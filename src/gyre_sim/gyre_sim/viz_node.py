@@ -21,18 +21,15 @@ import time
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from gyre_agent.base_node import READINGS_QOS, GyreNode, spin_node, topic_class
+from gyre_agent.base_node import READINGS_QOS, GyreNode, qos_profile, spin_node, topic_class
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_sim import viz
 
 POLL_PERIOD = 0.1
-BEST_EFFORT_READINGS_QOS = QoSProfile(depth=READINGS_QOS.depth,
-                                      reliability=ReliabilityPolicy.BEST_EFFORT,
-                                      history=HistoryPolicy.KEEP_LAST)
+BEST_EFFORT_READINGS_QOS = qos_profile(dataclasses.replace(topics.READINGS, reliable=False))
 
 PARAMETERS = [
     # name, default, description
@@ -94,7 +91,7 @@ class VizNode(GyreNode):
         self.stamps = np.zeros(0, np.int64)  # decoded odom waiting for its episode, sorted
         self.states = np.zeros((0, 4))  # their positions and ground velocities
         # best effort by default, as a viewer of sensor data usually is: the sim then keeps
-        # no acknowledgement state for this reader (the loop ran 2-3% faster, 6 rounds)
+        # no acknowledgement state for this reader
         qos = READINGS_QOS if self.config.reliable else BEST_EFFORT_READINGS_QOS
         if self.config.poll_period > 0:
             # taken in batches: one wake-up per message would cost the lockstep loop, which

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import rrd_reader  # tests/rrd_reader.py (conftest puts tests/ on the path)
 
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import viz
@@ -73,10 +74,10 @@ def test_track_scores_every_step_even_with_late_commands(tmp_path, late):
     assert track.hits == int(terms.bonus.sum()) > 0
     path = str(tmp_path / f'late{late}.rrd')
     root = 'robot1/episode_0007'
-    t, ret = viz.read_entity(path, f'{root}/metrics/robot/cumulative_reward', 'Scalars:scalars')
+    t, ret = rrd_reader.read_entity(path, f'{root}/metrics/robot/cumulative_reward', 'Scalars:scalars')
     assert len(t) == INFO.horizon + 1 and t[0] == INFO.start_ns
     np.testing.assert_allclose([r[0] for r in ret][1:], np.cumsum(terms.reward), rtol=1e-12)
-    t, _ = viz.read_entity(path, f'{root}/map/robot/command', 'Arrows2D:vectors')
+    t, _ = rrd_reader.read_entity(path, f'{root}/map/robot/command', 'Arrows2D:vectors')
     assert len(t) == INFO.horizon
 
 
@@ -91,7 +92,7 @@ def test_field_max_hz_skips_refreshes_that_come_too_soon(tmp_path):
         scene.flush()  # the refreshes are drawn in one batch at the flush
         rec.flush()
         rec.disconnect()
-        t, _ = viz.read_entity(str(tmp_path / f'hz{hz}.rrd'),
+        t, _ = rrd_reader.read_entity(str(tmp_path / f'hz{hz}.rrd'),
                                f'{viz.episode_root(INFO.index)}/map/field', 'Image:format')
         counts[hz] = len(t)
     assert counts == {0.0: 1 + int(INFO.horizon * INFO.dt / 0.5 + 1e-9), 1.0: 1}
@@ -141,9 +142,9 @@ def test_batched_refreshes_equal_the_field_drawn_at_their_own_times(tmp_path):
     rec.flush()
     rec.disconnect()
     root = viz.episode_root(INFO.index)
-    tf, buf = viz.read_entity(path, f'{root}/map/field', 'Image:buffer')
-    ta, vec = viz.read_entity(path, f'{root}/map/flow', 'Arrows2D:vectors')
-    _, org = viz.read_entity(path, f'{root}/map/flow', 'Arrows2D:origins')
+    tf, buf = rrd_reader.read_entity(path, f'{root}/map/field', 'Image:buffer')
+    ta, vec = rrd_reader.read_entity(path, f'{root}/map/flow', 'Arrows2D:vectors')
+    _, org = rrd_reader.read_entity(path, f'{root}/map/flow', 'Arrows2D:origins')
     assert len(tf) == len(ta) == 9 and list(tf) == list(ta)
     for t_ns, image, v, o in zip(tf, buf, vec, org):
         t = (t_ns - INFO.start_ns) / 1e9

@@ -83,6 +83,7 @@ TRAIN_ARGS = ['train', '--observation', 'naive', '--seeds', '4', '--episodes', '
               '--eval-episodes', '20', '--checkpoint-minutes', '0', '--no-progress']
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
     ref = run_cli(*TRAIN_ARGS, '--out', str(tmp_path / 'ref'))
     victim = run_cli(*TRAIN_ARGS, '--out', str(tmp_path / 'run'))
@@ -110,6 +111,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
     assert evals == [4, 8, 12]
 
 
+@pytest.mark.slow
 def test_sigint_stops_training_with_a_message_not_a_traceback(tmp_path):
     # SIGINT as a terminal delivers it, also where this runs with SIGINT ignored (a
     # background job), which a child would inherit
@@ -148,6 +150,7 @@ def test_resume_without_buffer_refills_before_updating(tmp_path):
     assert by_episode[13] > updates_at_cut  # then learning goes on
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_input(tmp_path):
     p = run_cli('train', '--observation', 'sonar', '--out', str(tmp_path / 'x'))
     out, _ = p.communicate(timeout=60)

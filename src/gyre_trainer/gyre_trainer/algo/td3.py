@@ -130,7 +130,7 @@ def scale_action(action: torch.Tensor, u_max: float) -> torch.Tensor:
 # ----------------------------------------------------------------------------- batched MLP
 def relu_(h: torch.Tensor) -> torch.Tensor:
     """In-place ReLU. bf16 through its int16 bits: a set sign bit (negative, -0, -NaN)
-    becomes +0, the same values as relu but for -NaN, 4x faster than torch's bf16 clamp."""
+    becomes +0, the same values as relu but for -NaN, without a float pass over the tensor."""
     if h.dtype == torch.bfloat16:
         h.view(torch.int16).clamp_min_(0)
         return h
@@ -138,11 +138,11 @@ def relu_(h: torch.Tensor) -> torch.Tensor:
 
 
 class _StackedMLPFunction(torch.autograd.Function):
-    """Forward and backward of a StackedMLP as one autograd node. Written out because
-    autograd's version of the same maths made a zero-filled copy of every weight gradient per
-    net slice and, under bf16, copied the gradients again into fp32 buffers (this is 1.11x to
-    1.35x faster on the K = 8 bf16 update, three interleaved A/Bs). Weight gradients go to
-    `grads_to` in their dtype."""
+    """Forward and backward of a StackedMLP as one autograd node. Written out so that the
+    weight gradients go straight into `grads_to` (the fp32 masters' .grad under bf16) in
+    their dtype: autograd's version of the same maths makes a zero-filled copy of every
+    weight gradient per net slice, and under bf16 a second copy into fp32 buffers
+    (docs/performance.md, the batched TD3 update)."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, every: int, params: list[torch.Tensor],

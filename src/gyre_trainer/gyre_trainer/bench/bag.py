@@ -12,15 +12,18 @@ import time
 
 import numpy as np
 
+from gyre_agent.contract import topics
+from gyre_agent.contract.constants import DT, HORIZON  # real_time_factor = steps/s * DT
 from gyre_agent.observations import ObservationSpec
-from gyre_agent.contract.constants import DT  # sim_node's default dt: real_time_factor = steps/s * DT
-from gyre_trainer.data.dataset import build_transitions, replay_steps
-from gyre_trainer.data.mcap import read_messages, typestore
 from gyre_trainer.bench.ros import print_cost, rates_with_and_without
 from gyre_trainer.closed_loop import node_command, run_closed_loop
+from gyre_trainer.data.dataset import build_transitions, replay_steps
+from gyre_trainer.data.mcap import read_messages, typestore
 
-PER_STEP = ('/clock', '/odom', '/flow/velocity', '/flow/vorticity')  # horizon + 1 per episode
-PER_COMMAND = ('/cmd_vel', '/cmd_vel/stamped', '/cmd_vel/applied')  # horizon per episode
+# sim_node's readings, horizon + 1 per episode; the commands, horizon per episode
+PER_STEP = tuple('/' + t.name.lstrip('/') for t in topics.table().values()
+                 if t.per_step and t.publisher == 'sim_node' and t.name != topics.CMD_APPLIED)
+PER_COMMAND = tuple('/' + t for t in (topics.CMD_VEL, topics.CMD_STAMPED, topics.CMD_APPLIED))
 
 
 def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: int = 3) -> dict:
@@ -34,7 +37,7 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
     counts = collections.Counter(m.topic for m in read_messages([bag]))
     missing = missing_messages(counts, episodes, PER_COMMAND)
     total = sum(counts.values())
-    steps_per_s = episodes * 800 / wall
+    steps_per_s = sum(r['steps'] for r in rows) / wall
     specs = [ObservationSpec('velocity_history', 10), ObservationSpec('vorticity_history', 10),
              ObservationSpec('naive')]
     typestore()  # built once per process; not part of the read rates
@@ -66,9 +69,11 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
 
 def missing_messages(counts: collections.Counter, episodes: int,
                      commands: tuple[str, ...]) -> dict[str, int]:
-    """Messages missing from a bag of `episodes` episodes of 800 steps: per topic of
-    PER_STEP (801 per episode) and of `commands` (800), how many fewer than published."""
-    want = {t: episodes * 801 for t in PER_STEP} | {t: episodes * 800 for t in commands}
+    """Messages missing from a bag of `episodes` episodes of HORIZON steps: per topic of
+    PER_STEP (HORIZON + 1 per episode) and of `commands` (HORIZON), how many fewer than
+    published."""
+    want = ({t: episodes * (HORIZON + 1) for t in PER_STEP}
+            | {t: episodes * HORIZON for t in commands})
     return {t: n - counts.get(t, 0) for t, n in want.items() if counts.get(t, 0) != n}
 
 
@@ -77,7 +82,7 @@ def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
     """sim_node in realtime mode at `rate` steps/s (it does not wait for commands, so the
     stream can run faster than the lockstep loop), policy_node answering what it can,
     recorder_node taking everything. Kept up = every message sim_node published is in the
-    bag; the commands in the bag are counted against the 800 per episode asked for."""
+    bag; the commands in the bag are counted against the HORIZON per episode asked for."""
     out = []
     work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-headroom-'))
     for i, rate in enumerate(rates):
@@ -89,7 +94,7 @@ def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
                                workdir=str(bag.parent),
                                extra=[node_command('gyre_trainer.data.recorder_node',
                                                    ['--out', str(bag)])])
-        achieved = float(np.median([800 / r['wall_s'] for r in rows]))
+        achieved = float(np.median([r['steps'] / r['wall_s'] for r in rows]))
         counts = collections.Counter(m.topic for m in read_messages([bag]))
         sim_topics = PER_STEP + ('/cmd_vel/applied',)  # what sim_node itself publishes
         missing = missing_messages(counts, episodes, ('/cmd_vel/applied',))
@@ -98,8 +103,9 @@ def recorder_headroom(rates=(1000, 2000), episodes: int = 2,
         print(f'realtime stream asked {rate:,} steps/s, ran {achieved:,.0f} steps/s: '
               + (f'recorder kept all {recorded:,} sim_node messages'
                  if not missing else f'recorder DROPPED sim_node messages {missing}')
-              + f'; commands recorded for {answered:,} of {episodes * 800:,} steps '
-              f'({answered / (episodes * 800):.1%}; the policy answers what it can in realtime)',
+              + f'; commands recorded for {answered:,} of {episodes * HORIZON:,} steps '
+              f'({answered / (episodes * HORIZON):.1%}; the policy answers what it can in '
+              'realtime)',
               flush=True)
         out.append({'rate': rate, 'achieved_steps_per_s': achieved, 'dropped': missing,
                     'sim_messages': recorded, 'commands_recorded': answered})

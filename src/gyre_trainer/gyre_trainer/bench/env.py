@@ -8,13 +8,14 @@ import time
 import gymnasium as gym
 import numpy as np
 
+from gyre_agent.contract.constants import U_MAX
 from gyre_sim.env import DoubleGyreNavEnv, DoubleGyreNavVectorEnv
 
 
 def _rate(env, n: int, seconds: float, repeats: int) -> float:
     """Median env-steps/s over `repeats` timed windows of about `seconds` each."""
     env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-0.2, 0.2, (16, n, 2)).astype(np.float32)
+    actions = np.random.default_rng(0).uniform(-U_MAX, U_MAX, (16, n, 2)).astype(np.float32)
     env.step(actions[0])  # warm-up
     rates = []
     for _ in range(repeats):

@@ -10,9 +10,9 @@ import time
 
 import numpy as np
 
+from gyre_agent.contract.constants import BUSY_POLL, HORIZON
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
-from gyre_agent.contract.constants import BUSY_POLL
 from gyre_sim.env import DoubleGyreNavEnv
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 
@@ -50,12 +50,13 @@ def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: 
             # the first episode includes discovery; the steady state is the rest
             steady[label] += rows[1:] if len(rows) > 1 else rows
     local = in_process_steps_per_s(actor, seed, episodes)
-    print(f'policy {name}; {rounds} interleaved rounds of {episodes} lockstep episodes of 800 '
-          'steps (first of each left out); latency: readings published -> command received')
+    print(f'policy {name}; {rounds} interleaved rounds of {episodes} lockstep episodes of '
+          f'{HORIZON} steps (first of each left out); latency: readings published -> command '
+          'received')
     print(f"{'':<36}{'steps/s':>9}{'p50 ms':>9}{'p99 ms':>9}{'worst p99':>11}")
     out = {'in_process_steps_per_s': local}
     for label, rows in steady.items():
-        rate = float(np.median([800 / x['wall_s'] for x in rows]))
+        rate = float(np.median([x['steps'] / x['wall_s'] for x in rows]))
         p50 = float(np.median([x['latency_p50_ms'] for x in rows]))
         p99 = float(np.median([x['latency_p99_ms'] for x in rows]))
         worst = float(np.max([x['latency_p99_ms'] for x in rows]))
@@ -83,7 +84,7 @@ def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: in
             rows = run_closed_loop(args, episodes, seed, sim_params=params, extra=extra,
                                    workdir=str(work / f'{"with" if extra else "plain"}{r}'))
             steady = rows[1:] if len(rows) > 1 else rows
-            rates[label] += [800 / x['wall_s'] for x in steady]
+            rates[label] += [x['steps'] / x['wall_s'] for x in steady]
     cpu = []
     for log in work.glob('with*/logs/*.log'):
         m = re.search(r'([0-9.]+) ms CPU per step', log.read_text())

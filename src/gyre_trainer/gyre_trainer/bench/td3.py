@@ -14,6 +14,7 @@ import time
 import torch
 from torch import nn
 
+from gyre_agent.contract.constants import U_MAX
 from gyre_trainer.algo.replay import ReplayBuffer
 from gyre_trainer.algo.td3 import BatchedTD3, TD3Config
 
@@ -115,7 +116,7 @@ def sb3_update_fn():
         for _ in range(1000):
             rb.add(rng.normal(size=(1, DIM)).astype(np.float32),
                    rng.normal(size=(1, DIM)).astype(np.float32),
-                   rng.uniform(-0.2, 0.2, (1, 2)).astype(np.float32), np.zeros(1), np.zeros(1),
+                   rng.uniform(-U_MAX, U_MAX, (1, 2)).astype(np.float32), np.zeros(1), np.zeros(1),
                    [{}])
     model._setup_learn(1)  # noqa: SLF001 - SB3's own setup before train()
 

@@ -43,7 +43,7 @@ def cmd_demo(args) -> int:
         print(f"{r['episode']:>8}{str(r['success']):>9}{r['hits']:>6}{r['return']:>10.1f}"
               f"{r['distance_cost']:>11.1f}{r['control_cost']:>11.1f}")
     ok = sum(r['success'] for r in rows)
-    steps = sum(r.get('steps', 800) for r in rows)
+    steps = sum(r['steps'] for r in rows)
     print(f'# {ok}/{len(rows)} episodes succeeded; {steps} lockstep steps in '
           f'{wall:.1f} s including node start-up')
     if not os.path.exists(rrd):

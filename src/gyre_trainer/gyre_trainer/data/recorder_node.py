@@ -6,7 +6,7 @@
 Messages are taken serialized (raw CDR, as `ros2 bag record` stores them) and written with the
 time they are taken as log time: every --poll-period (0.05 s) a timer takes all queued
 messages, topic by topic, latched topics first (one executor wake-up per batch instead of one
-per message: 0.40 instead of 2.5 ms of CPU per lockstep step, `gyre bench bag`). Readers order
+per message, which costs more than the write; docs/performance.md). Readers order
 by the header stamps, not by the log time. The output is one standard rosbag2 directory
 (metadata.yaml + .mcap), or with splitting a folder of them (OUT/part-0000, OUT/part-0001,
 ...). At every episode end

@@ -31,6 +31,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_agent.controllers import make_controller
 from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_agent.policy import Policy
@@ -520,7 +521,7 @@ class Experiment:
 def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
                        steps: int = 50, threads: int = 0, grid: str = 'paper') -> dict:
     """Time a few batched updates and env steps of the budget's whole grid and project the
-    training wall time (updates dominate: 8 envs x 800 steps x utd updates per round)."""
+    training wall time (updates dominate: 8 envs x HORIZON steps x utd updates per round)."""
     import torch  # noqa: PLC0415
     if threads:
         torch.set_num_threads(threads)
@@ -547,12 +548,12 @@ def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
     for _ in range(steps):
         with torch.no_grad():
             acts = tr.td3.act(obs).numpy()
-        outs = [env.step(acts[i] * 0.2) for i, env in enumerate(tr.envs)]
+        outs = [env.step(acts[i] * U_MAX) for i, env in enumerate(tr.envs)]
         obs = tr._normalise([o[0] for o in outs])
     per_step = (time.perf_counter() - t0) / steps
     rounds = b.episodes // cfg.envs_per_agent
     train_rounds = rounds - b.warmup_episodes // cfg.envs_per_agent
-    steps_per_round = 800
+    steps_per_round = HORIZON
     hours = (rounds * steps_per_round * per_step + train_rounds * steps_per_round *
              cfg.envs_per_agent * b.utd * per_update) / 3600
     return {'agents': len(agents), 'ms_per_batched_update': 1e3 * per_update,

@@ -8,6 +8,7 @@ from typing import Iterable, Sequence
 
 import rerun as rr
 
+from gyre_agent.contract import topics
 from gyre_agent.contract.constants import NS_PER_S
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import viz
@@ -18,8 +19,8 @@ from gyre_trainer.evaluation import EvalResult
 
 def bag_namespaces(paths: Sequence[str | pathlib.Path]) -> list[str]:
     """The robot namespaces of a recording: every prefix of an `episode` topic."""
-    spaces = {m.topic[:-len('episode')].strip('/') for m in read_messages(paths)
-              if m.topic.endswith('/episode')}
+    spaces = {m.topic[:-len(topics.EPISODE)].strip('/') for m in read_messages(paths)
+              if m.topic.endswith('/' + topics.EPISODE)}
     return sorted(spaces)
 
 
