@@ -11,12 +11,12 @@ import time
 
 import numpy as np
 import pytest
+import rrd_reader  # tests/rrd_reader.py
 
-import rrd_reader
 from gyre_sim import viz
+from gyre_trainer.closed_loop import node_command, ros_env, run_closed_loop
 from gyre_trainer.data.dataset import Applied, replay_steps
 from gyre_trainer.data.mcap import read_messages
-from gyre_trainer.closed_loop import node_command, ros_env, run_closed_loop
 
 HORIZON = 300
 EPISODES = 2
@@ -144,7 +144,6 @@ def test_gyre_viz_bad_input(tmp_path):
 
 SERVE = """
 import os, sys, time, urllib.request
-import rrd_reader
 from gyre_sim import viz
 import rerun as rr
 rec = viz.open_recording('t', 'serve', sys.argv[1])
