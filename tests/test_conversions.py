@@ -28,7 +28,7 @@ def test_readings_round_trip():
         assert dec.stamp_to_ns(odom.header.stamp) == ns
         assert np.array_equal(dec.odom_position(odom), pos)
         assert np.array_equal(dec.odom_ground_velocity(odom), vel)
-        assert odom.header.frame_id == 'map' and odom.child_frame_id == 'base_link'
+        assert odom.header.frame_id == 'odom' and odom.child_frame_id == 'base_link'
         v = wire(enc.sensor_msg(SENSORS['velocity'], ns, vel), Vector3Stamped)
         assert np.array_equal(dec.sensor_value(SENSORS['velocity'], v), vel)
         z = wire(enc.sensor_msg(SENSORS['vorticity'], ns, zeta), Vector3Stamped)
@@ -105,7 +105,7 @@ def test_raw_cdr_encoders_equal_rclpy_serialization():
         ns = int(rng.integers(0, 2**31 * 10**9))
         pos, vel, u = rng.uniform(-2, 2, 2), rng.normal(size=2), rng.uniform(-0.2, 0.2, 2)
         zeta = float(rng.normal())
-        for frames in (('map', 'base_link'), ('odom', 'robot1/base_link')):
+        for frames in (('map', 'base_link'), ('odom', 'base_link'), ('odom', 'robot1/base_link')):
             e = enc.Encoder(*frames)
             vs, zs = SENSORS['velocity'], SENSORS['vorticity']
             pairs = [(e.clock(ns), enc.clock_msg(ns)),

@@ -113,8 +113,11 @@ def test_builder_batches_replay_and_corrupt_messages(recorded, monkeypatch):
     msgs = list(read_messages([bag]))
     i = next(j for j, m in enumerate(msgs) if m.topic == '/odom')
     msgs[i] = msgs[i]._replace(data=msgs[i].data[:30])
-    with pytest.raises(BagError, match=f'corrupt /odom message at log time {msgs[i].log_ns}'):
-        build_transitions(iter(msgs), [spec])
+    with pytest.warns(UserWarning, match=f'undecodable /odom message at log time '
+                                         f'{msgs[i].log_ns}'):
+        cut, report = build_transitions(iter(msgs), [spec])
+    assert report['undecodable'] == {'/odom': 1}  # dropped; its episode lacks that step
+    assert report['episodes_complete'] == 1 and len(report['skipped']) == 1
 
 
 def test_sigkill_leaves_readable_complete_episodes(tmp_path):

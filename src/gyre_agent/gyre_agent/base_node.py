@@ -19,7 +19,9 @@ executor dispatch per message), wall-clock timers, and the busy poll of a lockst
 """
 from __future__ import annotations
 
+import collections
 import importlib
+import math
 import os
 import signal
 import sys
@@ -27,10 +29,12 @@ import threading
 import time
 from typing import Any, Callable, TypeVar
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -44,6 +48,21 @@ from gyre_agent.contract.constants import BUSY_POLL
 from gyre_agent.contract.episode import EpisodeInfo
 
 N = TypeVar('N', bound='GyreNode')
+
+def warn_discovery_range(node: Node) -> None:
+    """Once per process: a node started without ROS_AUTOMATIC_DISCOVERY_RANGE discovers
+    peers on the whole subnet (ROS 2's default); say how to keep it on this machine."""
+    global _WARNED_RANGE
+    if _WARNED_RANGE or os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        return
+    _WARNED_RANGE = True
+    node.get_logger().warning(
+        'ROS_AUTOMATIC_DISCOVERY_RANGE is not set: this node discovers peers on the whole '
+        'subnet; export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST to keep DDS on this machine')
+
+
+_WARNED_RANGE = False
+
 
 def qos_profile(spec: topics.QosSpec) -> QoSProfile:
     """The rclpy profile of a QoS of the topic table."""
@@ -78,26 +97,73 @@ class GyreNode(Node):
         self._polled: Node | None = None  # hidden helper node of the polled subscriptions
         self.busy_poll = 0.0
         self.poll_until = 0.0
+        self.undecodable: collections.Counter[str] = collections.Counter()
+        """Messages dropped because they could not be decoded, per topic."""
+        self._drop_logged: dict[str, float] = {}
+        warn_discovery_range(self)
+
+    # ---------------------------------------------------------------- faults of peers
+    def publishers_of(self, topic: str) -> str:
+        """The nodes publishing on a topic, for log lines about its messages (the message
+        info of rclpy's raw subscriptions does not name the sender)."""
+        try:
+            endpoints = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        except Exception:  # noqa: BLE001 - a graph query during shutdown
+            endpoints = []
+        names = sorted(f'{ep.node_namespace.rstrip("/")}/{ep.node_name}' for ep in endpoints)
+        return f'one of the publishers {names}' if names else 'an unknown publisher'
+
+    def dropped_message(self, topic: str, why: str) -> None:
+        """Count and log (at most every 5 s per topic) a message that cannot be used: the
+        node goes on."""
+        self.undecodable[topic] += 1
+        now = time.monotonic()
+        if now - self._drop_logged.get(topic, -math.inf) >= 5.0:
+            self._drop_logged[topic] = now
+            self.get_logger().warning(
+                f'{topic}: dropped a message from {self.publishers_of(topic)} ({why}); '
+                f'{self.undecodable[topic]} dropped on this topic so far')
+
+    def subscribe_messages(self, topic: str, callback: Callable[[Any], None],
+                           qos: QoSProfile) -> None:
+        """A subscription that hands callback the deserialised message of a contract topic;
+        bytes that do not deserialise as its type are dropped and counted, never raised in
+        the executor (which would end the node)."""
+        msg_type = topic_class(topic)
+
+        def on_data(data: bytes) -> None:
+            try:
+                msg = deserialize_message(data, msg_type)
+            except Exception as e:  # noqa: BLE001 - rclpy raises RMWError and others
+                self.dropped_message(topic, f'not a {msg_type.__name__}: '
+                                                  f'{type(e).__name__}')
+                return
+            callback(msg)
+
+        self.create_subscription(msg_type, topic, on_data, qos, raw=True)
 
     def subscribe_episode(self, assembler: ReadingAssembler, then: Callable[[], None]) -> None:
         """The latched episode and goal_pose topics into a ReadingAssembler, then() after
         each (a bad episode message, e.g. of another contract version, is logged and
-        ignored)."""
+        dropped)."""
         def on_episode(msg) -> None:
             try:
                 assembler.on_episode(EpisodeInfo.from_json(msg.data))
             except ValueError as e:
-                self.get_logger().error(f'ignoring episode message: {e}')
+                self.dropped_message(topics.EPISODE, str(e))
                 return
             then()
 
         def on_goal(msg) -> None:
-            assembler.on_goal(codec.stamp_to_ns(msg.header.stamp), codec.goal_position(msg))
+            goal = codec.goal_position(msg)
+            if not np.isfinite(goal).all():
+                self.dropped_message(topics.GOAL, f'non-finite goal {goal.tolist()}')
+                return
+            assembler.on_goal(codec.stamp_to_ns(msg.header.stamp), goal)
             then()
 
-        self.create_subscription(topic_class(topics.EPISODE), topics.EPISODE, on_episode,
-                                 LATCHED_QOS)
-        self.create_subscription(topic_class(topics.GOAL), topics.GOAL, on_goal, LATCHED_QOS)
+        self.subscribe_messages(topics.EPISODE, on_episode, LATCHED_QOS)
+        self.subscribe_messages(topics.GOAL, on_goal, LATCHED_QOS)
 
     def polled_subscription(self, topic: str, callback: Callable[[Any], None],
                             qos: QoSProfile, raw: bool = True) -> Callable[[], int]:
@@ -133,7 +199,7 @@ class GyreNode(Node):
         return self.create_timer(period, callback,
                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def subscribe_readings(self, topic: str, sink: Callable[[int, Any], None],
+    def subscribe_readings(self, topic: str, sink: Callable[..., None],
                            read_as: str | None = None, poll_period: float = 0.0,
                            qos: QoSProfile = READINGS_QOS) -> Callable[[], int] | None:
         """Subscribe a per-step topic (odom, a sensor topic, cmd_vel/applied,
@@ -145,15 +211,20 @@ class GyreNode(Node):
         poll_period > 0 (for a node that wants throughput, not latency: a live viewer): a
         polled_subscription drained every poll_period seconds of wall time. Returns its
         drain function (call it once more before closing, for the last messages), else
-        None."""
+        None. Bytes that do not decode as the topic's type are counted and dropped."""
         key = read_as or topic
         msg_type = topic_class(topic)
 
         def on_data(data: bytes) -> None:
             decoded = codec.fast_decode(key, data)
             if decoded is None:
-                msg = deserialize_message(data, msg_type)
-                decoded = (codec.stamp_to_ns(msg.header.stamp), codec.decode(key, msg))
+                try:
+                    msg = deserialize_message(data, msg_type)
+                    decoded = (codec.stamp_to_ns(msg.header.stamp), codec.decode(key, msg))
+                except Exception as e:  # noqa: BLE001 - rclpy raises RMWError and others
+                    self.dropped_message(topic, f'not a {msg_type.__name__}: '
+                                                      f'{type(e).__name__}')
+                    return
             sink(*decoded)
 
         if poll_period <= 0:
@@ -251,6 +322,21 @@ BUSY_POLL_DESCRIPTION = (
     'after the wake-up of an idle CPU (0: always sleep)')
 
 
+def print_help(prog: str, doc: str | None, params: list[tuple], argv: list[str]) -> bool:
+    """`prog --help` (before any --ros-args): print the node's usage and parameters (name,
+    type, default, description, read-only) and return True; the node is not started."""
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if not ({'-h', '--help'} & set(own)):
+        return False
+    print(f'usage: {prog} [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE]\n')
+    print((doc or '').strip().split('\n\n')[0] + '\n')
+    print('parameters (ros2 param describe shows the same):')
+    for name, kind, default, description, read_only in params:
+        ro = ', read-only at runtime' if read_only else ''
+        print(f'  {name} ({kind}, default {default!r}{ro})\n      {description}')
+    return True
+
+
 def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = None,
               on_exit: Callable[[N], None] | None = None,
               until: Callable[[N], Future] | None = None) -> int:
@@ -265,8 +351,9 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
     try:
         executor = make_executor()
         node = make_node()
-    except ValueError as e:
-        print(f'{prog}: invalid parameter: {e}', file=sys.stderr)
+    except (ValueError, TypeError, ParameterException) as e:
+        # ValueError: the node's own check; rclpy's: a wrong type or a read-only override
+        print(f'{prog}: invalid parameter: {" ".join(str(e).split())}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     except (KeyboardInterrupt, ExternalShutdownException, RCLError):

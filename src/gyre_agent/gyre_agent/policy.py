@@ -11,8 +11,11 @@ A checkpoint is a plain dict read with torch.load(path, weights_only=True):
 """
 from __future__ import annotations
 
+import errno
+import math
 import os
 import pathlib
+import shutil
 from typing import Any
 
 import numpy as np
@@ -58,6 +61,23 @@ def normalisation(spec: ObservationSpec, A_max: float, eps_max: float = 0.5,
     return np.asarray(loc, np.float32), np.asarray(scale, np.float32)
 
 
+def atomic_torch_save(obj: Any, path: pathlib.Path) -> None:
+    """torch.save to path through a temporary file beside it: a crash or a full disk leaves
+    the old file (or none) and no temporary file; OSError names the file and the reason."""
+    tmp = path.with_name(path.name + '.tmp')
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except (OSError, RuntimeError) as e:
+        tmp.unlink(missing_ok=True)
+        free = shutil.disk_usage(path.parent).free if path.parent.is_dir() else -1
+        if getattr(e, 'errno', None) == errno.ENOSPC or 0 <= free < 1 << 26:
+            reason = f'no space left on the device ({free:,} bytes free)'
+        else:
+            reason = ' '.join(str(e).split())[:200]
+        raise OSError(f'cannot write {path}: {reason}') from None
+
+
 class ActorMLP(nn.Module):
     """obs -> normalise -> [Linear, ReLU] x len(hidden) -> Linear -> tanh -> x action_limit."""
 
@@ -87,13 +107,9 @@ def shipped_checkpoint_dirs() -> list[pathlib.Path]:
     if os.environ.get('GYRE_CHECKPOINTS'):
         dirs.append(pathlib.Path(os.environ['GYRE_CHECKPOINTS']))
     try:
-        from ament_index_python.packages import (PackageNotFoundError,  # noqa: PLC0415
-                                                 get_package_share_directory)
-        try:
-            dirs.append(pathlib.Path(get_package_share_directory('gyre_agent')) / 'checkpoints')
-        except PackageNotFoundError:
-            pass
-    except ImportError:  # no ament index: not a ROS installation
+        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+        dirs.append(pathlib.Path(get_package_share_directory('gyre_agent')) / 'checkpoints')
+    except (ImportError, LookupError, OSError):  # not installed in an ament prefix
         pass
     dirs.append(pathlib.Path(__file__).resolve().parents[3] / 'checkpoints')
     return dirs
@@ -111,6 +127,49 @@ def resolve_checkpoint(name: str | os.PathLike) -> pathlib.Path:
             if candidate.is_file():
                 return candidate
     return path
+
+
+def torch_error_reason(e: BaseException) -> str:
+    """The part of torch.load's message that says why: the weights_only unpickler's own
+    reason (an unsupported global, say) rather than its advice that follows."""
+    paragraphs = [' '.join(p.split()) for p in str(e).split('\n\n') if p.strip()]
+    for p in paragraphs:
+        if p.startswith(('Trying to load unsupported', 'Unsupported global', 'Unsupported '
+                         'operand', 'WeightsUnpickler error')):
+            return p[:300]
+    for p in paragraphs:  # the advice paragraphs are not the reason
+        if not p.startswith(('Weights only load failed', 'Check the documentation')):
+            return p[:300]
+    return ' '.join(str(e).split())[:300] or type(e).__name__
+
+
+def load_torch_file(path: pathlib.Path, what: str) -> Any:
+    """torch.load(weights_only=True) of a checkpoint or train state, or a CheckpointError
+    naming the file and the reason (missing, empty, not a torch file, a pickle that asks for
+    code)."""
+    if not path.is_file():
+        raise _fail(path, 'no such file')
+    if path.stat().st_size == 0:
+        raise _fail(path, f'the file is empty (not a {what})')
+    try:
+        return torch.load(path, weights_only=True, map_location='cpu')
+    except Exception as e:  # torch raises many types for corrupt or foreign files
+        raise _fail(path, f'cannot be read as a torch {what} ({type(e).__name__}: '
+                          f'{torch_error_reason(e)})') from None
+
+
+def check_actor(actor: 'ActorMLP', path) -> None:
+    """Values a usable actor has: finite weights, positive finite input scales, the
+    contract's action limit."""
+    for name, t in actor.state_dict().items():
+        if not torch.isfinite(t).all():
+            bad = int((~torch.isfinite(t)).sum())
+            raise _fail(path, f'{name} holds {bad} non-finite values')
+    if not (actor.obs_scale > 0).all():
+        raise _fail(path, f'obs_scale must be positive, got {actor.obs_scale.tolist()}')
+    if not math.isclose(actor.action_limit, U_MAX):
+        raise _fail(path, f'action limit {actor.action_limit} m/s is not the contract\'s '
+                          f'{U_MAX} m/s')
 
 
 def _fail(path, why: str) -> CheckpointError:
@@ -178,12 +237,12 @@ class Policy:
                 'metadata': self.metadata}
 
     def save(self, path: str | os.PathLike) -> None:
-        """Atomic write: a crash mid-save never leaves a half-written checkpoint at `path`."""
+        """Atomic write: a crash mid-save never leaves a half-written checkpoint at `path`,
+        and an actor with non-finite weights is never written (CheckpointError)."""
         path = pathlib.Path(path)
+        check_actor(self.actor, path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + '.tmp')
-        torch.save(self.to_checkpoint(), tmp)
-        os.replace(tmp, path)
+        atomic_torch_save(self.to_checkpoint(), path)
 
     @classmethod
     def from_checkpoint(cls, ckpt: Any, path: str = '<memory>') -> 'Policy':
@@ -199,18 +258,15 @@ class Policy:
             state['obs_loc'] = ckpt['obs_loc']
             state['obs_scale'] = ckpt['obs_scale']
             actor.load_state_dict(state)
-        except (KeyError, TypeError, RuntimeError, ValueError) as e:
+        except (KeyError, TypeError, RuntimeError, ValueError, AttributeError) as e:
             raise _fail(path, f'malformed policy ({type(e).__name__}: {e})') from None
-        return cls(spec, actor, dict(ckpt.get('metadata', {})), hidden)
+        check_actor(actor, path)
+        metadata = ckpt.get('metadata', {})
+        if not isinstance(metadata, dict):
+            raise _fail(path, 'metadata is not a mapping')
+        return cls(spec, actor, dict(metadata), hidden)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> 'Policy':
         path = pathlib.Path(path)
-        if not path.is_file():
-            raise _fail(path, 'no such file')
-        try:
-            ckpt = torch.load(path, weights_only=True, map_location='cpu')
-        except Exception as e:  # torch raises many types for corrupt or foreign files
-            raise _fail(path, f'cannot be read as a torch checkpoint ({type(e).__name__}: '
-                              f'{str(e).splitlines()[0][:200]})') from None
-        return cls.from_checkpoint(ckpt, str(path))
+        return cls.from_checkpoint(load_torch_file(path, 'checkpoint'), str(path))

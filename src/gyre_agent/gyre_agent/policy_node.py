@@ -1,13 +1,20 @@
-"""policy_node: runs a TD3 actor checkpoint (or a classical controller) as a ROS 2 node.
+"""policy_node: runs a TD3 actor checkpoint (or a controller) as a ROS 2 node.
 
   ros2 run gyre_agent policy_node --ckpt velhist.pt [--noise-std 0.05] [--ros-args ...]
+  ros2 run gyre_agent policy_node --ros-args -p ckpt:=velhist.pt -p noise_std:=0.05
   ros2 run gyre_agent policy_node --controller flow_compensating
 
-Subscribes the topics its observation spec needs (odom, goal_pose, episode, and flow/velocity,
-flow/vorticity, flow/params as needed), builds observations with the shared
-ObservationBuilder, and for each complete set of readings of one stamp publishes cmd_vel
-(Twist) and cmd_vel/stamped (TwistStamped with the readings' stamp). The memory is reset at
-every episode start.
+Every option is a declared ROS parameter (ckpt, controller, noise_std, noise_seed,
+torch_threads, busy_poll), so it can come from the command line, a params file or a launch
+file's `parameters=`; the flags are aliases of them. A bare checkpoint name resolves to the
+shipped checkpoints; the file loaded is the read-only parameter checkpoint_path.
+
+Subscribes the topics its observation spec needs (odom, goal_pose, episode, and the sensor
+topic and flow/params as needed), builds observations with the shared ObservationBuilder, and
+for each complete set of readings of one stamp publishes cmd_vel (Twist) and cmd_vel/stamped
+(TwistStamped with the readings' stamp). The memory is reset at every episode start.
+Undecodable messages are counted and dropped; readings that can never complete (an episode
+cut short by a reset) are dropped and counted, never waited for.
 """
 from __future__ import annotations
 
@@ -15,29 +22,91 @@ import argparse
 import sys
 
 import numpy as np
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
-from gyre_agent.base_node import LATCHED_QOS, READINGS_QOS, GyreNode, spin_node, topic_class
+from gyre_agent.base_node import (LATCHED_QOS, READINGS_QOS, GyreNode, print_help, spin_node,
+                                  topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
 from gyre_agent.controllers import controller_names, make_controller, uses_readings
 from gyre_agent.observations import ObservationBuilder
-from gyre_agent.policy import CheckpointError, Policy
+from gyre_agent.policy import Policy, resolve_checkpoint
+
+PARAMETERS = [
+    # name, default, description, read-only
+    ('ckpt', '', 'policy checkpoint: a path, or the name of a shipped one (velhist.pt)', True),
+    ('controller', '', 'a registered controller instead of a checkpoint: '
+     + ' | '.join(controller_names()), True),
+    ('noise_std', 0.0, 'std (m/s) of Gaussian noise added to each command component (data '
+     'collection); saturated after', False),
+    ('noise_seed', 0, 'seed of that noise', True),
+    ('torch_threads', 1, 'torch intra-op threads of the actor (one observation at a time gains '
+     'nothing from more, and they take CPU from the other nodes)', True),
+    ('frame_id', codec.FRAME_ID, 'frame of cmd_vel/stamped: the odometry frame', True),
+]
+
+
+def descriptor(name: str, default, description: str, read_only: bool) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if name == 'noise_std':
+        d.dynamic_typing = True
+        d.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=U_MAX)]
+    elif name == 'torch_threads':
+        d.integer_range = [IntegerRange(from_value=1, to_value=256, step=1)]
+    return d
+
+
+def check_noise(value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not 0.0 <= float(value) <= U_MAX:
+        raise ValueError(f'parameter noise_std must be a number in [0, {U_MAX}] m/s, got '
+                         f'{value!r}')
+    return float(value)
+
+
+def load_actor(ckpt: str, controller: str, torch_threads: int):
+    """The actor named by the ckpt or controller parameter (exactly one of them)."""
+    if bool(ckpt) == bool(controller):
+        raise ValueError('give exactly one of ckpt (a checkpoint) and controller (one of '
+                         f'{controller_names()}); got ckpt={ckpt!r}, controller={controller!r}')
+    if controller:
+        return make_controller(controller), ''
+    import torch  # noqa: PLC0415 - Policy has imported it already
+    torch.set_num_threads(torch_threads)
+    path = resolve_checkpoint(ckpt)
+    policy = Policy.load(path)
+    policy.name = ckpt
+    return policy, str(path.resolve())
 
 
 class PolicyNode(GyreNode):
-    def __init__(self, actor, noise_std: float = 0.0, noise_seed: int = 0) -> None:
-        super().__init__('policy_node')
-        self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    def __init__(self, overrides: list[Parameter] | None = None) -> None:
+        super().__init__('policy_node', parameter_overrides=overrides or [])
+        # use_sim_time: true unless the user set it (the readings' stamps are sim time)
+        if 'use_sim_time' not in self._parameter_overrides:
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+        for name, default, description, read_only in PARAMETERS:
+            self.declare_parameter(name, default,
+                                   descriptor(name, default, description, read_only))
+        get = (lambda name: self.get_parameter(name).value)
         self.declare_busy_poll()  # ValueError: reported by spin_node
+        self.noise_std = check_noise(get('noise_std'))
+        if not isinstance(get('torch_threads'), int) or get('torch_threads') < 1:
+            raise ValueError(f'parameter torch_threads must be >= 1, got {get("torch_threads")}')
+        actor, path = load_actor(get('ckpt'), get('controller'), get('torch_threads'))
+        self.declare_parameter('checkpoint_path', path, ParameterDescriptor(
+            description='the checkpoint file this node runs (empty: a controller)',
+            read_only=True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.actor = actor
         self.spec = actor.spec
-        self.noise_std = noise_std
-        self.noise = np.random.default_rng(noise_seed)
+        self.noise = np.random.default_rng(get('noise_seed'))
         self.u_max = U_MAX
-        self.encoder = codec.Encoder()
+        self.encoder = codec.Encoder(get('frame_id'))
         self.assembler = ReadingAssembler(self.spec.needs)
         self.builder = ObservationBuilder(self.spec, 1)
         self.episode_start = None
@@ -58,18 +127,29 @@ class PolicyNode(GyreNode):
                                     self._on_sensor(name, ns, value))
         needs = self.spec.needs
         if 'params' in needs:
-            self.create_subscription(topic_class(topics.PARAMS), topics.PARAMS,
-                                     self._on_params, LATCHED_QOS)
+            self.subscribe_messages(topics.PARAMS, self._on_params, LATCHED_QOS)
         s = self.spec
         self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
                                f'with_params={s.with_params}; reads {sorted(needs)}')
 
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'noise_std':
+                try:
+                    self.noise_std = check_noise(p.value)
+                except ValueError as e:
+                    return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
     def _on_params(self, msg) -> None:
         try:
-            self.assembler.on_params(*codec.flow_params(msg))
+            values = codec.flow_params(msg)
+            if not np.isfinite(values).all():
+                raise ValueError(f'non-finite values {values}')
         except ValueError as e:
-            self.get_logger().error(f'ignoring flow/params: {e}')
+            self.dropped_message(topics.PARAMS, str(e))
             return
+        self.assembler.on_params(*values)
         self._drain()
 
     def _on_sensor(self, name: str, stamp_ns: int, value: np.ndarray) -> None:
@@ -86,15 +166,21 @@ class PolicyNode(GyreNode):
         self._drain()
 
     def _drain(self) -> None:
-        for step in self.assembler.pop_ready():
+        dropped = self.assembler.dropped
+        steps = self.assembler.pop_ready()
+        if self.assembler.dropped > dropped:
+            self.get_logger().warning(
+                f'dropped {self.assembler.dropped - dropped} readings that can never complete '
+                f'(an episode cut short, a lost episode message); {self.assembler.dropped} '
+                'so far', throttle_duration_sec=5.0)
+        for step in steps:
             self.last_stamp = step.stamp_ns
             if step.episode.start_ns != self.episode_start:
                 if step.k != 0:
                     self.get_logger().warning(f'joined episode {step.episode.index} at step '
                                               f'{step.k}; memory padded from here')
                 self.episode_start = step.episode.start_ns
-                if hasattr(self.actor, 'reset'):
-                    self.actor.reset()
+                self.actor.reset()
                 obs = self.builder.reset(step.readings)
             else:
                 if step.k != self.last_k + 1:
@@ -106,6 +192,10 @@ class PolicyNode(GyreNode):
             self.last_k = step.k
             if step.k >= step.episode.horizon:
                 continue  # final readings of the episode: nothing to command
+            if not np.isfinite(obs).all():
+                self.dropped_message(topics.ODOM, f'non-finite readings at stamp '
+                                                  f'{step.stamp_ns}: no command')
+                continue
             if uses_readings(self.actor):
                 u = self.actor.act_readings(step.readings)[0]
             else:
@@ -124,47 +214,33 @@ class PolicyNode(GyreNode):
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
+    """The flags, aliases of the ROS parameters (they win over -p of the same name)."""
     p = argparse.ArgumentParser(prog='policy_node', description=__doc__.split('\n')[0])
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument('--ckpt', help='policy checkpoint (gyre.policy/1)')
-    src.add_argument('--controller', help='controller instead of a checkpoint: '
-                     + ', '.join(controller_names()))
-    p.add_argument('--noise-std', type=float, default=0.0,
-                   help='Gaussian exploration noise on commands, m/s (data collection)')
-    p.add_argument('--noise-seed', type=int, default=0)
-    p.add_argument('--torch-threads', type=int, default=1,
-                   help='torch intra-op threads of the actor (default 1: one observation at a '
-                        'time gains nothing from more, and they take CPU from the other nodes)')
+    p.add_argument('--ckpt', help='policy checkpoint: a path or a shipped name')
+    p.add_argument('--controller', help='controller instead of a checkpoint: '
+                   + ', '.join(controller_names()))
+    p.add_argument('--noise-std', type=float, help='Gaussian exploration noise on commands, m/s')
+    p.add_argument('--noise-seed', type=int)
+    p.add_argument('--torch-threads', type=int, help='torch intra-op threads of the actor')
     return p.parse_args(argv)
 
 
-def load_actor(args: argparse.Namespace):
-    if args.ckpt:
-        import torch  # noqa: PLC0415 - Policy has imported it already
-        torch.set_num_threads(args.torch_threads)
-        policy = Policy.load(args.ckpt)
-        policy.name = args.ckpt
-        return policy
-    return make_controller(args.controller)
+def overrides_from(opts: argparse.Namespace) -> list[Parameter]:
+    out = []
+    for name in ('ckpt', 'controller', 'noise_std', 'noise_seed', 'torch_threads'):
+        value = getattr(opts, name)
+        if value is not None:
+            out.append(Parameter(name, value=value))
+    return out
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = remove_ros_args(args if args is not None else sys.argv)[1:]
-    opts = parse_args(argv)
-    if opts.noise_std < 0:
-        print(f'policy_node: --noise-std must be >= 0, got {opts.noise_std}', file=sys.stderr)
-        return 2
-    if opts.torch_threads < 1:
-        print(f'policy_node: --torch-threads must be >= 1, got {opts.torch_threads}',
-              file=sys.stderr)
-        return 2
-    try:
-        actor = load_actor(opts)
-    except (CheckpointError, ValueError) as e:
-        print(f'policy_node: {e}', file=sys.stderr)
-        return 2
-    return spin_node('policy_node', lambda: PolicyNode(actor, opts.noise_std, opts.noise_seed),
-                     args)
+    argv = sys.argv if args is None else args
+    if print_help('policy_node', __doc__, [(n, type(d).__name__, d, desc, ro)
+                                            for n, d, desc, ro in PARAMETERS], argv):
+        return 0
+    opts = parse_args(remove_ros_args(argv)[1:])
+    return spin_node('policy_node', lambda: PolicyNode(overrides_from(opts)), args)
 
 
 if __name__ == '__main__':

@@ -1,123 +1,211 @@
-"""sim_node: the double-gyre simulator as a ROS 2 node (DESIGN.md, topic contract).
+"""sim_node: the double-gyre simulator as a ROS 2 node (docs/design.md, docs/ros.md).
 
-Publishes clock, odom, goal_pose (latched), flow/velocity, flow/vorticity, flow/params
-(latched), episode (latched JSON EpisodeInfo) and cmd_vel/applied; subscribes cmd_vel and
-cmd_vel/stamped; serves `reset` (std_srvs/Trigger).
+Publishes the global /clock, odom, one topic per sensor of the sensor table (flow/velocity,
+flow/vorticity), the latched goal_pose, flow/params and episode, and cmd_vel/applied;
+subscribes cmd_vel/stamped (or cmd_vel); serves `reset` (std_srvs/Trigger).
 
 lockstep: publish the readings of step k (one stamp), wait for the command that answers them
 (cmd_vel/stamped with that stamp; or, with lockstep_source:=cmd_vel, the first cmd_vel after
 them), step, repeat. Stale and duplicate commands are dropped and counted. If no answer comes
-within lockstep_resend seconds the readings are sent again (same stamp).
+within lockstep_resend seconds the readings are sent again (same stamp); what it waits for is
+logged every few seconds, and with lockstep_timeout > 0 the episode ends as aborted.
 realtime: a wall timer at real_time_factor / dt; zero-order hold of the latest cmd_vel,
 zero after cmd_timeout seconds without one.
+
+No peer's fault stops the node: undecodable messages are counted and dropped, non-finite
+commands rejected, several answering publishers named, an unwritable summary file logged.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import os
 import sys
 import time
+from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
-from gyre_agent.base_node import (COMMANDS_QOS, LATCHED_QOS, READINGS_QOS, GyreNode, spin_node,
-                                  topic_class)
+from gyre_agent.base_node import (COMMANDS_QOS, LATCHED_QOS, READINGS_QOS, GyreNode,
+                                  print_help, spin_node, topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import DT, HORIZON
 from gyre_agent.contract.sensors import SENSORS
-from gyre_sim.simulator import RANGE_KEYS, SimConfig, Simulator
+from gyre_sim.dynamics import INTEGRATORS
+from gyre_sim.episodes import PRESETS
+from gyre_sim.simulator import MODES, RANGE_KEYS, SimConfig, Simulator
+
+NAN = float('nan')
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One declared parameter: its type ('float', 'int', 'str', 'bool', 'floats'), default,
+    description, whether only the command line may set it, and its range."""
+
+    name: str
+    kind: str
+    default: Any
+    description: str
+    read_only: bool = False
+    low: float | None = None
+    high: float | None = None
+
 
 PARAMETERS = [
-    # name, default, description
-    ('mode', 'lockstep', 'lockstep (wait for the command of each step) or realtime (timer)'),
-    ('real_time_factor', 1.0, 'realtime mode: simulated seconds per wall second'),
-    ('seed', 0, 'seed of the episode sequence (same draws as DoubleGyreNavEnv.reset(seed))'),
-    ('episodes', 0, 'episodes to run, then exit; 0 runs forever'),
-    ('preset', 'paper', 'flow preset: paper or paper-literal'),
-    ('start', [float('nan')], 'pinned start [x, y] in m; [nan] draws it'),
-    ('goal', [float('nan')], 'pinned goal [x, y] in m; [nan] draws it'),
-    ('A', float('nan'), 'pinned flow amplitude A; nan draws it'),
-    ('eps', float('nan'), 'pinned oscillation amplitude eps; nan draws it'),
-    ('omega', float('nan'), 'pinned angular frequency omega (rad/s); nan draws it'),
-    *[(f'ranges.{k}', [float('nan')], f'range [low, high] of {k}; [nan] keeps the preset\'s')
-      for k in RANGE_KEYS],
-    ('dt', DT, 'control step in s'),
-    ('horizon', HORIZON, 'steps per episode'),
-    ('integrator', 'rk4', 'rk4 or euler'),
-    *[(s.noise_parameter, 0.0, f'std ({s.unit}) of Gaussian noise on {s.topic} readings')
-      for s in SENSORS.values()],
-    ('cmd_timeout', 0.5, 'realtime: wall seconds without cmd_vel after which u = 0'),
-    ('lockstep_source', 'stamped', 'lockstep answers: stamped (cmd_vel/stamped) or cmd_vel'),
-    ('lockstep_resend', 1.0, 'lockstep: resend the readings after this many wall seconds'),
-    ('summary_path', '', 'append one JSON line per finished episode to this file'),
-    ('wait_subscribers', 1, 'start once odom has this many subscriptions (both modes; 0: at '
-     'once)'),
-    ('start_delay', 1.0, 'wall seconds to wait after that (both modes), so the other nodes '
-                         '(e.g. a recorder) finish discovering each other'),
-    ('publish_clock', True, 'publish the global /clock (false for a second simulator on the '
-                            'same domain: one clock per domain, as with Gazebo)'),
+    Param('mode', 'str', 'lockstep', f'{" | ".join(MODES)}: wait for the command of each step, '
+          'or step on a wall timer', read_only=True),
+    Param('real_time_factor', 'float', 1.0, 'realtime mode: simulated seconds per wall second',
+          low=1e-3, high=1e3),
+    Param('seed', 'int', 0, 'seed of the episode sequence (the draws of '
+          'DoubleGyreNavEnv.reset(seed))', read_only=True, low=0, high=2**63 - 1),
+    Param('episodes', 'int', 0, 'episodes to run, then exit; 0 runs forever', low=0,
+          high=2**31 - 1),
+    Param('preset', 'str', 'paper', 'flow preset: ' + ' | '.join(sorted(PRESETS))),
+    Param('start', 'floats', [NAN], 'pinned start [x, y] in m; [nan] draws it'),
+    Param('goal', 'floats', [NAN], 'pinned goal [x, y] in m; [nan] draws it'),
+    Param('A', 'float', NAN, 'pinned flow amplitude A; nan draws it'),
+    Param('eps', 'float', NAN, 'pinned oscillation amplitude eps; nan draws it'),
+    Param('omega', 'float', NAN, 'pinned angular frequency omega (rad/s); nan draws it'),
+    *[Param(f'ranges.{k}', 'floats', [NAN], f"range [low, high] of {k}; [nan] keeps the "
+            "preset's") for k in RANGE_KEYS],
+    Param('dt', 'float', DT, 'control step in s', low=1e-6, high=10.0),
+    Param('horizon', 'int', HORIZON, 'steps per episode', low=1, high=10**7),
+    Param('integrator', 'str', 'rk4', ' | '.join(INTEGRATORS)),
+    *[Param(s.noise_parameter, 'float', 0.0, f'std ({s.unit}) of Gaussian noise on '
+            f'{s.topic} readings', low=0.0, high=1e3) for s in SENSORS.values()],
+    Param('cmd_timeout', 'float', 0.5, 'realtime: wall seconds without cmd_vel after which '
+          'u = 0', low=1e-3, high=1e6),
+    Param('lockstep_source', 'str', 'stamped', 'lockstep answers: stamped (cmd_vel/stamped) '
+          'or cmd_vel (plain Twist, for third-party controllers)', read_only=True),
+    Param('lockstep_resend', 'float', 1.0, 'lockstep: resend the readings after this many '
+          'wall seconds without an answer', low=1e-3, high=1e6),
+    Param('lockstep_timeout', 'float', 0.0, 'lockstep: end the episode as aborted after this '
+          'many wall seconds without an answer (0: wait for ever, saying so)', low=0.0,
+          high=1e9),
+    Param('summary_path', 'str', '', 'append one JSON line per finished episode to this file '
+          '(its folder must exist)'),
+    Param('wait_subscribers', 'int', 1, 'start once odom has this many subscriptions (both '
+          'modes; 0: at once)', low=0, high=1000),
+    Param('start_delay', 'float', 1.0, 'wall seconds to wait after that (both modes), so the '
+          'other nodes (a recorder) finish discovering each other', low=0.0, high=3600.0),
+    Param('publish_clock', 'bool', True, 'publish the global /clock (false for a second '
+          'simulator on the same domain: one clock per domain, as with Gazebo)',
+          read_only=True),
+    Param('odom_frame', 'str', codec.FRAME_ID, 'frame of odom, goal_pose, the readings and '
+          'commands (REP 105: odom)', read_only=True),
+    Param('base_frame', 'str', codec.CHILD_FRAME_ID, "the robot's frame, odom's "
+          'child_frame_id (REP 105: base_link)', read_only=True),
 ]
-STARTUP_ONLY = {'mode', 'lockstep_source', 'publish_clock'}
+BY_NAME = {p.name: p for p in PARAMETERS}
+
+
+def descriptor(p: Param) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=p.description, read_only=p.read_only)
+    if p.kind == 'float':
+        d.dynamic_typing = True  # -p dt:=1 is an integer on the command line
+        if p.low is not None:
+            d.floating_point_range = [FloatingPointRange(from_value=float(p.low),
+                                                         to_value=float(p.high))]
+    elif p.kind == 'int' and p.low is not None:
+        d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+    return d
+
+
+def typed(name: str, value: Any) -> Any:
+    """A parameter value as its declared type, or a ValueError naming the parameter."""
+    p = BY_NAME[name]
+    bad = ValueError(f'parameter {name} must be {p.kind}, got {value!r}')
+    if p.kind == 'float':
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        value = float(value)
+    elif p.kind == 'int':
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+    elif p.kind == 'str' and not isinstance(value, str):
+        raise bad
+    elif p.kind == 'bool' and not isinstance(value, bool):
+        raise bad
+    elif p.kind == 'floats':
+        try:
+            value = [float(x) for x in value]
+        except (TypeError, ValueError):
+            raise bad from None
+    if p.low is not None and p.kind in ('float', 'int') and not math.isnan(value) and \
+            not p.low <= value <= p.high:
+        raise ValueError(f'parameter {name} = {value} is outside [{p.low}, {p.high}]')
+    return value
 
 
 def _nan_list(v) -> bool:
     return len(v) == 0 or all(isinstance(x, float) and math.isnan(x) for x in v)
 
 
-def config_from(values: dict) -> SimConfig:
+def config_from(raw: dict) -> SimConfig:
     """ROS parameter values -> validated SimConfig (ValueError names the bad parameter)."""
+    values = {name: typed(name, v) for name, v in raw.items() if name in BY_NAME}
     pinned = []
     for key in ('start', 'goal'):
-        v = list(values[key])
+        v = values[key]
         if not _nan_list(v):
             if len(v) != 2:
                 raise ValueError(f'parameter {key} must be [x, y], got {v}')
-            pinned.append((key, (float(v[0]), float(v[1]))))
+            pinned.append((key, (v[0], v[1])))
     for key in ('A', 'eps', 'omega'):
-        v = float(values[key])
-        if not math.isnan(v):
-            pinned.append((key, v))
+        if not math.isnan(values[key]):
+            pinned.append((key, values[key]))
     ranges = []
     for key in RANGE_KEYS:
-        v = list(values[f'ranges.{key}'])
+        v = values[f'ranges.{key}']
         if not _nan_list(v):
             if len(v) != 2:
                 raise ValueError(f'parameter ranges.{key} must be [low, high], got {v}')
-            ranges.append((key, (float(v[0]), float(v[1]))))
+            ranges.append((key, (v[0], v[1])))
     if values['lockstep_source'] not in ('stamped', 'cmd_vel'):
-        raise ValueError(f"lockstep_source must be 'stamped' or 'cmd_vel', got "
+        raise ValueError(f"parameter lockstep_source must be 'stamped' or 'cmd_vel', got "
                          f"{values['lockstep_source']!r}")
-    if not values['start_delay'] >= 0:
-        raise ValueError(f"start_delay must be >= 0, got {values['start_delay']}")
-    if values['wait_subscribers'] < 0:
-        raise ValueError(f"wait_subscribers must be >= 0, got {values['wait_subscribers']}")
-    if not values['lockstep_resend'] > 0:
-        raise ValueError(f"lockstep_resend must be > 0, got {values['lockstep_resend']}")
+    check_summary_path(values['summary_path'])
     return SimConfig(
-        mode=values['mode'], real_time_factor=float(values['real_time_factor']),
-        seed=int(values['seed']), episodes=int(values['episodes']), preset=values['preset'],
-        pinned=tuple(pinned), ranges=tuple(ranges), dt=float(values['dt']),
-        horizon=int(values['horizon']), integrator=values['integrator'],
-        sensor_noise=tuple((name, float(values[sensor.noise_parameter]))
-                           for name, sensor in SENSORS.items()),
-        cmd_timeout=float(values['cmd_timeout']))
+        mode=values['mode'], real_time_factor=values['real_time_factor'],
+        seed=values['seed'], episodes=values['episodes'], preset=values['preset'],
+        pinned=tuple(pinned), ranges=tuple(ranges), dt=values['dt'],
+        horizon=values['horizon'], integrator=values['integrator'],
+        sensor_noise=tuple((name, values[s.noise_parameter]) for name, s in SENSORS.items()),
+        cmd_timeout=values['cmd_timeout'])
+
+
+def check_summary_path(path: str) -> None:
+    if not path:
+        return
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ValueError(f'parameter summary_path = {path!r}: folder {folder} does not exist')
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise ValueError(f'parameter summary_path = {path!r}: not writable')
+
+
+EPISODE_COUNTS = ('rejected_nonfinite', 'stale', 'duplicate', 'resent')
 
 
 class SimNode(GyreNode):
     def __init__(self) -> None:
         super().__init__('sim_node')
-        for name, default, description in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        self.values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        for p in PARAMETERS:
+            self.declare_parameter(p.name, p.default, descriptor(p))
+        self.values = {p.name: self.get_parameter(p.name).value for p in PARAMETERS}
         self.cfg = config_from(self.values)  # raises ValueError: reported by main()
+        self.values = {name: typed(name, v) for name, v in self.values.items()}
         self.declare_busy_poll()
         self.sim = Simulator(self.cfg)
-        self.encoder = codec.Encoder()
+        self.encoder = codec.Encoder(self.values['odom_frame'], self.values['base_frame'])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         def publisher(name: str, qos=READINGS_QOS):
@@ -135,23 +223,24 @@ class SimNode(GyreNode):
         # lockstep reads one of the two command topics; a subscription to the other would
         # cost both nodes a delivery per step for a message that is dropped
         source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
+        self.command_topic = topics.CMD_VEL if source == 'cmd_vel' else topics.CMD_STAMPED
         if source != 'stamped':
-            self.create_subscription(topic_class(topics.CMD_VEL), topics.CMD_VEL,
-                                     self._on_cmd_vel, COMMANDS_QOS)
+            self.subscribe_messages(topics.CMD_VEL, self._on_cmd_vel, COMMANDS_QOS)
         if source != 'cmd_vel':
             # read straight from the CDR bytes, like the readings in policy_node
             self.subscribe_readings(topics.CMD_STAMPED, self._on_cmd_stamped, qos=COMMANDS_QOS)
         self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
 
         self.done = Future()
-        self.counts = {'rejected_nonfinite': 0, 'stale': 0, 'duplicate': 0, 'resent': 0}
+        self.counts = dict.fromkeys(EPISODE_COUNTS, 0)
         self.latencies: list[float] = []  # readings sent -> answer received, this episode
         self.episode_wall = time.monotonic()
         self.waiting = False  # lockstep: readings of the current step are out, no answer yet
         self.last_sent = 0.0
+        self.wait_since = 0.0  # lockstep: when the readings now awaiting an answer went out
         self.latest_cmd = np.zeros(2)
         self.latest_cmd_time = -math.inf
-        self.summary_path = self.values['summary_path']
+        self.created = time.monotonic()
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.wall = wall
         if self.cfg.mode == 'lockstep':
@@ -162,7 +251,7 @@ class SimNode(GyreNode):
         self.started = False
         self.ready_since: float | None = None
         self._last_answered = -1
-        self._last_messages = ()
+        self._last_messages: list[tuple[str, bytes]] = []
         self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
                                f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}')
 
@@ -170,17 +259,15 @@ class SimNode(GyreNode):
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = dict(self.values)
         for p in params:
-            if p.name in STARTUP_ONLY and p.value != self.values[p.name]:
-                return SetParametersResult(successful=False,
-                                           reason=f'{p.name} can only be set at start')
-            values[p.name] = p.value
+            if p.name in BY_NAME:
+                values[p.name] = p.value
         try:
             cfg = config_from(values)
+            values = {name: typed(name, v) for name, v in values.items()}
         except (ValueError, TypeError) as e:
             return SetParametersResult(successful=False, reason=str(e))
         self.values, self.cfg = values, cfg
         self.sim.reconfigure(cfg)
-        self.summary_path = values['summary_path']
         if cfg.mode == 'realtime':
             self.timer.cancel()
             self.timer = self.create_timer(cfg.dt / cfg.real_time_factor, self._realtime_tick,
@@ -191,15 +278,17 @@ class SimNode(GyreNode):
     def _publish_episode(self) -> None:
         self.sim.begin_episode()
         self._publish_latched()
+        self._check_answerers()
 
     def _publish_latched(self) -> None:
-        for name, msg in self.sim.episode_messages():
+        for name, msg in self.sim.episode_messages(self.values['odom_frame']):
             self.publishers_by_topic[name].publish(msg)
 
     def _publish_readings(self) -> None:
         # serialized straight from the values: no message objects on the per-step path
         self._last_messages = self.sim.reading_messages(self.encoder)
         self._send_last_messages()
+        self.wait_since = self.last_sent
 
     def _send_last_messages(self) -> None:
         # the readings first (odom last of them), /clock while the policy computes
@@ -219,24 +308,32 @@ class SimNode(GyreNode):
         self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
         self.pub_applied.publish(self.encoder.twist_stamped(applied_ns, result.applied))
         if result.done:
-            self._finish_episode()
+            self._finish_episode(self.sim.finished[-1])
 
-    def _finish_episode(self) -> None:
-        s = dict(self.sim.finished[-1], **{k: v for k, v in self.counts.items()})
+    def _summary(self, base: dict) -> dict:
+        s = dict(base, **self.counts)
         s['wall_s'] = time.monotonic() - self.episode_wall
+        s['command_publishers'] = self._peer_names(self.command_topic)
+        s['undecodable'] = dict(self.undecodable)
         if self.latencies:
             lat = np.array(self.latencies)
             s['latency_p50_ms'] = float(np.percentile(lat, 50) * 1e3)
             s['latency_p99_ms'] = float(np.percentile(lat, 99) * 1e3)
+        return s
+
+    def _finish_episode(self, base: dict, then_next: bool = True) -> None:
+        """Log and record the episode that ended, reset the per-episode counters, and start
+        the next episode (or stop when all are done)."""
+        s = self._summary(base)
         self.latencies = []
+        self.counts = dict.fromkeys(EPISODE_COUNTS, 0)
         self.episode_wall = time.monotonic()
+        why = f" ABORTED ({s['aborted']})" if 'aborted' in s else ''
         self.get_logger().info(
-            f"episode {s['episode']}: success={s['success']} hits={s['hits']} "
+            f"episode {s['episode']}{why}: success={s['success']} hits={s['hits']} "
             f"return={s['return']:.2f} distance_cost={s['distance_cost']:.2f} "
             f"control_cost={s['control_cost']:.2f}")
-        if self.summary_path:
-            with open(self.summary_path, 'a') as f:
-                f.write(json.dumps(s) + '\n')
+        self._write_summary(s)
         if self.sim.all_done:
             self.waiting = False
             self.timer.cancel()
@@ -244,9 +341,21 @@ class SimNode(GyreNode):
             if not self.done.done():
                 self.done.set_result(True)
             return
-        self._publish_episode()
-        self._publish_readings()
-        self.waiting = self.cfg.mode == 'lockstep'
+        if then_next:
+            self._publish_episode()
+            self._publish_readings()
+            self.waiting = self.cfg.mode == 'lockstep'
+
+    def _write_summary(self, s: dict) -> None:
+        path = self.values['summary_path']
+        if not path:
+            return
+        try:
+            with open(path, 'a') as f:
+                f.write(json.dumps(s) + '\n')
+        except OSError as e:  # a full disk, a folder removed since: the run goes on
+            self.get_logger().error(f'cannot write the episode summary to {path}: {e}',
+                                    throttle_duration_sec=10.0)
 
     def _drain(self, timeout_s: float = 5.0) -> None:
         """Wait until every reliable subscriber acknowledged what was published.
@@ -262,15 +371,40 @@ class SimNode(GyreNode):
                     f'{pub.topic_name}: not every subscriber acknowledged the last messages '
                     f'within {timeout_s:g} s')
 
-    # ------------------------------------------------------------------ lockstep
+    # ------------------------------------------------------------------ peers
+    def _peer_names(self, topic: str) -> list[str]:
+        try:
+            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        except Exception:  # noqa: BLE001 - a graph query during shutdown
+            return []
+        return sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+
+    def _check_answerers(self) -> None:
+        """Warn when more than one node publishes the commands the loop steps on: their
+        answers would mix."""
+        if self.cfg.mode != 'lockstep':
+            return
+        names = self._peer_names(self.command_topic)
+        if len(names) > 1:
+            self.get_logger().warning(
+                f'{len(names)} publishers on {self.command_topic} ({", ".join(names)}): the '
+                'first answer to each step wins, the others count as duplicates',
+                throttle_duration_sec=30.0)
+
     def _peers_ready(self) -> bool:
-        if self.pub_odom.get_subscription_count() < self.values['wait_subscribers']:
+        have = self.pub_odom.get_subscription_count()
+        want = self.values['wait_subscribers']
+        answers = self.cfg.mode == 'realtime' or \
+            self.count_publishers(self.resolve_topic_name(self.command_topic)) > 0
+        if have < want or not answers:
+            waited = time.monotonic() - self.created
+            if waited > 5.0:
+                self.get_logger().warning(
+                    f'waiting {waited:.0f} s to start: odom has {have} of {want} subscribers'
+                    + ('' if answers else f', nobody publishes {self.command_topic}'),
+                    throttle_duration_sec=10.0)
             return False
-        if self.cfg.mode == 'realtime':  # holds u = 0 until a command comes
-            return True
-        if self.values['lockstep_source'] == 'stamped':
-            return self.count_publishers(self.resolve_topic_name(topics.CMD_STAMPED)) > 0
-        return self.count_publishers(self.resolve_topic_name(topics.CMD_VEL)) > 0
+        return True
 
     def _start_due(self) -> bool:
         """Step 0 goes out once the peers have been there for start_delay seconds (a
@@ -294,12 +428,31 @@ class SimNode(GyreNode):
             self.waiting = self.cfg.mode == 'lockstep'
         return True
 
+    # ------------------------------------------------------------------ lockstep
     def _lockstep_tick(self) -> None:
-        if self.done.done() or self._start():
+        if self.done.done() or self._start() or not self.waiting:
             return
-        if self.waiting and time.monotonic() - self.last_sent > self.values['lockstep_resend']:
+        now = time.monotonic()
+        waited = now - self.wait_since
+        timeout = self.values['lockstep_timeout']
+        if timeout > 0 and waited > timeout:
+            self.waiting = False
+            self._finish_episode(self.sim.abort(
+                f'no valid answer on {self.command_topic} to stamp {self.sim.stamp_ns} in '
+                f'{waited:.1f} s (lockstep_timeout)'))
+            return
+        if now - self.last_sent > self.values['lockstep_resend']:
             self.counts['resent'] += 1
             self._publish_readings_again()
+            names = self._peer_names(self.command_topic)
+            self.get_logger().warning(
+                f'waiting {waited:.0f} s for the answer on {self.command_topic} to stamp '
+                f'{self.sim.stamp_ns} (episode {self.sim.episode_index}, step {self.sim.k}); '
+                f'publishers: {", ".join(names) or "none"}; this episode '
+                f"{self.counts['rejected_nonfinite']} non-finite, {self.counts['stale']} stale "
+                f"commands; resent {self.counts['resent']} times"
+                + (f'; aborts at {timeout:g} s' if timeout > 0 else ''),
+                throttle_duration_sec=5.0)
 
     def _publish_readings_again(self) -> None:
         # The same messages again (same stamp, same noise draw); the latched ones too, for a
@@ -312,7 +465,7 @@ class SimNode(GyreNode):
             return True
         self.counts['rejected_nonfinite'] += 1
         self.get_logger().warning(f'rejected non-finite command {u.tolist()} '
-                                  f"({self.counts['rejected_nonfinite']} so far)",
+                                  f"({self.counts['rejected_nonfinite']} this episode)",
                                   throttle_duration_sec=1.0)
         return False
 
@@ -325,6 +478,14 @@ class SimNode(GyreNode):
         if not self.waiting or ns != self.sim.stamp_ns:
             key = 'duplicate' if ns == self._last_answered else 'stale'
             self.counts[key] += 1
+            if key == 'duplicate' and self.counts['duplicate'] > self.counts['resent'] + 1:
+                # more answers to a step than the step was sent: a second policy answers
+                names = self._peer_names(self.command_topic)
+                self.get_logger().warning(
+                    f'{self.counts["duplicate"]} duplicate answers in this episode: more than '
+                    f'one node answers the readings on {self.command_topic} '
+                    f'({", ".join(names)}); the first answer to each step wins',
+                    throttle_duration_sec=10.0)
             return
         if not self._finite(u):
             return
@@ -364,10 +525,12 @@ class SimNode(GyreNode):
 
     # ------------------------------------------------------------------ reset service
     def _on_reset(self, request, response):
-        if not self.started:
+        if not self.started or self.done.done():
             response.success = False
-            response.message = 'simulation has not started yet'
+            response.message = ('simulation has not started yet' if not self.started
+                                else 'simulation has finished')
             return response
+        self._finish_episode(self.sim.abort('reset service', counts=False), then_next=False)
         self._publish_episode()
         self._publish_readings()
         self.waiting = self.cfg.mode == 'lockstep'
@@ -377,6 +540,10 @@ class SimNode(GyreNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    if print_help('sim_node', __doc__, [(p.name, p.kind, p.default, p.description,
+                                         p.read_only) for p in PARAMETERS], argv):
+        return 0
     return spin_node('sim_node', SimNode, args, until=lambda node: node.done)
 
 

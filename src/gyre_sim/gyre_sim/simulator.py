@@ -57,6 +57,8 @@ class SimConfig:
             raise ValueError(f'real_time_factor must be > 0, got {self.real_time_factor}')
         if self.episodes < 0:
             raise ValueError(f'episodes must be >= 0 (0 = forever), got {self.episodes}')
+        if self.seed < 0:
+            raise ValueError(f'seed must be >= 0, got {self.seed}')
         dynamics.check_settings(self.dt, self.horizon, self.integrator)
         if round(self.dt * NS_PER_S) <= 0 or abs(round(self.dt * 1e9) - self.dt * 1e9) > 1e-3:
             raise ValueError(f'dt must be a whole number of nanoseconds, got {self.dt}')
@@ -161,16 +163,30 @@ class Simulator:
         out.append((topics.CLOCK, encoder.clock(ns)))
         return out
 
-    def episode_messages(self) -> list[tuple[str, object]]:
+    def episode_messages(self, frame_id: str = codec.FRAME_ID) -> list[tuple[str, object]]:
         """The latched messages of the running episode as (topic, message object)."""
         info = self.info
         return [(topics.EPISODE, codec.episode_msg(info)),
-                (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal))),
+                (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal), frame_id)),
                 (topics.PARAMS, codec.flow_params_msg(info.A, info.eps, info.omega))]
 
     def ground_velocity(self) -> np.ndarray:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""
         return self.core.last_readings.velocity[0] + self.last_applied
+
+    def abort(self, reason: str, counts: bool = True) -> dict[str, Any]:
+        """End the running episode before its horizon; its summary says why and how far it
+        got (not a success, whatever its hits). counts: it takes one of the `episodes` (a
+        timeout does; an episode a reset replaced does not)."""
+        summary = {'episode': self.episode_index, 'steps': self.k,
+                   'return': float(self.totals[0]), 'distance_cost': float(self.totals[1]),
+                   'control_cost': float(self.totals[2]),
+                   'hits': int(self.core.hits[0]), 'success': False, 'aborted': reason,
+                   'start': list(self.info.start), 'goal': list(self.info.goal),
+                   'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega}
+        if counts:
+            self.finished.append(summary)
+        return summary
 
     def step(self, u) -> StepResult:
         """Apply command u (m/s; saturated here) for one step. u must be finite."""

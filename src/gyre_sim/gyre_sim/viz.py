@@ -97,11 +97,14 @@ def resolve_sink(sink: str) -> str:
 
 
 def open_recording(application_id: str, sink: str = 'auto', target: str = '',
-                   recording_id: str | None = None) -> rr.RecordingStream:
+                   recording_id: str | None = None, bind: str = '127.0.0.1',
+                   web_viewer: bool = True) -> rr.RecordingStream:
     """A recording stream with its sink: save (target = .rrd path), spawn a viewer, connect
-    to a running one (target = grpc url, '' for the default), serve the web viewer (target =
-    gRPC port, '' for the default 9876; the page is on port 9090), or auto (spawn where there
-    is a display, else save to target)."""
+    to a running one (target = grpc url, '' for the default), serve (target = gRPC port, ''
+    for the default 9876: the data on the interface `bind`, loopback unless widened, and
+    with web_viewer the viewer app on http://localhost:9090, which rerun's asset server
+    offers on every interface; it holds no data), or auto (spawn where there is a display,
+    else save to target)."""
     disable_analytics()
     sink = resolve_sink(sink)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
@@ -117,10 +120,14 @@ def open_recording(application_id: str, sink: str = 'auto', target: str = '',
         rec.spawn()
     elif sink == 'connect':
         rec.connect_grpc(target or None)
-    else:  # serve: a gRPC server for viewers and the web viewer pointed at it
-        url = rec.serve_grpc(grpc_port=int(target) if target else None)
-        rr.serve_web_viewer(connect_to=url, open_browser=False)
-        print(f'rerun: web viewer on http://localhost:9090 (data at {url})', flush=True)
+    else:  # serve: a gRPC server of the data on `bind`, and the web viewer app
+        server = rr.GrpcServerSink(bind_ip=bind, port=int(target) if target else 9876)
+        rec.set_sinks(server)
+        url = server.uri
+        if web_viewer:
+            rr.serve_web_viewer(connect_to=url, open_browser=False)
+        print(f'rerun: data served on {bind} ({url})'
+              + (', web viewer on http://localhost:9090' if web_viewer else ''), flush=True)
     return rec
 
 

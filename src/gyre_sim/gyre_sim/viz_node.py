@@ -23,7 +23,8 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.serialization import deserialize_message
 
-from gyre_agent.base_node import READINGS_QOS, GyreNode, qos_profile, spin_node, topic_class
+from gyre_agent.base_node import (READINGS_QOS, GyreNode, print_help, qos_profile, spin_node,
+                                  topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_sim import viz
@@ -46,6 +47,9 @@ PARAMETERS = [
     ('blueprint_tabs', viz.VizConfig.blueprint_tabs, 'most recent episodes with a tab in the '
                                                       'blueprint (older ones stay recorded)'),
     ('field_max_hz', 10.0, 'most field refreshes per wall second (0: every field_period)'),
+    ('bind', '127.0.0.1', 'serve: the interface the data server listens on (0.0.0.0: all, '
+                          'for viewers on other machines; there is no authentication)'),
+    ('web_viewer', True, 'serve: also host the web viewer app on port 9090'),
     ('reliable', False, 'odom QoS: reliable (every step, also when the viewer falls behind; '
                         'the loop pays for the acknowledgements) or best effort (default)'),
     ('poll_period', POLL_PERIOD, 'wall seconds between takes of the queued odom messages '
@@ -60,6 +64,8 @@ class VizNodeConfig:
     viz: viz.VizConfig
     poll_period: float = POLL_PERIOD
     reliable: bool = False
+    bind: str = '127.0.0.1'
+    web_viewer: bool = True
 
 
 class VizNode(GyreNode):
@@ -70,7 +76,9 @@ class VizNode(GyreNode):
         self.config = self._read_config()
         ns = self.get_namespace().strip('/')
         self.namespace = ns
-        self.rec = viz.open_recording('gyre', self.config.sink, self.config.target)
+        self.rec = viz.open_recording('gyre', self.config.sink, self.config.target,
+                                      bind=self.config.bind,
+                                      web_viewer=self.config.web_viewer)
         # odom alone completes a step: the local-flow arrow comes from the flow model (the
         # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
@@ -119,7 +127,8 @@ class VizNode(GyreNode):
         poll = float(p['poll_period'])
         if not 0 <= poll <= 1:
             raise ValueError(f'poll_period = {poll} must be in [0, 1] s')
-        return VizNodeConfig(p['sink'], target, cfg, poll, bool(p['reliable']))
+        return VizNodeConfig(p['sink'], target, cfg, poll, bool(p['reliable']), str(p['bind']),
+                             bool(p['web_viewer']))
 
     # ---------------------------------------------------------------- topics
     def _on_odom(self, data: bytes) -> None:
@@ -166,6 +175,10 @@ class VizNode(GyreNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    if print_help('viz_node', __doc__, [(n, type(d).__name__, d, desc, False)
+                                         for n, d, desc in PARAMETERS], argv):
+        return 0
     viz.disable_analytics()
     return spin_node('viz_node', VizNode, args, on_exit=lambda node: node.close())
 

@@ -1,23 +1,31 @@
-"""sim_node + policy_node closed loop (container: ros2 launch gyre_sim closed_loop.launch.py).
+"""sim_node + policy_node closed loop, with an optional recorder and live rerun view.
 
-  ros2 launch gyre_sim closed_loop.launch.py ckpt:=/ws/checkpoints/velhist.pt episodes:=3
+  ros2 launch gyre_sim closed_loop.launch.py ckpt:=velhist.pt episodes:=3
   ros2 launch gyre_sim closed_loop.launch.py controller:=flow_compensating mode:=realtime
-  ros2 launch gyre_sim closed_loop.launch.py viz:=true viz_sink:=spawn   # live rerun view
+  ros2 launch gyre_sim closed_loop.launch.py params_file:=/path/lockstep_eval.yaml
+  ros2 launch gyre_sim closed_loop.launch.py namespace:=robot1 record:=/bags/run1 viz:=true
+
+Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the user
+set a range before launching. The shipped parameter files are in share/gyre_sim/config.
 """
+import os
+
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 ARGS = {
-    'ckpt': ('', 'policy checkpoint; empty: use controller'),
-    'controller': ('flow_compensating', 'classical controller when ckpt is empty'),
+    'params_file': ('', 'a ROS parameters YAML for the nodes (share/gyre_sim/config has some)'),
+    'ckpt': ('', 'policy checkpoint (a path or a shipped name); empty: use controller'),
+    'controller': ('flow_compensating', 'controller when ckpt is empty'),
     'mode': ('lockstep', 'lockstep or realtime'),
     'episodes': ('3', 'episodes to run (0: forever)'),
     'seed': ('0', 'episode seed'),
     'preset': ('paper', 'paper or paper-literal'),
     'real_time_factor': ('1.0', 'realtime mode speed-up'),
     'namespace': ('', 'robot namespace, e.g. robot1'),
+    'record': ('', 'a bag directory to record to (recorder_node); empty: no recording'),
     'viz': ('false', 'also run viz_node (rerun)'),
     'viz_sink': ('auto', 'viz_node sink: auto, save, spawn, connect, serve'),
     'viz_target': ('gyre_viz.rrd', 'viz_node target: .rrd path (save) or viewer url'),
@@ -26,22 +34,31 @@ ARGS = {
 
 def _nodes(context):
     get = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
-    ckpt = get('ckpt')
-    policy_args = ['--ckpt', ckpt] if ckpt else ['--controller', get('controller')]
+    files = [get('params_file')] if get('params_file') else []
     ns = get('namespace')
     viz = get('viz').lower() in ('true', '1', 'yes')
-    extra = [Node(package='gyre_sim', executable='viz_node', namespace=ns, output='screen',
-                  parameters=[{'sink': get('viz_sink'), 'target': get('viz_target')}])] \
-        if viz else []
-    return extra + [
-        Node(package='gyre_agent', executable='policy_node', namespace=ns,
-             arguments=policy_args, output='screen'),
+    record = get('record')
+    policy = {'ckpt': get('ckpt')} if get('ckpt') else {'controller': get('controller')}
+    actions = []
+    if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
+        actions.append(SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
+    if viz:
+        actions.append(Node(package='gyre_sim', executable='viz_node', namespace=ns,
+                            output='screen', parameters=[*files, {
+                                'sink': get('viz_sink'), 'target': get('viz_target')}]))
+    if record:
+        actions.append(Node(package='gyre_trainer', executable='recorder_node', namespace=ns,
+                            output='screen', arguments=['--out', record]))
+    actions += [
+        Node(package='gyre_agent', executable='policy_node', namespace=ns, output='screen',
+             parameters=[*files, policy]),
         Node(package='gyre_sim', executable='sim_node', namespace=ns, output='screen',
-             parameters=[{'mode': get('mode'), 'episodes': int(get('episodes')),
-                          'seed': int(get('seed')), 'preset': get('preset'),
-                          'real_time_factor': float(get('real_time_factor')),
-                          'wait_subscribers': 2 if viz else 1}]),
+             parameters=[*files, {'mode': get('mode'), 'episodes': int(get('episodes')),
+                                  'seed': int(get('seed')), 'preset': get('preset'),
+                                  'real_time_factor': float(get('real_time_factor')),
+                                  'wait_subscribers': 1 + viz + bool(record)}]),
     ]
+    return actions
 
 
 def generate_launch_description() -> LaunchDescription:

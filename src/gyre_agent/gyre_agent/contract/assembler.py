@@ -43,6 +43,9 @@ class ReadingAssembler:
         self.odom: dict[int, np.ndarray] = {}
         self.sensed: dict[str, dict[int, np.ndarray]] = {
             name: {} for name in sorted(self.needs - {'params'})}
+        self.newest: dict[str, int] = {name: -1 for name in self.sensed}
+        self.dropped = 0
+        """Stamps given up because they can never complete (see pop_ready)."""
 
     # ---------------------------------------------------------------- inputs
     def on_episode(self, info: EpisodeInfo) -> None:
@@ -65,6 +68,7 @@ class ReadingAssembler:
         store = self.sensed.get(name)
         if store is not None:
             store[stamp_ns] = np.atleast_1d(np.asarray(value, dtype=np.float64))
+            self.newest[name] = max(self.newest[name], stamp_ns)
 
     # ---------------------------------------------------------------- output
     def episode_of(self, stamp_ns: int) -> EpisodeInfo | None:
@@ -78,7 +82,7 @@ class ReadingAssembler:
 
     def _complete(self, ns: int) -> Step | None:
         info = self.episode_of(ns)
-        if info is None or info.start_ns not in self.goals:
+        if info is None:
             return None
         if any(ns not in store for store in self.sensed.values()):
             return None
@@ -90,12 +94,39 @@ class ReadingAssembler:
         values = {name: (self.sensed[name][ns] if name in self.sensed
                          else np.zeros(s.channels))[None] for name, s in SENSORS.items()}
         r = Readings(t=np.array([k * info.dt]), position=self.odom[ns][None],
-                     goal=self.goals[info.start_ns][None], sensors=values,
+                     goal=self.goal_of(info)[None], sensors=values,
                      A=np.array([A]), eps=np.array([eps]), omega=np.array([omega]))
         return Step(ns, info, k, r)
 
+    def goal_of(self, info: EpisodeInfo) -> np.ndarray:
+        """The episode's goal_pose, or the goal its episode message carries when that
+        latched message was lost (a newer one replaced it before it was read)."""
+        goal = self.goals.get(info.start_ns)
+        return goal if goal is not None else np.array(info.goal, dtype=np.float64)
+
+    def _dead(self, ns: int) -> bool:
+        """Whether an incomplete stamp can never complete: its episode message, or its
+        episode's flow/params, was replaced by a newer episode's before it was read (latched
+        topics keep the last value), or a sensor stream already delivered a later stamp
+        without this one (each stream arrives in order). Readings of an episode cut short by
+        a reset are such stamps; waiting for them would stall every later step."""
+        later = any(start > ns for start in self.episodes)
+        info = self.episode_of(ns)
+        if info is None:
+            before = [i for s, i in self.episodes.items() if s <= ns]
+            newest = max(before, key=lambda i: i.start_ns) if before else None
+            if newest is not None and ns <= newest.end_ns:
+                return True  # inside an episode but off its step grid: no such step
+            return later
+        if 'params' in self.needs and (info.A, info.eps, info.omega) not in self.params:
+            return later
+        return any(ns not in store and self.newest[name] > ns
+                   for name, store in self.sensed.items())
+
     def pop_ready(self) -> list[Step]:
-        """Complete steps in stamp order (each released once)."""
+        """Complete steps in stamp order (each released once). A later step never
+        overtakes an incomplete one, unless the incomplete one can never complete (_dead):
+        it is dropped and counted in `dropped`."""
         if not self.odom:  # the common case between two odom messages: nothing to release
             self._forget_old()
             return []
@@ -103,8 +134,11 @@ class ReadingAssembler:
         for ns in sorted(self.odom):
             step = self._complete(ns)
             if step is None:
-                break  # keep stamp order: a later step never overtakes an incomplete one
-            out.append(step)
+                if not self._dead(ns):
+                    break
+                self.dropped += 1
+            else:
+                out.append(step)
             del self.odom[ns]
             for store in self.sensed.values():
                 store.pop(ns, None)
@@ -128,8 +162,6 @@ class ReadingAssembler:
         i, n = 0, len(stamps)
         while i < n and which[i] >= 0:
             info = self.episodes[int(starts[which[i]])]
-            if info.start_ns not in self.goals:
-                break
             end = i + int(np.searchsorted(which[i:], which[i], 'right'))
             off = stamps[i:end] - info.start_ns
             ks = off // info.dt_ns

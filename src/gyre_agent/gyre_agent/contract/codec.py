@@ -27,8 +27,8 @@ from gyre_agent.contract import sensors as sensor_table
 from gyre_agent.contract.constants import NS_PER_S
 from gyre_agent.contract.episode import EpisodeInfo
 
-FRAME_ID = 'map'
-"""Default frame of odometry, goal, readings and commands."""
+FRAME_ID = 'odom'
+"""Default frame of odometry, goal, readings and commands (REP 105)."""
 CHILD_FRAME_ID = 'base_link'
 """Default frame of the robot (odom.child_frame_id)."""
 
@@ -254,9 +254,9 @@ def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndar
                                                                np.ndarray]:
     """fast_decode of many messages of one topic in a few numpy passes (the dataset builder,
     the live viewer): stamps (n,) int64, values (n, width(base)) and ok (n,) bool. Messages
-    of one length whose frame id lengths and encoding equal those of the first of them share
-    its layout and are read as the rows of one byte matrix; ok is False (value 0) for the
-    rest, which the caller decodes one by one."""
+    of one length, encoding and frame id lengths share a layout and are read as the rows of
+    one byte matrix; ok is False (value 0) for bytes that are not laid out as the topic's
+    type (or carry a negative stamp), which the caller decodes one by one."""
     w = width(base)
     n = len(datas)
     stamps = np.zeros(n, np.int64)
@@ -266,32 +266,40 @@ def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndar
     sensor = _sensor(base)
     for length in np.unique(lengths):
         idx = np.flatnonzero(lengths == length)
-        first = datas[idx[0]]
-        where = _value_offset(base, first)
-        if where is None:
-            continue
-        off, child = where
-        rows = np.frombuffer(b''.join([datas[i] for i in idx]), np.uint8).reshape(
+        all_rows = np.frombuffer(b''.join([datas[i] for i in idx]), np.uint8).reshape(
             len(idx), int(length))
-        layout = [0, 1, 12, 13, 14, 15] + ([child, child + 1, child + 2, child + 3]
-                                           if child else [])
-        same = (rows[:, layout] == rows[0, layout]).all(1)
-        sec = np.ascontiguousarray(rows[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
-        same &= sec >= 0
-        good = idx[same]
-        rows, sec = rows[same], sec[same]
-        stamps[good] = sec * NS_PER_S + np.ascontiguousarray(rows[:, 8:12]).view('<u4')[:, 0]
-        if sensor is not None:
-            for j, f in enumerate(sensor.fields):
-                o = off + _OFFSET[f]
-                values[good, j] = np.ascontiguousarray(rows[:, o:o + 8]).view('<f8')[:, 0]
-        else:
-            values[good, :2] = np.ascontiguousarray(rows[:, off:off + 16]).view('<f8')
-        if base == 'odom/state':
-            twist = off + _TWIST_AFTER_POSITION
-            values[good, 2:] = np.ascontiguousarray(rows[:, twist:twist + 16]).view('<f8')
-        ok[good] = True
+        left = np.ones(len(idx), bool)
+        while left.any():  # one layout (frame id lengths) at a time
+            j = int(np.argmax(left))
+            where = _value_offset(base, datas[idx[j]])
+            if where is None:
+                left[j] = False
+                continue
+            off, child = where
+            layout = [0, 1, 12, 13, 14, 15] + ([child, child + 1, child + 2, child + 3]
+                                               if child else [])
+            same = left & (all_rows[:, layout] == all_rows[j, layout]).all(1)
+            left &= ~same
+            sec = np.ascontiguousarray(all_rows[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
+            same &= sec >= 0
+            _read_rows(base, sensor, all_rows[same], idx[same], sec[same], off, stamps,
+                       values, ok)
     return stamps, values, ok
+
+
+def _read_rows(base, sensor, rows, good, sec, off, stamps, values, ok) -> None:
+    """The stamps and values of the rows (messages of one layout) into the outputs."""
+    stamps[good] = sec * NS_PER_S + np.ascontiguousarray(rows[:, 8:12]).view('<u4')[:, 0]
+    if sensor is not None:
+        for j, f in enumerate(sensor.fields):
+            o = off + _OFFSET[f]
+            values[good, j] = np.ascontiguousarray(rows[:, o:o + 8]).view('<f8')[:, 0]
+    else:
+        values[good, :2] = np.ascontiguousarray(rows[:, off:off + 16]).view('<f8')
+    if base == 'odom/state':
+        twist = off + _TWIST_AFTER_POSITION
+        values[good, 2:] = np.ascontiguousarray(rows[:, twist:twist + 16]).view('<f8')
+    ok[good] = True
 
 
 def decode(base: str, msg: Any):

@@ -1,4 +1,5 @@
-"""`gyre viz`: recordings into rerun."""
+"""`gyre viz` (recordings into rerun) and `gyre bag repair` (a killed recording into a
+complete standard bag)."""
 from __future__ import annotations
 
 import argparse
@@ -32,7 +33,28 @@ def cmd_viz(args) -> int:
     return 0
 
 
+def cmd_bag(args) -> int:
+    from gyre_trainer.data.mcap import BagError
+    from gyre_trainer.data.repair import repair_bag
+    try:
+        report = repair_bag(args.bag, args.out)
+    except (BagError, FileNotFoundError) as e:
+        raise CliError(str(e)) from None
+    for w in report['warnings']:
+        print(f'# {w}')
+    print(f"# wrote {args.out}: {report['messages']} messages on {len(report['topics'])} "
+          'topics, a complete rosbag2 directory (metadata.yaml + MCAP)')
+    return 0
+
+
 def add_parsers(sub) -> None:
+    bag = sub.add_parser('bag', help='recordings: repair a bag a killed recorder left',
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    bag.add_argument('action', choices=['repair'])
+    bag.add_argument('bag', help='the bag directory (or .mcap file) to repair')
+    bag.add_argument('--out', required=True, help='the new bag directory to write')
+    bag.set_defaults(func=cmd_bag)
+
     v = sub.add_parser('viz', help='replay recorded bags into a rerun .rrd',
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     v.add_argument('bags', nargs='+', help='rosbag2 directories or .mcap files')

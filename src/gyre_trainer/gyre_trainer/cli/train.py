@@ -56,8 +56,8 @@ def cmd_train(args) -> int:
         raise CliError(str(e)) from None
     print(f'# training {len(agents)} agents: {", ".join(a.label for a in agents)}', flush=True)
     try:
-        trainer.train(resume=args.resume)
-    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        trainer.train(resume=args.resume, restart=args.restart)
+    except (OSError, ValueError) as e:  # a bad state or flag, a full disk: named
         raise CliError(str(e)) from None
     print(f'# done: {trainer.round * cfg.envs_per_agent} episodes per agent in {args.out}')
     return 0
@@ -142,7 +142,11 @@ def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
     t.add_argument('--threads', type=int_at_least(0), default=run['threads'],
                    help='torch intra-op threads (0: torch default)')
     t.add_argument('--no-progress', action='store_true', help='no progress bar or lines')
-    t.add_argument('--resume', action='store_true', help='continue the run in --out')
+    again = t.add_mutually_exclusive_group()
+    again.add_argument('--resume', action='store_true', help='continue the run in --out '
+                       '(more --episodes extend it; other changed settings are refused)')
+    again.add_argument('--restart', action='store_true', help='start the run in --out again '
+                       'from scratch, deleting what it holds')
     t.add_argument('--out', required=True, help='run folder')
     add_dataclass_flags(t, TD3Config, skip=TRAIN_ONLY, aliases={'updates_per_step': '--utd'},
                         title='TD3 hyperparameters (TD3Config; paper values by default)')

@@ -83,6 +83,7 @@ class RobotStream:
         self.routes: dict[str, str | None] = {}  # recorded topic -> contract name, or None
         self.topics: set[str] = set()
         self.messages = 0
+        self.undecodable: dict[str, int] = {}
 
     def base(self, topic: str) -> str | None:
         """The contract name of a recorded topic of this robot, else None (other robots'
@@ -97,15 +98,22 @@ class RobotStream:
             return base
 
     def deserialize(self, msg: BagMessage):
+        """The message object, or None for bytes that are not a message of its type (a
+        faulty peer's, recorded as they came): counted per topic, warned about, dropped."""
         try:
             return typestore().deserialize_cdr(msg.data, msg.msgtype)
         except Exception as e:  # noqa: BLE001 - any decoding failure is a corrupt message
-            raise BagError(f'corrupt {msg.topic} message at log time {msg.log_ns}: '
-                           f'{type(e).__name__}') from None
+            self.undecodable[msg.topic] = self.undecodable.get(msg.topic, 0) + 1
+            warnings.warn(f'dropped an undecodable {msg.topic} message at log time '
+                          f'{msg.log_ns} ({type(e).__name__})', stacklevel=3)
+            return None
 
     def latched(self, base: str, msg: BagMessage):
-        """EpisodeInfo (episode), (stamp, goal) (goal_pose) or (A, eps, omega) (params)."""
+        """EpisodeInfo (episode), (stamp, goal) (goal_pose) or (A, eps, omega) (params);
+        None for an undecodable message."""
         m = self.deserialize(msg)
+        if m is None:
+            return None
         try:
             if base == topics.EPISODE:
                 return EpisodeInfo.from_json(m.data)
@@ -116,19 +124,25 @@ class RobotStream:
             raise BagError(f'{msg.topic} at log time {msg.log_ns}: {e}') from None
 
     def one(self, base: str, msg: BagMessage):
-        """(stamp_ns, value) of a per-step message."""
+        """(stamp_ns, value) of a per-step message; None for an undecodable one."""
         fast = codec.fast_decode(base, msg.data)
         if fast is not None:
             return fast
         m = self.deserialize(msg)
+        if m is None:
+            return None
         return codec.stamp_to_ns(m.header.stamp), codec.decode(base, m)
 
     def many(self, base: str, msgs: Sequence[BagMessage]) -> tuple[np.ndarray, np.ndarray]:
-        """Stamps (n,) and values (n, width) of many per-step messages of one topic."""
+        """Stamps and values (n, width) of many per-step messages of one topic, the
+        undecodable ones left out."""
         stamps, values, ok = codec.fast_decode_many(base, [m.data for m in msgs])
         for i in np.flatnonzero(~ok):  # another layout: one by one
-            stamps[i], values[i] = self.one(base, msgs[i])
-        return stamps, values
+            one = self.one(base, msgs[i])
+            if one is not None:
+                stamps[i], values[i] = one
+                ok[i] = True
+        return stamps[ok], values[ok]
 
     def require(self, needed: Sequence[str]) -> None:
         missing = [t for t in needed if t not in self.topics]
@@ -155,6 +169,8 @@ def replay_steps(messages: Iterable[BagMessage], needs: frozenset[str], namespac
             continue
         if base in (topics.EPISODE, topics.GOAL, topics.PARAMS):
             value = stream.latched(base, msg)
+            if value is None:
+                continue
             if base == topics.EPISODE:
                 assembler.on_episode(value)
             elif base == topics.GOAL:
@@ -162,16 +178,24 @@ def replay_steps(messages: Iterable[BagMessage], needs: frozenset[str], namespac
             else:
                 assembler.on_params(*value)
         elif base == topics.ODOM:
-            ns, position = stream.one(base, msg)
+            one = stream.one(base, msg)
+            if one is None:
+                continue
+            ns, position = one
             if ns in seen_odom:
                 continue  # a lockstep resend of the same readings
             seen_odom.add(ns)
             assembler.on_odom(ns, position)
         elif base == topics.CMD_APPLIED:
-            yield Applied(*stream.one(base, msg))
+            one = stream.one(base, msg)
+            if one is not None:
+                yield Applied(*one)
             continue
         elif base in sensors:
-            assembler.on_sensor(sensors[base], *stream.one(base, msg))
+            one = stream.one(base, msg)
+            if one is None:
+                continue
+            assembler.on_sensor(sensors[base], *one)
         else:
             continue
         stream.messages += 1
@@ -255,6 +279,8 @@ class DatasetBuilder:
 
     def _on_latched(self, base: str, msg: BagMessage) -> None:
         value = self.stream.latched(base, msg)
+        if value is None:
+            return
         if base == topics.EPISODE:
             self.episodes[value.start_ns] = value
         elif base == topics.GOAL:
@@ -269,7 +295,8 @@ class DatasetBuilder:
                 continue
             stamps, values = self.stream.many(base, msgs)
             self.columns[base].add(stamps, values)
-            self.newest[base] = max(self.newest[base], int(stamps.max()))
+            if len(stamps):
+                self.newest[base] = max(self.newest[base], int(stamps.max()))
             msgs.clear()
         self.queued = 0
 
@@ -332,13 +359,30 @@ class DatasetBuilder:
         acts, missing = _at(*cols[topics.CMD_APPLIED], step_ns[:-1])
         if acts is None:
             return self._skip(info, f'no cmd_vel/applied for step {missing}')
+        named = [(topics.ODOM, pos, step_ns), (topics.CMD_APPLIED, acts, step_ns[:-1])]
+        named += [(topic, sensed[name], step_ns) for topic, name in self.sensors.items()]
+        for topic, values, stamps in named:
+            bad = ~np.isfinite(values).reshape(len(values), -1).all(1)
+            if bad.any():
+                k = int(np.argmax(bad))
+                return self._skip(info, f'non-finite {topic} at stamp {int(stamps[k])} '
+                                        f'(step {k})')
+        if not np.isfinite(self.goals[start]).all() or not all(
+                np.isfinite([info.A, info.eps, info.omega, *info.goal])):
+            return self._skip(info, 'non-finite goal or flow parameters')
         readings = Readings(
             t=np.arange(n) * info.dt, position=pos, goal=np.repeat(self.goals[start][None], n, 0),
             sensors=sensed, A=np.full(n, info.A), eps=np.full(n, info.eps),
             omega=np.full(n, info.omega))
         terms = reward_terms(pos[1:], np.repeat(np.array(info.goal)[None], horizon, 0), acts)
-        for i, spec in enumerate(self.specs):
-            ob = episode_observations(spec, readings).astype(np.float32)
+        obs = [episode_observations(spec, readings).astype(np.float32) for spec in self.specs]
+        for spec, ob in zip(self.specs, obs):
+            bad = ~np.isfinite(ob).all(1)
+            if bad.any() or not np.isfinite(terms.reward).all():
+                k = int(np.argmax(bad)) if bad.any() else -1
+                return self._skip(info, f'readings beyond float32 range at step {k} '
+                                        f'({spec.kind} observation)')
+        for i, ob in enumerate(obs):
             self.rows[i].append({'obs': ob[:-1], 'next_obs': ob[1:], 'action': acts,
                                  'reward': terms.reward, 'episode': np.full(horizon, info.index),
                                  'k': np.arange(horizon)})
@@ -366,7 +410,8 @@ class DatasetBuilder:
                                    cat('next_obs', spec.dim).astype(np.float32),
                                    np.zeros(n, bool), truncated,
                                    cat('episode').astype(np.int64), cat('k').astype(np.int64)))
-        report = dict(self.report, topics=sorted(self.stream.topics))
+        report = dict(self.report, topics=sorted(self.stream.topics),
+                      undecodable=dict(self.stream.undecodable))
         return out, report
 
 

@@ -9,11 +9,15 @@ dataset builder, the step replay of `gyre viz`, the benchmarks.
 from __future__ import annotations
 
 import functools
+import os
 import pathlib
 import struct
 import warnings
+import zlib
 from typing import Iterable, Iterator, NamedTuple
 
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_typestore
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -23,6 +27,32 @@ MAGIC = b'\x89MCAP0\r\n'
 def typestore():
     """The Jazzy message types (built once per process: rosbags generates code for them)."""
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+class CrcMcapWriter(McapWriter):
+    """rosbags' MCAP writer, but every chunk carries the CRC of its records (rosbags writes
+    0, "not computed"), so a reader finds corrupt bytes instead of decoding them."""
+
+    def close_chunk(self) -> None:
+        records = self.chunk.bio.getvalue()
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        # the chunk record starts at `start`: opcode, length, start and end time, size, CRC
+        self.bio.seek(start + 1 + 8 + 24)
+        self.bio.write(struct.pack('<I', zlib.crc32(records)))
+        self.bio.seek(end)
+
+
+def open_writer(path: pathlib.Path) -> Writer:
+    """An open rosbags Writer of a new bag directory (MCAP storage, rosbag2 version 9) whose
+    chunks carry CRCs."""
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    storage = getattr(writer, 'storage', None)
+    if type(storage) is McapWriter:
+        storage.__class__ = CrcMcapWriter
+    return writer
 
 
 class BagError(ValueError):
@@ -67,33 +97,73 @@ def _u64(b, o):
 
 def _str(b, o):
     n, o = _u32(b, o)
+    if o + n > len(b):
+        raise struct.error(f'a string of {n} bytes overruns its record')
     return bytes(b[o:o + n]).decode(), o + n
 
 
-def _decompress(kind: str, data: bytes, size: int, path) -> bytes:
-    if kind == '':
-        return data
-    if kind == 'zstd':
-        try:
-            from compression import zstd  # type: ignore[import-not-found]
-        except ImportError:
-            from backports import zstd  # type: ignore[no-redef]
-        return zstd.decompress(data)
-    if kind == 'lz4':
-        from lz4.frame import decompress
-        return decompress(data)
-    raise BagError(f'{path}: unsupported chunk compression {kind!r}')
+def _decompress(kind: str, data: bytes, size: int, path, at: int) -> bytes:
+    try:
+        if kind == '':
+            out = data
+        elif kind == 'zstd':
+            try:
+                from compression import zstd  # type: ignore[import-not-found]
+            except ImportError:
+                from backports import zstd  # type: ignore[no-redef]
+            out = zstd.decompress(data)
+        elif kind == 'lz4':
+            from lz4.frame import decompress
+            out = decompress(data)
+        else:
+            raise BagError(f'{path}: unsupported chunk compression {kind!r} (chunk at byte '
+                           f'{at})')
+    except BagError:
+        raise
+    except Exception as e:  # noqa: BLE001 - each codec raises its own types
+        raise BagError(f'{path}: chunk at byte {at} does not decompress ({kind}: '
+                       f'{type(e).__name__})') from None
+    if len(out) != size:
+        raise BagError(f'{path}: chunk at byte {at} holds {len(out)} bytes, its header says '
+                       f'{size}')
+    return out
+
+
+def _chunk_records(body: bytes, path, at: int) -> bytes:
+    """The records of a chunk record's body, decompressed and checked against the chunk's
+    CRC (0: the writer computed none)."""
+    try:
+        o = 16
+        usize, o = _u64(body, o)
+        crc, o = _u32(body, o)
+        comp, o = _str(body, o)
+        n, o = _u64(body, o)
+    except (struct.error, UnicodeDecodeError) as e:
+        raise BagError(f'{path}: corrupt chunk header at byte {at} ({e})') from None
+    if o + n > len(body):
+        raise BagError(f'{path}: chunk at byte {at} claims {n} record bytes, holds '
+                       f'{len(body) - o}')
+    if usize > MAX_CHUNK:
+        raise BagError(f'{path}: chunk at byte {at} claims {usize} bytes uncompressed')
+    records = _decompress(comp, bytes(body[o:o + n]), usize, path, at)
+    if crc and zlib.crc32(records) != crc:
+        raise BagError(f'{path}: chunk at byte {at} fails its CRC check (corrupt bytes)')
+    return records
 
 
 def read_mcap(path: pathlib.Path) -> Iterator[BagMessage]:
-    """Messages of one MCAP file in file order; stops at a truncated record with a warning."""
+    """Messages of one MCAP file in file order. A file cut short (a killed recorder) is read
+    up to its last complete record, with a warning; a corrupt one (a record longer than the
+    file, a chunk that fails its CRC, malformed records) raises BagError naming the file."""
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
     with open(path, 'rb') as f:
+        size = os.fstat(f.fileno()).st_size
         head = f.read(8)
         if head != MAGIC:
             raise BagError(f'{path}: not an MCAP file (bad magic {head!r})')
         while True:
+            at = f.tell()
             hdr = f.read(9)
             if len(hdr) == 0:
                 warnings.warn(f'{path}: file ends without an MCAP footer (recorder killed?); '
@@ -107,21 +177,22 @@ def read_mcap(path: pathlib.Path) -> Iterator[BagMessage]:
             op, length = hdr[0], struct.unpack_from('<Q', hdr, 1)[0]
             if op == 0x02:  # footer: the end
                 return
+            if length > size:
+                raise BagError(f'{path}: record at byte {at} (opcode {op:#x}) claims {length} '
+                               f'bytes, more than the whole file ({size}): corrupt')
             body = f.read(length)
             if len(body) < length:
                 warnings.warn(f'{path}: truncated record (opcode {op:#x}, {len(body)} of '
                               f'{length} bytes): lost the unfinished chunk', stacklevel=2)
                 return
             if op == 0x06:  # chunk
-                o = 16
-                usize, o = _u64(body, o)
-                _, o = _u32(body, o)
-                comp, o = _str(body, o)
-                n, o = _u64(body, o)
-                records = _decompress(comp, bytes(body[o:o + n]), usize, path)
-                yield from _records(records, schemas, channels, path)
+                yield from _records(_chunk_records(body, path, at), schemas, channels, path)
             elif op in (0x03, 0x04, 0x05):
                 yield from _records(hdr + body, schemas, channels, path)
+
+
+MAX_CHUNK = 1 << 31
+"""Largest uncompressed chunk accepted (recorders write a few MB)."""
 
 
 _RECORD = struct.Struct('<BQ')
@@ -152,17 +223,21 @@ def _records(buf: bytes, schemas, channels, path) -> Iterator[BagMessage]:
         e = s + length
         if e > size:
             raise BagError(f'{path}: corrupt chunk (record overruns it)')
-        if op == 0x03:
-            sid, p = _u16(buf, s)
-            name, p = _str(buf, p)
-            schemas[sid] = name
-        elif op == 0x04:
-            cid, p = _u16(buf, s)
-            sid, p = _u16(buf, p)
-            topic, p = _str(buf, p)
-            channels[cid] = (topic, schemas.get(sid, ''))
-            routes.pop(cid, None)
-        elif op == 0x05:  # shorter than its fixed fields
+        try:
+            if op == 0x03:
+                sid, p = _u16(buf, s)
+                name, p = _str(buf, p)
+                schemas[sid] = name
+            elif op == 0x04:
+                cid, p = _u16(buf, s)
+                sid, p = _u16(buf, p)
+                topic, p = _str(buf, p)
+                channels[cid] = (topic, schemas.get(sid, ''))
+                routes.pop(cid, None)
+        except (struct.error, UnicodeDecodeError) as err:
+            raise BagError(f'{path}: corrupt {"schema" if op == 3 else "channel"} record '
+                           f'({err})') from None
+        if op == 0x05:  # shorter than its fixed fields
             raise BagError(f'{path}: corrupt chunk (message record of {length} bytes)')
         o = e
 

@@ -22,11 +22,11 @@ import sys
 import time
 
 from rclpy.utilities import remove_ros_args
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import Writer
 
 from gyre_agent.base_node import LATCHED_QOS, READINGS_QOS, GyreNode, spin_node, topic_class
 from gyre_agent.contract import topics
-from gyre_trainer.data.mcap import typestore
+from gyre_trainer.data.mcap import open_writer, typestore
 
 
 CHECKPOINT_DELAY = 10  # odom messages after an episode start
@@ -57,8 +57,7 @@ class BagSink:
     def _open(self) -> None:
         self.part += 1
         path = self.out / f'part-{self.part:04d}' if self.split else self.out
-        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
+        self.writer = open_writer(path)
         self.connections = {}
         self.bytes = 0
         self.opened = time.monotonic()

@@ -44,6 +44,10 @@ def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
     """`updates` TD3 (cfg.bc_alpha = 0) or TD3+BC updates on a fixed dataset. Refuses a
     dataset with a non-finite value, and never returns an actor with non-finite weights."""
     spec = data.spec
+    for name in ('obs', 'next_obs', 'action', 'reward'):
+        if not np.isfinite(getattr(data, name)).all():
+            raise ValueError(f'the dataset holds non-finite {name} values: nothing trains on '
+                             'them (the dataset builder skips such episodes)')
     p = get_preset(preset)
     loc, scale = agent_normalisation([spec], p)
     td3 = BatchedTD3(cfg, [spec.dim], [seed])

@@ -20,6 +20,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import shutil
 import sys
 import time
 from collections import deque
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 
 from gyre_agent.contract.constants import HORIZON, U_MAX
-from gyre_agent.policy import Policy
+from gyre_agent.policy import Policy, atomic_torch_save, load_torch_file
 from gyre_sim.env import DoubleGyreNavVectorEnv
 from gyre_sim.episodes import Episodes, get_preset, heldout_episodes
 from gyre_sim.reward import is_success
@@ -42,6 +43,12 @@ from gyre_trainer.training.agents import (AgentSpec, agent_normalisation, env_se
 
 STATE_FORMAT = 'gyre.train_state/1'
 MA_WINDOW = 200
+RUN_FIXED = ('preset', 'eval_every', 'eval_episodes')
+"""Run options a resume must not change (they change the episodes or the validation)."""
+
+
+class ResumeMismatch(ValueError):
+    """--resume with settings that differ from the run's, naming each flag and both values."""
 REFILL_ROUNDS = 2
 """Collection rounds after a resume without replay buffer before updates start again."""
 
@@ -128,14 +135,50 @@ class Trainer:
                 'best': self.best, 'recent': [list(r) for r in self.recent],
                 'td3': self.td3.state_dict(), 'envs': envs,
                 'buffer': self.buffer.state_dict() if self.run.save_buffer else None,
+                'run': {k: getattr(self.run, k) for k in RUN_FIXED},
                 'torch_rng': torch.get_rng_state()}
 
-    def load_state_dict(self, s: dict[str, Any]) -> None:
+    def check_resume(self, s: dict[str, Any]) -> None:
+        """Refuse (ResumeMismatch, naming every flag with both values) a resume whose
+        settings would change the run: the agents, any TD3Config field but the number of
+        episodes (more episodes extend the run), the preset and the validation settings."""
         if s.get('format') != STATE_FORMAT:
-            raise ValueError(f'train state format {s.get("format")!r} is not {STATE_FORMAT!r}')
+            raise ResumeMismatch(f'train state format {s.get("format")!r} is not '
+                                 f'{STATE_FORMAT!r}')
         if s['labels'] != [a.label for a in self.agents]:
-            raise ValueError(f"train state holds agents {s['labels']}, this run has "
-                             f'{[a.label for a in self.agents]}')
+            raise ResumeMismatch(f"--resume: the run trains {s['labels']}, these flags give "
+                                 f'{[a.label for a in self.agents]}')
+        was = dict(s['config'])
+        now = dataclasses.asdict(self.cfg)
+        diffs = [(k, now[k], was[k]) for k in now if k != 'episodes' and k in was
+                 and now[k] != was[k]]
+        run = s.get('run') or self._run_json().get('run', {})
+        diffs += [(k, getattr(self.run, k), run[k]) for k in RUN_FIXED
+                  if k in run and getattr(self.run, k) != run[k]]
+        if diffs:
+            raise ResumeMismatch('--resume would change the run: ' + '; '.join(
+                f'--{k.replace("_", "-")} {new!r} (the run has {old!r})'
+                for k, new, old in diffs))
+        done = s['round'] * self.cfg.envs_per_agent
+        if self.cfg.episodes < done:
+            raise ResumeMismatch(f'--resume: --episodes {self.cfg.episodes} is fewer than the '
+                                 f'{done} episodes the run has done')
+        if s['buffer'] is not None and s['buffer']['size'] > self.buffer.capacity:
+            raise ResumeMismatch(f'--resume: the saved replay holds {s["buffer"]["size"]} '
+                                 f'transitions per agent, more than --episodes '
+                                 f'{self.cfg.episodes} can hold ({self.buffer.capacity})')
+        if self.cfg.episodes != was['episodes']:
+            print(f'# --resume: extending the run from {was["episodes"]} to '
+                  f'{self.cfg.episodes} episodes per agent', file=sys.stderr, flush=True)
+
+    def _run_json(self) -> dict:
+        try:
+            return json.loads((self.out / 'run.json').read_text())
+        except (OSError, json.JSONDecodeError):
+            return {}
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        self.check_resume(s)
         self.round, self.env_steps = s['round'], s['env_steps']
         self.update_credit, self.best = s['update_credit'], list(s['best'])
         self.recent = [deque(r, maxlen=MA_WINDOW) for r in s['recent']]
@@ -159,10 +202,7 @@ class Trainer:
         torch.set_rng_state(s['torch_rng'])
 
     def save_state(self) -> None:
-        path = self.out / 'train_state.pt'
-        tmp = path.with_name('train_state.pt.tmp')
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
+        atomic_torch_save(self.state_dict(), self.out / 'train_state.pt')
 
     def _truncate_logs(self) -> None:
         """On resume, drop log lines written after the checkpoint (no duplicates, no gaps)."""
@@ -183,18 +223,26 @@ class Trainer:
                 path.write_text(''.join(x + '\n' for x in keep))
 
     # ------------------------------------------------------------------ loop
-    def start(self, resume: bool) -> None:
+    def start(self, resume: bool, restart: bool = False) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
         state_path = self.out / 'train_state.pt'
         if resume:
             if not state_path.exists():
-                raise FileNotFoundError(f'--resume: no {state_path} to resume from')
-            self.load_state_dict(torch.load(state_path, weights_only=True))
+                raise FileNotFoundError(
+                    f'--resume: no {state_path} to resume from (the run stopped before its '
+                    'first save); --restart starts it again from scratch')
+            self.load_state_dict(load_torch_file(state_path, 'train state'))
             self._truncate_logs()
         else:
-            if state_path.exists() or any((self.out / a.label).exists() for a in self.agents):
-                raise FileExistsError(f'{self.out} already holds a run; pass --resume to '
-                                      f'continue it or choose another --out')
+            held = [p for p in [state_path, self.out / 'run.json',
+                                *(self.out / a.label for a in self.agents)] if p.exists()]
+            if held and restart:
+                for p in held:
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+            elif held:
+                raise FileExistsError(f'{self.out} already holds a run; --resume continues it, '
+                                      '--restart starts it again (deleting what is there), or '
+                                      'choose another --out')
             for i, (a, env) in enumerate(zip(self.agents, self.envs)):
                 self._agent_dir(i).mkdir(parents=True)
                 env.reset(seed=env_seeds(a.seed, self.cfg.envs_per_agent))
@@ -204,10 +252,10 @@ class Trainer:
                     'command': self.command}
             (self.out / 'run.json').write_text(json.dumps(meta, indent=2) + '\n')
 
-    def train(self, resume: bool = False) -> None:
+    def train(self, resume: bool = False, restart: bool = False) -> None:
         if self.run.threads:
             torch.set_num_threads(self.run.threads)
-        self.start(resume)
+        self.start(resume, restart)
         cfg, n = self.cfg, self.cfg.envs_per_agent
         obs = self._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
                                for env in self.envs])
