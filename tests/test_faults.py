@@ -25,7 +25,7 @@ from gyre_agent.contract import codec, topics
 from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import CheckpointError, Policy
 from gyre_sim.simulator import SimConfig, Simulator
-from gyre_trainer.closed_loop import node_command, processes, stop
+from gyre_trainer.closed_loop import node_command, processes
 from gyre_trainer.data.dataset import build_transitions
 from gyre_trainer.data.mcap import BagError, read_messages
 

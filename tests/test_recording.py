@@ -280,8 +280,7 @@ def test_gyre_loop_two_iterations(tmp_path):
 
 
 def test_fast_cdr_decoder_equals_rosbags(recorded):
-    from gyre_agent.contract.codec import (decode, fast_decode, odom_ground_velocity,
-                                           odom_position, stamp_to_ns)
+    from gyre_agent.contract.codec import decode, fast_decode, odom_ground_velocity, stamp_to_ns
     from gyre_trainer.data.mcap import typestore
     bag, _ = recorded
     ts = typestore()

@@ -84,12 +84,14 @@ def check_episodes(rrd, bag, rows, track='robot', live=False):
         np.testing.assert_array_equal(np.array([p[0] for p in pos]),
                                       ref.astype(np.float32))
         # the local-flow arrow (flow model at the robot) equals the noise-free reading
-        _, vec = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/flow_here', 'Arrows2D:vectors')
+        _, vec = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/flow_here',
+                                        'Arrows2D:vectors')
         np.testing.assert_allclose(np.array([v[0] for v in vec]), flows[r['episode']],
                                    atol=1e-6)
         # command arrows: the applied commands (viz_node derives them from odom's ground
         # velocity, the replay reads cmd_vel/applied)
-        tc, cmd = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/command', 'Arrows2D:vectors')
+        tc, cmd = rrd_reader.read_entity(str(rrd), f'{root}/map/{track}/command',
+                                         'Arrows2D:vectors')
         assert len(tc) == HORIZON
         np.testing.assert_allclose(np.array([c[0] for c in cmd]),
                                    np.array([applied[int(ns)] for ns in tc]), atol=1e-6)
@@ -100,7 +102,8 @@ def check_episodes(rrd, bag, rows, track='robot', live=False):
         path = np.concatenate([seg[:, 0], seg[-1:, 1]])
         np.testing.assert_array_equal(path, ref.astype(np.float32))
         # scalars recomputed from the topics agree with sim_node's own episode summary
-        _, hits = rrd_reader.read_entity(str(rrd), f'{root}/metrics/{track}/hits', 'Scalars:scalars')
+        _, hits = rrd_reader.read_entity(str(rrd), f'{root}/metrics/{track}/hits',
+                                         'Scalars:scalars')
         assert hits[-1] == [float(r['hits'])]
         _, ret = rrd_reader.read_entity(str(rrd), f'{root}/metrics/{track}/cumulative_reward',
                                  'Scalars:scalars')
@@ -121,7 +124,8 @@ def test_viz_node_logs_live_episodes(live):
     assert rrd.exists()
     check_episodes(rrd, bag, rows, live=True)
     # a saved file gets its blueprint once, at close: one map view per episode
-    assert rrd_reader.blueprint_map_views(str(rrd)) == [viz.episode_root(r['episode']) for r in rows]
+    assert rrd_reader.blueprint_map_views(str(rrd)) == [viz.episode_root(r['episode'])
+                                                        for r in rows]
 
 
 def test_gyre_viz_replays_a_bag_into_the_same_views(live):

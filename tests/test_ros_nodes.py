@@ -1,7 +1,9 @@
 """sim_node + policy_node as real processes over Fast DDS (localhost rule, own domain)."""
 from __future__ import annotations
 
+import json
 import pathlib
+import re
 import subprocess
 import sys
 import time
@@ -280,6 +282,19 @@ def test_colcon_build_yields_runnable_nodes(tmp_path, ros_domain):
                        timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'episode 0: success=' in r.stderr + r.stdout
+    shipped = tmp_path / 'install/gyre_agent/share/gyre_agent/checkpoints/velhist.pt'
+    assert shipped.exists()
+    # colcon test runs the package's own tests
+    r = subprocess.run([str(colcon), '--log-base', str(tmp_path / 'log'), 'test',
+                        '--base-paths', str(REPO / 'ros_ws' / 'src'),
+                        '--build-base', str(tmp_path / 'build'),
+                        '--install-base', str(tmp_path / 'install'),
+                        '--packages-select', 'gyre_agent', '--event-handlers', 'console_direct+',
+                        '--pytest-args', '-q', '-p', 'no:cacheprovider'],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert re.search(r'(\d+) passed', r.stdout) and int(
+        re.search(r'(\d+) passed', r.stdout).group(1)) > 50, r.stdout[-2000:]
 
 
 def test_oracle_runs_in_policy_node_as_in_process(tmp_path, ros_domain):
@@ -291,3 +306,33 @@ def test_oracle_runs_in_policy_node_as_in_process(tmp_path, ros_domain):
     ref = evaluate(make_controller('oracle'), pinned=seeded_episodes('paper', 1, 11))
     assert rows[0]['hits'] == int(ref.hits[0])
     assert rows[0]['return'] == pytest.approx(float(ref.returns[0]), rel=1e-9)
+
+
+def test_policy_node_from_ros_parameters_and_a_params_file(tmp_path, ros_domain,
+                                                            listener_factory):
+    """policy_node's checkpoint given only as a ROS parameter (a shipped name, from the
+    params file the package installs) closes lockstep episodes; the file it loaded is its
+    read-only parameter checkpoint_path."""
+    from rcl_interfaces.srv import GetParameters
+    _, env = ros_domain
+    listener = listener_factory()
+    params = REPO / 'src' / 'gyre_sim' / 'config' / 'lockstep_eval.yaml'
+    summary = tmp_path / 'summary.jsonl'
+    pol = node_command('gyre_agent.policy_node', ros_args=['--params-file', str(params)])
+    sim = node_command('gyre_sim.sim_node', ros_args=[
+        '--params-file', str(params), '-p', 'episodes:=1', '-p', 'horizon:=120',
+        '-p', f'summary_path:={summary}'])
+    with processes([pol, sim], env, tmp_path / 'logs') as procs:
+        client = listener.node.create_client(GetParameters, '/policy_node/get_parameters')
+        assert client.wait_for_service(timeout_sec=30)
+        fut = client.call_async(GetParameters.Request(names=['checkpoint_path', 'ckpt',
+                                                             'use_sim_time']))
+        end = time.monotonic() + 10
+        while not fut.done() and time.monotonic() < end:
+            time.sleep(0.02)
+        path, ckpt, sim_time = fut.result().values
+        assert path.string_value == str((REPO / 'checkpoints' / 'velhist.pt').resolve())
+        assert ckpt.string_value == 'velhist.pt' and sim_time.bool_value
+        assert procs[1].wait(120) == 0
+    (row,) = [json.loads(x) for x in summary.read_text().splitlines()]
+    assert row['steps'] == 120 and 'aborted' not in row

@@ -12,8 +12,12 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # the shipped checkpoints, found by name (gyre_agent.policy.resolve_checkpoint)
+        ('share/' + package_name + '/checkpoints', glob('../../checkpoints/*.pt')),
     ],
     install_requires=['setuptools', 'numpy', 'torch'],
+    extras_require={'test': ['pytest']},
+    tests_require=['pytest'],
     zip_safe=True,
     maintainer='gyre developers',
     maintainer_email='dev@gyre.invalid',

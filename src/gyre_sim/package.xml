@@ -16,7 +16,8 @@
     <exec_depend>std_srvs</exec_depend>
     <exec_depend>python3-numpy</exec_depend>
     <exec_depend>python3-matplotlib</exec_depend>
-    <!-- rerun-sdk has no rosdep key: it comes from PyPI (requirements.lock, docker/) -->
+    <!-- gymnasium and rerun-sdk have no rosdep keys: they come from PyPI
+         (requirements.lock, docker/) -->
 
   <test_depend>python3-pytest</test_depend>
 

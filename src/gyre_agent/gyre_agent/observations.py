@@ -18,7 +18,9 @@ import dataclasses
 import numpy as np
 
 from gyre_agent.contract import sensors as table
+from gyre_agent.contract.constants import DT, HORIZON
 from gyre_agent.contract.readings import Readings
+from gyre_agent.contract.sensors import sensor_of_feature
 
 PARAM_NAMES = {'eps': ('eps', 'omega'), 'A': ('A', 'omega')}
 
@@ -209,3 +211,31 @@ def _layout(spec: ObservationSpec, r: Readings, window: np.ndarray | None) -> np
         out[:, col] = r.A if spec.varied == 'A' else r.eps
         out[:, col + 1] = r.omega
     return out
+
+
+def normalisation(spec: ObservationSpec, A_max: float, eps_max: float = 0.5,
+                  horizon_s: float = HORIZON * DT) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed per-feature (loc, scale) so every input is O(1) for the preset's flow strength:
+    t around the episode's middle, d_y by half the domain height, a sensor's readings by its
+    table scale (flow velocity by pi A_max, vorticity by 2 pi^2 A_max), the parameters around
+    the middle of their ranges."""
+    loc, scale = [], []
+    for name in spec.feature_names():
+        sensor = sensor_of_feature(name)
+        if sensor is not None:
+            loc.append(0.0), scale.append(sensor.scale(A_max))
+        elif name == 't':
+            loc.append(horizon_s / 2), scale.append(horizon_s / 2)
+        elif name == 'd_x':
+            loc.append(0.0), scale.append(1.0)
+        elif name == 'd_y':
+            loc.append(0.0), scale.append(0.5)
+        elif name == 'omega':
+            loc.append(1.3), scale.append(0.8)
+        elif name == 'eps':
+            loc.append(eps_max / 2), scale.append(max(eps_max / 2, 1e-3))
+        elif name == 'A':
+            loc.append(A_max / 2), scale.append(max(A_max / 2, 1e-3))
+        else:  # pragma: no cover - feature_names() and this table move together
+            raise AssertionError(name)
+    return np.asarray(loc, np.float32), np.asarray(scale, np.float32)

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from gyre_agent.contract.readings import Readings
-from gyre_agent.observations import KINDS, ObservationBuilder, ObservationSpec, episode_observations
+from gyre_agent.observations import (KINDS, ObservationBuilder, ObservationSpec,
+                                    episode_observations)
 
 
 def readings(n, k, rng=None):

@@ -13,13 +13,15 @@ import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y, HORIZON
 from gyre_agent.contract.readings import Readings
-from gyre_agent.observations import ObservationBuilder, ObservationSpec
+from gyre_agent.contract.sensors import sensor_of_feature
+from gyre_agent.observations import ObservationBuilder, ObservationSpec, normalisation
 from gyre_sim import dynamics
-from gyre_sim.episodes import HORIZON, PIN_KEYS, Episodes, Preset, draw_episode, get_preset
+from gyre_sim.episodes import PIN_KEYS, Episodes, Preset, draw_episode, get_preset
 from gyre_sim.flow import fields
 from gyre_sim.reward import ALPHA, DELTA, is_success, reward_terms
-from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng, read_sensors
+from gyre_sim.sensors import BOUNDS, add_sensor_noise, check_noise, noise_rng, read_sensors
 
 
 def make_spec(observation: str | ObservationSpec, memory: int, with_params: bool,
@@ -133,34 +135,123 @@ def _episode_of(rng: np.random.Generator, preset: Preset, options: Mapping | Non
     return draw_episode(rng, preset, pinned)
 
 
-class DoubleGyreNavEnv(gym.Env):
-    """Navigate to a goal and keep station in the double gyre; one episode.
+def observation_bounds(spec: ObservationSpec, preset: Preset, horizon: int,
+                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Finite (low, high) float32 bounds of every observation feature, from the physics:
+    the episode's duration, the domain, each sensor's largest reading under the preset, the
+    preset's parameter ranges. Sensors without a registered bound are unbounded."""
+    low, high = [], []
+    A_max, eps_max = preset.A[1], preset.eps[1]
+    for name in spec.feature_names():
+        sensor = sensor_of_feature(name)
+        if sensor is not None:
+            channel = sensor.features.index(name.split('[', 1)[0])
+            bound = BOUNDS.get(sensor.name)
+            b = float(bound(A_max, eps_max)[channel]) if bound else np.inf
+            lo, hi = -b, b
+        elif name == 't':
+            lo, hi = 0.0, horizon * dt
+        elif name == 'd_x':
+            lo, hi = -DOMAIN_X, DOMAIN_X
+        elif name == 'd_y':
+            lo, hi = -DOMAIN_Y, DOMAIN_Y
+        else:  # a flow parameter
+            lo, hi = getattr(preset, name)
+        low.append(lo), high.append(hi)
+    low, high = np.asarray(low), np.asarray(high)
+    pad = 1e-6 * np.maximum(np.abs(low), np.abs(high)) + 1e-9  # float32 rounding
+    return (low - pad).astype(np.float32), (high + pad).astype(np.float32)
 
-    Observation: float32 vector in the DESIGN.md layout of `observation`; action: command
-    (u_x, u_y) in m/s, saturated per component to 0.2. Truncated after 800 steps, never
-    terminated. info carries distance_cost, control_cost, hits and is_success.
+
+class DoubleGyreNavEnv(gym.Env):
+    """Navigate to a goal and keep station in a double-gyre flow faster than the robot.
+
+    ## Description
+    A robot in the domain (0, 2) x (0, 1) m drifts with the parametric double-gyre flow
+    psi = A sin(pi f) sin(pi y), f = a x^2 + b x, a = eps sin(omega t), b = 1 - 2a, and
+    adds its own velocity command, at most 0.2 m/s per component: a third of the flow's
+    top speed. It must reach a random goal and stay within 0.055 m of it. The paper:
+    "Flow-aware Optimal Navigation in Unsteady Flows through Reinforcement Learning".
+
+    ## Action space
+    `Box(-0.2, 0.2, (2,), float32)`: the command (u_x, u_y) in m/s, held for one step of
+    dt = 0.1 s; larger commands are saturated per component (info['applied_action']).
+
+    ## Observation space
+    `Box(low, high, (dim,), float32)` in the layout of `observation` (docs/design.md), with
+    d = robot - goal: naive (t, d_x, d_y); velocity (d, v_x, v_y); vorticity (d, zeta);
+    velocity_history / vorticity_history (d and the last `memory` readings, newest first);
+    `with_params` appends (eps, omega) under preset paper, (A, omega) under paper-literal.
+    The bounds come from the physics (the domain, the flow's largest velocity and vorticity
+    under the preset). Raw SI values, or with `normalize=True` the fixed per-feature
+    scaling gyre's own policies apply ((obs - loc) / scale, about [-1, 1]; the loc and
+    scale are `observation_loc` and `observation_scale`).
+
+    ## Rewards
+    r = -|x' - g|^2 - 10 |u|^2 + [|x' - g| < 0.055]: distance cost, control cost (u as
+    applied) and a bonus inside the target circle; info holds distance_cost, control_cost,
+    hits (bonus steps so far) and is_success (hits > 100).
+
+    ## Starting state
+    Start and goal uniform in [0.1, 1.9] x [0.1, 0.9], omega ~ U[0.5, 2 pi/3], and by
+    preset: `paper` A = 0.1, eps ~ U[0, 0.5]; `paper-literal` A ~ U[0, 0.5], eps = 0.1.
+    `reset(options=...)` pins any of start, goal, A, eps, omega; `ranges` changes the draws.
+
+    ## Episode end
+    Truncated after `horizon` (800) steps, never terminated (the task is to keep station).
+
+    ## Arguments
+    `gym.make('gyre_sim/DoubleGyreNav-v0', observation='velocity_history', memory=10,
+    with_params=False, preset='paper', dt=0.1, horizon=800, integrator='rk4', ranges=None,
+    normalize=False, render_mode=None)`. `ranges` maps preset range names (start_x,
+    start_y, goal_x, goal_y, A, eps, omega) to (low, high); unknown arguments are a
+    TypeError. render_mode 'rgb_array': render() returns a (200, 400, 3) uint8 frame of the
+    vorticity field, the target circle, the trail and the robot.
+
+    ## Version history
+    v0: the paper's task; DoubleGyreNavVectorEnv is its vector form (same draws and
+    numbers for the same seeds).
     """
 
-    metadata = {'render_modes': []}
+    metadata = {'render_modes': ['rgb_array'], 'render_fps': 10}
 
     def __init__(self, observation: str | ObservationSpec = 'velocity_history', memory: int = 10,
                  with_params: bool = False, preset: str | Preset = 'paper',
                  dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
-                 **ranges: tuple[float, float]) -> None:
-        self.preset = get_preset(preset).with_ranges(**ranges) if ranges else get_preset(preset)
+                 ranges: Mapping[str, tuple[float, float]] | None = None,
+                 normalize: bool = False, render_mode: str | None = None) -> None:
+        if render_mode not in (None, *self.metadata['render_modes']):
+            raise ValueError(f'render_mode {render_mode!r} is not one of '
+                             f'{[None, *self.metadata["render_modes"]]}')
+        self.render_mode = render_mode
+        self.preset = _preset(preset, ranges)
         self.spec_obs = make_spec(observation, memory, with_params, self.preset)
         self.core = NavigationCore(1, self.spec_obs, self.preset, dt, horizon, integrator)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.spec_obs.dim,),
-                                                np.float32)
+        self.normalize = bool(normalize)
+        self.observation_loc, self.observation_scale = normalisation(
+            self.spec_obs, self.preset.A[1], self.preset.eps[1], horizon * dt)
+        low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt)
+        if self.normalize:
+            low = (low - self.observation_loc) / self.observation_scale
+            high = (high - self.observation_loc) / self.observation_scale
+        self.observation_space = gym.spaces.Box(low, high, (self.spec_obs.dim,), np.float32)
         self.action_space = gym.spaces.Box(-dynamics.U_MAX, dynamics.U_MAX, (2,), np.float32)
         self._needs_reset = True
+        self._trail: list[np.ndarray] = []
+
+    def _obs(self, obs: np.ndarray) -> np.ndarray:
+        obs = obs[0].astype(np.float32)
+        if self.normalize:
+            obs = (obs - self.observation_loc) / self.observation_scale
+        return obs
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         ep = _episode_of(self.np_random, self.preset, options, None)
         obs = self.core.start(ep, np.ones(1, dtype=bool))
         self._needs_reset = False
-        return obs[0].astype(np.float32), self._info_start()
+        self._trail = [self.core.position[0].copy()]
+        return self._obs(obs), self._info_start()
 
     def _info_start(self) -> dict[str, Any]:
         ep = self.core.episodes
@@ -176,11 +267,40 @@ class DoubleGyreNavEnv(gym.Env):
         obs, terms = self.core.step(a[None])
         truncated = bool(self.core.k[0] >= self.core.horizon)
         self._needs_reset = truncated
+        self._trail.append(self.core.position[0].copy())
         info = {k: (v[0] if v.ndim == 1 else v[0].copy()) for k, v in terms.items()
                 if k != 'reward'}
         info['position'] = self.core.position[0]
-        return (obs[0].astype(np.float32), float(terms['reward'][0]), False, truncated,
+        return (self._obs(obs), float(terms['reward'][0]), False, truncated,
                 {k: (v.item() if isinstance(v, np.generic) else v) for k, v in info.items()})
+
+    def render(self) -> np.ndarray | None:
+        """render_mode 'rgb_array': the current frame (gyre_sim.render.frame)."""
+        if self.render_mode is None:
+            gym.logger.warn('render() without a render_mode: make the env with '
+                            "render_mode='rgb_array'")
+            return None
+        if not self._trail:
+            raise RuntimeError('render() before reset()')
+        from gyre_sim.render import frame  # noqa: PLC0415 - matplotlib's colour map
+        ep = self.core.episodes
+        return frame(float(self.core.t[0]), float(ep.A[0]), float(ep.eps[0]),
+                     float(ep.omega[0]), ep.goal[0], np.stack(self._trail))
+
+
+def _preset(preset: str | Preset, ranges: Mapping[str, tuple[float, float]] | None) -> Preset:
+    base = get_preset(preset)
+    if not ranges:
+        return base
+    if not isinstance(ranges, Mapping):
+        raise TypeError(f'ranges must map range names to (low, high), got {ranges!r}')
+    unknown = sorted(set(ranges) - set(RANGE_NAMES))
+    if unknown:
+        raise TypeError(f'unknown ranges {unknown}; the preset has {list(RANGE_NAMES)}')
+    return base.with_ranges(**ranges)
+
+
+RANGE_NAMES = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
 
 
 class DoubleGyreNavVectorEnv(VectorEnv):
@@ -197,14 +317,21 @@ class DoubleGyreNavVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, observation: str | ObservationSpec = 'velocity_history',
                  memory: int = 10, with_params: bool = False, preset: str | Preset = 'paper',
                  dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
-                 **ranges: tuple[float, float]) -> None:
+                 ranges: Mapping[str, tuple[float, float]] | None = None,
+                 render_mode: str | None = None, max_episode_steps: int | None = None) -> None:
         if num_envs < 1:
             raise ValueError(f'num_envs must be >= 1, got {num_envs}')
+        if max_episode_steps is not None:  # gym.make_vec passes the registry's time limit
+            horizon = min(horizon, int(max_episode_steps))
+        if render_mode is not None:
+            raise ValueError('the vector env has no render mode; render a DoubleGyreNavEnv')
         self.num_envs = num_envs
-        self.preset = get_preset(preset).with_ranges(**ranges) if ranges else get_preset(preset)
+        self.render_mode = None
+        self.preset = _preset(preset, ranges)
         self.spec_obs = make_spec(observation, memory, with_params, self.preset)
         self.core = NavigationCore(num_envs, self.spec_obs, self.preset, dt, horizon, integrator)
-        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (self.spec_obs.dim,),
+        low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt)
+        self.single_observation_space = gym.spaces.Box(low, high, (self.spec_obs.dim,),
                                                        np.float32)
         self.single_action_space = gym.spaces.Box(-dynamics.U_MAX, dynamics.U_MAX, (2,),
                                                   np.float32)
@@ -275,4 +402,4 @@ def register() -> None:
     if env_id not in gym.registry:
         gym.register(env_id, entry_point='gyre_sim.env:DoubleGyreNavEnv',
                      vector_entry_point='gyre_sim.env:DoubleGyreNavVectorEnv',
-                     disable_env_checker=False)
+                     max_episode_steps=HORIZON, disable_env_checker=False)

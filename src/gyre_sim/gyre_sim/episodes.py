@@ -14,7 +14,7 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y, HORIZON
+from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
 
 HELDOUT_TAG = 0x67797265  # 'gyre': first entropy word of every held-out episode stream
 

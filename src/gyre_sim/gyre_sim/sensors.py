@@ -8,7 +8,8 @@ contract's table plus one register_reading() here (docs/recipes.md).
 """
 from __future__ import annotations
 
-from typing import Callable, Mapping
+import math
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -18,20 +19,35 @@ from gyre_sim.flow import FlowFields
 
 ReadingFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                             np.ndarray, FlowFields], np.ndarray]
+BoundFunction = Callable[[float, float], Sequence[float]]
+"""(largest A, largest eps) of a preset -> the largest |reading| per channel."""
 READERS: dict[str, ReadingFunction] = {}
+BOUNDS: dict[str, BoundFunction] = {}
 NOISE_STREAM = 0x6E6F6973  # 'nois': second entropy word of every sensor-noise stream
 
 
-def register_reading(name: str, fn: ReadingFunction) -> None:
+def register_reading(name: str, fn: ReadingFunction, bound: BoundFunction | None = None) -> None:
+    """The reading of sensor `name`, and (for the env's observation space) the largest
+    magnitude it takes per channel under a preset (None: unbounded)."""
     READERS[name] = fn
+    if bound is not None:
+        BOUNDS[name] = bound
 
 
 def unregister_reading(name: str) -> None:
     READERS.pop(name, None)
+    BOUNDS.pop(name, None)
 
 
-register_reading('velocity', lambda x, y, t, A, eps, omega, ff: np.stack([ff.vx, ff.vy], 1))
-register_reading('vorticity', lambda x, y, t, A, eps, omega, ff: ff.vorticity[:, None])
+def _vorticity_bound(A: float, eps: float) -> list[float]:
+    # |zeta| <= pi^2 A (f'^2 + 1) + 2 a pi A with |f'| = |2 a x + 1 - 2a| <= 1 + 2 eps
+    return [math.pi ** 2 * A * ((1 + 2 * eps) ** 2 + 1) + 2 * eps * math.pi * A]
+
+
+register_reading('velocity', lambda x, y, t, A, eps, omega, ff: np.stack([ff.vx, ff.vy], 1),
+                 lambda A, eps: [math.pi * A, math.pi * A * (1 + 2 * eps)])
+register_reading('vorticity', lambda x, y, t, A, eps, omega, ff: ff.vorticity[:, None],
+                 _vorticity_bound)
 
 
 def read_sensors(x, y, t, A, eps, omega, ff: FlowFields) -> dict[str, np.ndarray]:

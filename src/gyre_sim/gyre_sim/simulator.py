@@ -14,14 +14,14 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from gyre_agent.contract import codec, topics
-from gyre_agent.contract.constants import NS_PER_S
+from gyre_agent.contract.constants import HORIZON, NS_PER_S
 from gyre_agent.contract.sensors import SENSORS
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.readings import Readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.env import NavigationCore, check_actions
-from gyre_sim.episodes import HORIZON, PIN_KEYS, draw_episode, get_preset
+from gyre_sim.episodes import PIN_KEYS, draw_episode, get_preset
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
 MODES = ('lockstep', 'realtime')

@@ -32,7 +32,8 @@ import rerun.blueprint as rrb
 from gyre_agent.contract.assembler import Step
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
-from gyre_sim.flow import fields, sample_grid, velocity
+from gyre_sim.flow import fields, velocity
+from gyre_sim.render import colourise, vorticity_limit
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
 SIM_TIME = 'sim_time'
@@ -129,25 +130,6 @@ def open_recording(application_id: str, sink: str = 'auto', target: str = '',
         print(f'rerun: data served on {bind} ({url})'
               + (', web viewer on http://localhost:9090' if web_viewer else ''), flush=True)
     return rec
-
-
-@functools.lru_cache(maxsize=1)
-def _lut() -> np.ndarray:
-    from matplotlib import colormaps  # noqa: PLC0415 - matplotlib is slow to import
-    return (colormaps['RdBu_r'](np.linspace(0.0, 1.0, 256))[:, :3] * 255).astype(np.uint8)
-
-
-def colourise(values: np.ndarray, limit: float) -> np.ndarray:
-    """Map values in [-limit, limit] to RGB uint8 with a diverging map (blue < 0 < red)."""
-    idx = np.clip((values / limit + 1.0) * 127.5, 0, 255).astype(np.int64)
-    return _lut()[idx]
-
-
-def vorticity_limit(A: float, eps: float, omega: float) -> float:
-    """Colour-scale bound: the largest |zeta| over the domain and one flow period."""
-    period = 2 * np.pi / omega
-    return float(max(np.abs(sample_grid(t, A, eps, omega, 61, 31).vorticity).max()
-                     for t in np.linspace(0, period, 9)) or 1.0)
 
 
 def episode_root(index: int, namespace: str = '') -> str:

@@ -11,7 +11,7 @@ set a range before launching. The shipped parameter files are in share/gyre_sim/
 import os
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable, Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -52,7 +52,10 @@ def _nodes(context):
     actions += [
         Node(package='gyre_agent', executable='policy_node', namespace=ns, output='screen',
              parameters=[*files, policy]),
+        # the launch ends when the simulator has run its episodes (the recorder then closes
+        # its bag on the SIGINT launch sends)
         Node(package='gyre_sim', executable='sim_node', namespace=ns, output='screen',
+             on_exit=Shutdown(reason='sim_node finished its episodes'),
              parameters=[*files, {'mode': get('mode'), 'episodes': int(get('episodes')),
                                   'seed': int(get('seed')), 'preset': get('preset'),
                                   'real_time_factor': float(get('real_time_factor')),

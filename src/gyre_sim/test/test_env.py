@@ -1,3 +1,5 @@
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -13,9 +15,43 @@ ENV_ID = 'gyre_sim/DoubleGyreNav-v0'
 
 
 @pytest.mark.parametrize('kind', KINDS)
-def test_check_env(kind):
-    env = gym.make(ENV_ID, observation=kind, memory=4, with_params=True)
-    check_env(env.unwrapped, skip_render_check=True)
+@pytest.mark.parametrize('preset', ['paper', 'paper-literal'])
+def test_check_env_without_a_warning(kind, preset):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        env = gym.make(ENV_ID, observation=kind, memory=4, with_params=True, preset=preset,
+                       render_mode='rgb_array')
+        check_env(env.unwrapped)
+    assert not caught, [str(w.message) for w in caught]
+    assert np.isfinite(env.observation_space.low).all()
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_observations_stay_inside_the_physical_bounds(kind):
+    for preset in ('paper', 'paper-literal'):
+        v = DoubleGyreNavVectorEnv(64, kind, memory=3, with_params=True, preset=preset)
+        obs, _ = v.reset(seed=1)
+        space = v.single_observation_space
+        rng = np.random.default_rng(0)
+        for _ in range(800):
+            obs, *_ = v.step(rng.uniform(-0.2, 0.2, (64, 2)))
+            assert (obs >= space.low).all() and (obs <= space.high).all()
+
+
+def test_render_and_normalized_observations():
+    env = gym.make(ENV_ID, render_mode='rgb_array', normalize=True)
+    assert env.spec.max_episode_steps == 800
+    assert env.metadata['render_modes'] == ['rgb_array'] and env.metadata['render_fps'] == 10
+    obs, _ = env.reset(seed=2)
+    raw = DoubleGyreNavEnv()
+    raw_obs, _ = raw.reset(seed=2)
+    u = env.unwrapped
+    np.testing.assert_allclose(obs, (raw_obs - u.observation_loc) / u.observation_scale,
+                               rtol=1e-6)
+    for _ in range(20):
+        env.step(np.array([0.1, 0.0]))
+    f = env.render()
+    assert f.shape == (200, 400, 3) and f.dtype == np.uint8 and f.std() > 10
 
 
 def test_make_and_pinned_reset():
@@ -67,7 +103,13 @@ def test_bad_construction_rejected():
     with pytest.raises(ValueError, match='M must be >= 1'):
         DoubleGyreNavEnv('velocity_history', memory=0)
     with pytest.raises(ValueError, match='empty'):
-        DoubleGyreNavEnv(omega=(2.0, 1.0))
+        DoubleGyreNavEnv(ranges={'omega': (2.0, 1.0)})
+    with pytest.raises(TypeError, match="unknown ranges \\['omgea'\\]"):
+        DoubleGyreNavEnv(ranges={'omgea': (2.0, 1.0)})
+    with pytest.raises(TypeError, match='memroy'):
+        gym.make(ENV_ID, memroy=5)
+    with pytest.raises(ValueError, match='render_mode'):
+        DoubleGyreNavEnv(render_mode='human')
     with pytest.raises(ValueError, match='outside the domain'):
         DoubleGyreNavEnv().reset(options={'start': (3.0, 0.5)})
     venv = DoubleGyreNavVectorEnv(4)

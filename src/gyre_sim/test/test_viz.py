@@ -6,7 +6,7 @@ import pytest
 import rrd_reader  # tests/rrd_reader.py (conftest puts tests/ on the path)
 
 from gyre_agent.contract.episode import EpisodeInfo
-from gyre_sim import viz
+from gyre_sim import render, viz
 from gyre_sim.flow import sample_grid
 from gyre_sim.reward import reward_terms
 
@@ -16,7 +16,7 @@ INFO = EpisodeInfo(index=7, start_ns=5_000_000_000, dt_ns=100_000_000, horizon=4
 
 
 def test_colourise_is_a_diverging_map_clipped_at_the_limit():
-    c = viz.colourise(np.array([-2.0, -1.0, 0.0, 1.0, 2.0]), 1.0)
+    c = render.colourise(np.array([-2.0, -1.0, 0.0, 1.0, 2.0]), 1.0)
     assert c.dtype == np.uint8 and c.shape == (5, 3)
     assert np.array_equal(c[0], c[1]) and np.array_equal(c[3], c[4])  # clipped
     assert c[1][2] > c[1][0] and c[3][0] > c[3][2]  # blue below zero, red above
@@ -24,7 +24,7 @@ def test_colourise_is_a_diverging_map_clipped_at_the_limit():
 
 
 def test_vorticity_limit_bounds_the_field():
-    lim = viz.vorticity_limit(0.1, 0.3, 1.2)
+    lim = render.vorticity_limit(0.1, 0.3, 1.2)
     for t in np.linspace(0, 20, 13):
         assert np.abs(sample_grid(t, 0.1, 0.3, 1.2, 201, 101).vorticity).max() <= lim * 1.02
 
@@ -74,7 +74,8 @@ def test_track_scores_every_step_even_with_late_commands(tmp_path, late):
     assert track.hits == int(terms.bonus.sum()) > 0
     path = str(tmp_path / f'late{late}.rrd')
     root = 'robot1/episode_0007'
-    t, ret = rrd_reader.read_entity(path, f'{root}/metrics/robot/cumulative_reward', 'Scalars:scalars')
+    t, ret = rrd_reader.read_entity(path, f'{root}/metrics/robot/cumulative_reward',
+                                    'Scalars:scalars')
     assert len(t) == INFO.horizon + 1 and t[0] == INFO.start_ns
     np.testing.assert_allclose([r[0] for r in ret][1:], np.cumsum(terms.reward), rtol=1e-12)
     t, _ = rrd_reader.read_entity(path, f'{root}/map/robot/command', 'Arrows2D:vectors')
@@ -149,7 +150,7 @@ def test_batched_refreshes_equal_the_field_drawn_at_their_own_times(tmp_path):
     for t_ns, image, v, o in zip(tf, buf, vec, org):
         t = (t_ns - INFO.start_ns) / 1e9
         ff = fields(scene._gx, scene._gy, t, INFO.A, INFO.eps, INFO.omega)
-        want = viz.colourise(ff.vorticity, scene.limit)
+        want = render.colourise(ff.vorticity, scene.limit)
         np.testing.assert_array_equal(np.asarray(image[0], np.uint8), want.ravel())
         o = np.array(o, dtype=np.float64)
         here = fields(o[:, 0], o[:, 1], t, INFO.A, INFO.eps, INFO.omega)

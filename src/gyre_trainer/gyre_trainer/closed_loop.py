@@ -40,7 +40,9 @@ def ros_env(domain_id: int | None = None) -> dict[str, str]:
 
 def node_command(module: str, args: Sequence[str] = (), params: dict | None = None,
                  ros_args: Sequence[str] = ()) -> list[str]:
-    cmd = [sys.executable, '-m', module, *args]
+    # -E: a node imports the project's packages, never a PYTHONPATH's (the container's
+    # /opt/ros/jazzy rclpy, built against numpy 1)
+    cmd = [sys.executable, '-E', '-m', module, *args]
     if params or ros_args:
         cmd.append('--ros-args')
         for k, v in (params or {}).items():
@@ -76,9 +78,14 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
+def module_of(cmd: list[str]) -> str:
+    """The module a node_command runs ('gyre_sim.sim_node'), else the program."""
+    return cmd[cmd.index('-m') + 1] if '-m' in cmd else pathlib.Path(cmd[0]).name
+
+
 def log_path(logs: pathlib.Path, i: int, cmd: list[str]) -> pathlib.Path:
     """Where processes() writes the output of cmds[i]: LOGS/<i>_<module>.log."""
-    return logs / f'{i}_{pathlib.Path(cmd[2] if len(cmd) > 2 else "p").name}.log'
+    return logs / f'{i}_{module_of(cmd)}.log'
 
 
 @contextlib.contextmanager
@@ -100,7 +107,7 @@ def _exited(cmd: list[str], proc: subprocess.Popen, log: pathlib.Path) -> str:
     """'recorder_node exited with 2: <its last log line> (log: PATH)'."""
     lines = log.read_text(errors='replace').strip().splitlines() if log.exists() else []
     last = f': {lines[-1].strip()}' if lines else ''
-    name = (cmd[2] if len(cmd) > 2 else cmd[0]).rsplit('.', 1)[-1]
+    name = module_of(cmd).rsplit('.', 1)[-1]
     return f'{name} exited with {proc.returncode}{last} (log: {log})'
 
 

@@ -1,4 +1,5 @@
-"""gyre_trainer.experiments.plots: which metrics files a `gyre plot curves` call draws, under which label."""
+"""gyre_trainer.experiments.plots: which metrics files a `gyre plot curves` call draws, under
+which label."""
 from __future__ import annotations
 
 import pytest

@@ -215,3 +215,43 @@ def test_eval_table_tells_checkpoints_of_the_same_file_name_apart():
     taken: set[str] = set()
     assert [entity_name(n, taken) for n in distinct_labels(paths) + ['straight']] == [
         'naive_s1_best', 'velocity_s1_best', 'checkpoints_velhist', 'straight']
+
+
+@pytest.mark.slow
+def test_train_help_config_file_and_tensorboard(tmp_path):
+    p = run_cli('train', '--help')
+    out, _ = p.communicate(timeout=60)
+    out = ' '.join(out.split('TD3 hyperparameters', 1)[1].split())  # the options, one line
+    assert '(default: None)' not in out
+    for name, default in (('--learning-rate', '0.0003'), ('--gamma', '0.99'), ('--tau', '0.005'),
+                          ('--policy-noise', '0.2'), ('--noise-clip', '0.5'),
+                          ('--policy-delay', '2'), ('--exploration-noise', '0.2'),
+                          ('--huber-delta', '1.0'), ('--episodes', '8000'),
+                          ('--warmup-episodes', '200'), ('--utd', '0.25')):
+        assert f'(default: {default})' in out.split(name, 1)[1][:300], name
+    cfg = tmp_path / 'td3.toml'
+    cfg.write_text('[td3]\nlearning_rate = 0.001\nhidden = 16\nbatch_size = 16\n'
+                   'episodes = 8\nwarmup_episodes = 4\nenvs_per_agent = 4\n[run]\n'
+                   'eval_every = 4\neval_episodes = 4\n')
+    tb = tmp_path / 'tb'
+    p = run_cli('train', '--observation', 'naive', '--config', str(cfg), '--hidden', '8',
+                '--no-progress', '--tensorboard', str(tb), '--out', str(tmp_path / 'run'))
+    out, _ = p.communicate(timeout=300)
+    assert p.returncode == 0, out
+    run = json.loads((tmp_path / 'run' / 'run.json').read_text())
+    assert run['config']['learning_rate'] == 0.001 and run['config']['hidden'] == 8  # flag wins
+    assert run['run']['eval_every'] == 4
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    ea = EventAccumulator(str(tb / 'naive_s1'))
+    ea.Reload()
+    tags = set(ea.Tags()['scalars'])
+    assert {'train/return', 'train/success_ma200', 'validation/success', 'loss/critic',
+            'loss/actor', 'q/q1_mean', 'speed/updates_per_s'} <= tags, tags
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('learning_rat: 0.1\n')
+    p = run_cli('train', '--config', str(bad), '--out', str(tmp_path / 'x'))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and "unknown settings ['learning_rat']" in out
+    p = run_cli('train', '--episodes', '16', '--out', str(tmp_path / 'y'))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and '--warmup-episodes 200 >= --episodes 16' in out

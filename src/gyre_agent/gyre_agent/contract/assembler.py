@@ -3,7 +3,8 @@
 Messages of one step arrive on several topics in any order. The assembler keeps them by
 stamp and releases a step once everything the observation spec needs is there: odom, the
 sensors it reads, the goal of the episode, and (with_params) flow/params matching the
-episode. Sensors it does not read are zero in the released readings. Steps come out in stamp order with their episode and step index, so the policy node
+episode. Sensors it does not read are zero in the released readings. Steps come out in
+stamp order with their episode and step index, so the policy node
 and the bag dataset builder treat episode boundaries the same way.
 """
 from __future__ import annotations

@@ -331,7 +331,7 @@ class BatchedTD3:
         critic_losses.sum().backward()
         self._step('critic', self.critic_opt)
         self.updates += 1
-        out = {'critic_loss': critic_losses.detach()}
+        out = {'critic_loss': critic_losses.detach(), 'q': q1.detach().mean(-1)}
         if self.updates % cfg.policy_delay == 0:
             pi = self.act(obs, weight_grads=True)
             q1_pi = self.q1_values('critic', obs, pi)

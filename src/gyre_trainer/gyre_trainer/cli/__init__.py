@@ -1,5 +1,5 @@
 """The `gyre` command: one module per command family (evaluate, train, experiment, data,
-bench, demo); this module assembles the parser and runs a command."""
+convert, bench, demo); this module assembles the parser and runs a command."""
 from __future__ import annotations
 
 import argparse
@@ -13,7 +13,7 @@ from gyre_trainer.closed_loop import ClosedLoopError
 def build_parser() -> argparse.ArgumentParser:
     from gyre_agent.observations import kinds
     from gyre_sim.episodes import PRESETS
-    from gyre_trainer.cli import bench, data, demo, evaluate, experiment, train
+    from gyre_trainer.cli import bench, convert, data, demo, evaluate, experiment, train
     presets = sorted(PRESETS)
     p = argparse.ArgumentParser(prog='gyre', description='Flow-aware navigation in a double '
                                 'gyre: train, evaluate, benchmark, demo.')
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_parsers(sub, presets, list(kinds()))
     experiment.add_parsers(sub, presets)
     data.add_parsers(sub)
+    convert.add_parsers(sub, presets, list(kinds()))
     bench.add_parsers(sub)
     demo.add_parsers(sub, presets)
     return p

@@ -55,7 +55,8 @@ def cmd_demo(args) -> int:
 
 def add_parsers(sub, presets: list[str]) -> None:
     d = sub.add_parser('demo', help='the main job: ROS 2 closed loop of sim_node and '
-                       'policy_node over DDS', formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       'policy_node over DDS',
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     d.add_argument('--ckpt', default=DEMO_CKPT,
                    help='policy checkpoint: a path, or the name of a shipped checkpoint')
     d.add_argument('--controller', help='run a controller instead of --ckpt')

@@ -37,7 +37,8 @@ def cmd_experiment(args) -> int:
 def add_parsers(sub, presets: list[str]) -> None:
     from gyre_trainer.experiments.grid import BUDGETS, GRIDS
     x = sub.add_parser('experiment', help="the paper's agent grid, baselines, robustness, "
-                       'report (resumable)', formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       'report (resumable)',
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     x.add_argument('grid', choices=GRIDS,
                    help='paper: the whole study (42 agents at 3 seeds); blind: its five blind '
                    'kinds (15)')

@@ -49,7 +49,9 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type,
         if f.name in skip:
             continue
         names = [flag(f.name)] + ([aliases[f.name]] if f.name in aliases else [])
-        help_text = f'{docs.get(f.name, "")} (default: {f.default})'
+        # the dataclass default, not argparse's None ('not given'); '%(default).0s' prints
+        # nothing and keeps ArgumentDefaultsHelpFormatter from adding '(default: None)'
+        help_text = f'{docs.get(f.name, "")} (default: {f.default})%(default).0s'
         if f.type in (bool, 'bool'):
             group.add_argument(*names, dest=f.name, default=None,
                                action=argparse.BooleanOptionalAction, help=help_text)

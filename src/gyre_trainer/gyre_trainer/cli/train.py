@@ -50,7 +50,7 @@ def cmd_train(args) -> int:
                         eval_episodes=args.eval_episodes,
                         checkpoint_minutes=args.checkpoint_minutes,
                         save_buffer=not args.no_buffer_in_state, threads=args.threads,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, tensorboard=args.tensorboard or '')
         trainer = Trainer(agents, cfg, run, command_line())
     except ValueError as e:
         raise CliError(str(e)) from None
@@ -142,6 +142,9 @@ def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
     t.add_argument('--threads', type=int_at_least(0), default=run['threads'],
                    help='torch intra-op threads (0: torch default)')
     t.add_argument('--no-progress', action='store_true', help='no progress bar or lines')
+    t.add_argument('--tensorboard', metavar='DIR', help='TensorBoard scalars under DIR, one run '
+                   'per agent: training return, success and its moving average, validation, '
+                   'critic and actor losses, Q estimates, updates/s')
     again = t.add_mutually_exclusive_group()
     again.add_argument('--resume', action='store_true', help='continue the run in --out '
                        '(more --episodes extend it; other changed settings are refused)')

@@ -38,6 +38,7 @@ from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
 from gyre_trainer.experiments import stats
 from gyre_trainer.evaluation import evaluate
+from gyre_trainer.progress import progress
 from gyre_trainer.algo.td3 import TD3Config
 from gyre_trainer.training.agents import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
@@ -297,7 +298,10 @@ class Experiment:
         (self.out / 'eval').mkdir(exist_ok=True)
         (self.out / 'policies').mkdir(exist_ok=True)
         n, done = self.budget.eval_episodes, 0
+        bar = progress(len(self.agents), 'eval', 'agents')
         for a in self.agents:
+            if bar is not None:
+                bar.update(1)
             path = self.out / 'eval' / f'{a.label}.json'
             ckpt = self.policy_path(a)
             if not ckpt.exists():
@@ -325,6 +329,8 @@ class Experiment:
                                              'set': rec['set'], 'command': self.command}
             policy.save(self.out / 'policies' / f'{a.label}.pt')
             done += 1
+        if bar is not None:
+            bar.close()
         _log(f'eval: {len(self.agents)} agents on {n} held-out episodes ({done} evaluated now)')
 
     def _baseline(self, name: str, preset: str, path: pathlib.Path) -> None:
@@ -386,7 +392,10 @@ class Experiment:
         conds = self.conditions()
         actors = [(a.label, self.policy_path(a)) for a in self.agents]
         actors += [(name, None) for name in ('straight', 'flow_compensating')]
+        bar = progress(len(actors), 'robustness', 'policies')
         for label, ckpt in actors:
+            if bar is not None:
+                bar.update(1)
             path = self.out / 'robustness' / f'{label}.json'
             sha = _sha256(ckpt) if ckpt is not None else None
             old = _read_json(path)
@@ -400,6 +409,8 @@ class Experiment:
             if sha is not None:
                 res['policy_sha256'] = sha
             _write_json(path, res)
+        if bar is not None:
+            bar.close()
         _log(f'robustness: {len(conds)} conditions x {len(actors)} policies')
 
     # ---------------------------------------------------------------- results
@@ -435,7 +446,8 @@ class Experiment:
             'train_from': str(self.train_from) if self.train_from else None,
             'train_command': (_read_json(self.out / 'train' / 'run.json') or {}).get('command'),
         }
-        from gyre_trainer.experiments.report import judge_claims  # noqa: PLC0415 - matplotlib-free part
+        from gyre_trainer.experiments.report import judge_claims  # noqa: PLC0415 - its figures
+        # need matplotlib, judge_claims does not
         results['claims'] = judge_claims(results)
         _write_json(self.out / 'results.json', results)
         return results

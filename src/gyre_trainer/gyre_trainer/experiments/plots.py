@@ -16,7 +16,7 @@ import numpy as np
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
 from gyre_sim.flow import sample_grid
 from gyre_sim.reward import DELTA
-from gyre_sim.viz import vorticity_limit
+from gyre_sim.render import vorticity_limit
 from gyre_trainer.evaluation import EvalResult
 
 DPI = 100

@@ -526,19 +526,20 @@ def write_outputs(exp: Any, results: dict) -> None:
     b = exp.budget
     walls = results['stage_wall_s']
     trained = sorted({e for r in results['agents'] for e in r['trained_episodes']})
+    span = f'{trained[0]} to {trained[-1]}' if len(trained) > 1 else f'{trained[0]}'
     actor = ('the validation-best actor (best.pt: best success on the '
              f'{b.validation_episodes}-episode validation set, evaluated every {b.eval_every} '
              'training episodes; never chosen on the test set)' if b.actor == 'best'
              else 'the final actor (policy.pt)')
     train_line = (f'Trained elsewhere (`--train-from {results["train_from"]}`) by: '
                   f'`{results["train_command"]}`' if results.get('train_from') else
-                  f'Trained by this command.')
+                  'Trained by this command.')
     lines = [f'# Experiment report: {results["grid"]} grid, preset `{results["preset"]}`, '
              f'budget `{results["budget"]}`', '',
              f'Command: `{results["command"]}`', '', train_line, '',
              f'Grid: {len(exp.agents)} agents ({len(results["agents"])} kinds x seeds '
              f'{", ".join(map(str, b.seeds))}), trained as one batch: '
-             f'{" to ".join(map(str, (trained[0], trained[-1]))) if len(trained) > 1 else trained[0]} '
+             f'{span} '
              f'episodes each (budget {b.episodes}, {b.warmup_episodes} warm-up), UTD {b.utd:g}, '
              f'{"bf16" if b.bf16 else "fp32"}, replay {b.buffer_size:,} transitions. Evaluated: '
              f'{actor}, on {b.eval_episodes} held-out test episodes ({b.oracle_episodes} for the '

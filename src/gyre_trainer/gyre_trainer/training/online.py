@@ -69,6 +69,8 @@ class RunConfig:
     threads: int = 0
     """torch intra-op threads (0: leave torch's default)."""
     progress: bool = True
+    tensorboard: str = ''
+    """Write TensorBoard scalars under this folder, one run per agent ('': none)."""
 
 
 class Trainer:
@@ -104,6 +106,9 @@ class Trainer:
         self.best = [-1.0] * self.k
         self.recent = [deque(maxlen=MA_WINDOW) for _ in agents]
         self.validation: Episodes | None = None
+        self.writers: list = []  # TensorBoard, one per agent
+        self._sums: dict[str, torch.Tensor] = {}
+        self._counts: dict[str, int] = {}
         if run.eval_every:
             self.validation = heldout_episodes(run.eval_episodes, self.preset, name='validation')
 
@@ -256,6 +261,10 @@ class Trainer:
         if self.run.threads:
             torch.set_num_threads(self.run.threads)
         self.start(resume, restart)
+        if self.run.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter  # noqa: PLC0415 - only if asked
+            self.writers = [SummaryWriter(str(pathlib.Path(self.run.tensorboard) / a.label))
+                            for a in self.agents]
         cfg, n = self.cfg, self.cfg.envs_per_agent
         obs = self._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
                                for env in self.envs])
@@ -299,10 +308,11 @@ class Trainer:
                 hits = np.stack([o[4]['hits'] for o in outs])
                 self._log_round(logs, ret, dist, ctrl, hits)
                 self.round += 1
+                now = time.monotonic()
+                ups = (self.td3.updates - updates_before) / max(now - t_round, 1e-9)
+                t_round, updates_before = now, self.td3.updates
+                self._log_tensorboard(ret, hits, ups)
                 if bar is not None:
-                    now = time.monotonic()
-                    ups = (self.td3.updates - updates_before) / max(now - t_round, 1e-9)
-                    t_round, updates_before = now, self.td3.updates
                     ma = ' '.join(f'{np.mean(r):.2f}' for r in self.recent[:6] if r)
                     bar.set_postfix_str(f'{ups:,.0f} updates/s, success(ma200) {ma}')
                     bar.update(n)
@@ -322,6 +332,31 @@ class Trainer:
                 f.close()
             if bar is not None:
                 bar.close()
+            for w in self.writers:
+                w.close()
+
+    def _scalars(self, name: str, values: torch.Tensor) -> None:
+        """Sum a per-agent (K,) quantity of the updates of this round (TensorBoard)."""
+        if self.writers:
+            self._sums[name] = self._sums.get(name, 0.0) + values.double()
+            self._counts[name] = self._counts.get(name, 0) + 1
+
+    def _log_tensorboard(self, ret, hits, ups: float) -> None:
+        if not self.writers:
+            return
+        episodes = self.round * self.cfg.envs_per_agent
+        means = {k: (v / self._counts[k]).tolist() for k, v in self._sums.items()}
+        self._sums, self._counts = {}, {}
+        for i, w in enumerate(self.writers):
+            w.add_scalar('train/return', float(np.mean(ret[i])), episodes)
+            w.add_scalar('train/success', float(np.mean(is_success(hits[i]))), episodes)
+            w.add_scalar('train/success_ma200', float(np.mean(self.recent[i])), episodes)
+            w.add_scalar('speed/updates_per_s', ups, episodes)
+            for key, tag in (('critic_loss', 'loss/critic'), ('actor_loss', 'loss/actor'),
+                             ('q', 'q/q1_mean')):
+                if key in means:
+                    w.add_scalar(tag, means[key][i], episodes)
+            w.flush()
 
     def _learn(self, n: int) -> None:
         if self.buffer.size < self.refill_to:
@@ -334,7 +369,9 @@ class Trainer:
         idx = self.buffer.sample_indices(self.td3.generators, self.cfg.batch_size, updates)
         noise = self.td3.smoothing_noise(self.cfg.batch_size, updates)
         for u in range(updates):
-            self.td3.update(self.buffer.gather(idx[u]), noise[u])
+            out = self.td3.update(self.buffer.gather(idx[u]), noise[u])
+            for key, values in out.items():
+                self._scalars(key, values)
 
     def _log_round(self, logs, ret, dist, ctrl, hits) -> None:
         n = self.cfg.envs_per_agent
@@ -362,6 +399,9 @@ class Trainer:
                          name=self.agents[i].label).summary()
             s['train_episodes'] = episodes
             s['set'] = 'validation'
+            if self.writers:
+                self.writers[i].add_scalar('validation/success', s['success_rate'], episodes)
+                self.writers[i].add_scalar('validation/return', s['mean_return'], episodes)
             with open(self._agent_dir(i) / 'evals.jsonl', 'a') as f:
                 f.write(json.dumps(s) + '\n')
             if s['success_rate'] > self.best[i]:
