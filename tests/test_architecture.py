@@ -50,6 +50,9 @@ def imports_of(path: pathlib.Path, name: str) -> set[str]:
     return found
 
 
+FORBIDDEN_ON_TRAINING_PATHS = ('rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'std_msgs',
+                               'geometry_msgs', 'nav_msgs', 'builtin_interfaces',
+                               'rosgraph_msgs', 'rerun', 'ray')
 MODULES = modules()
 IMPORTS = {name: imports_of(path, name) for name, path in MODULES.items()}
 
@@ -59,6 +62,12 @@ def test_rclpy_only_in_node_modules():
                  if any(i == 'rclpy' or i.startswith('rclpy.') for i in imps)
                  and not MODULES[name].name.endswith('_node.py')]
     assert offenders == []
+
+
+def test_ray_only_in_the_cluster_module():
+    users = sorted(name for name, imps in IMPORTS.items()
+                   if any(i == 'ray' or i.startswith('ray.') for i in imps))
+    assert users == ['gyre_trainer.experiments.cluster']
 
 
 def test_dependency_direction():
@@ -102,14 +111,19 @@ def test_no_import_cycle():
      '--no-progress', '--out', '{tmp}/run'],
     ['eval', '--controller', 'straight', '--episodes', '2', '--no-progress'],
     ['bench', 'env', '--n', '1', '--seconds', '0.05'],
-    ['bench', 'td3', '--rounds', '1', '--seconds', '0.02'],
-], ids=['train', 'eval', 'bench-env', 'bench-td3'])
-def test_training_and_evaluation_commands_load_no_rclpy(argv, tmp_path):
+    ['bench', 'td3', '--rounds', '1', '--seconds', '0.02', '--agents', '2',
+     '--precision', 'fp32'],
+    ['experiment', 'blind', '--budget', 'smoke', '--estimate', '--workers', '2'],
+], ids=['train', 'eval', 'bench-env', 'bench-td3', 'experiment-estimate'])
+def test_training_and_evaluation_commands_load_no_ros_rerun_or_ray(argv, tmp_path):
+    """What a GPU machine without ROS runs (scripts/gpu_check.sh): no rclpy, no ROS message
+    package, no rerun; and no ray without --ray."""
     argv = [a.replace('{tmp}', str(tmp_path)) for a in argv]
     code = ('import sys\nfrom gyre_trainer.cli import main\n'
             f'rc = main({argv!r})\n'
             "assert rc == 0, rc\n"
-            "loaded = sorted(m for m in sys.modules if m == 'rclpy' or m.startswith('rclpy.'))\n"
+            f'banned = {FORBIDDEN_ON_TRAINING_PATHS!r}\n'
+            "loaded = sorted(m for m in sys.modules if m.split('.')[0] in banned)\n"
             "assert not loaded, loaded\n")
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                        timeout=300)

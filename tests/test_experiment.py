@@ -114,7 +114,8 @@ def test_blind_grid_from_a_run_trained_elsewhere(smoke_grid, tmp_path):
 def test_estimate_projects_the_training_time(tmp_path):
     r = gyre('experiment', 'paper', '--budget', 'smoke', '--estimate', '--out', tmp_path / 'x')
     assert r.returncode == 0, r.stderr
-    assert 'budget smoke: 12 agents' in r.stdout and 'h of training' in r.stdout
+    assert 'budget smoke: 12 agents' in r.stdout and 'of training' in r.stdout
+    assert 'cpu: Ray, 12 groups by kind' in r.stdout and 'cpu: Ray, 1 groups by seed' in r.stdout
     assert not (tmp_path / 'x').exists()  # measuring writes nothing
 
 

@@ -158,6 +158,7 @@ class Policy:
         self.metadata = metadata
         self.hidden = hidden
         self.name = metadata.get('name', spec.kind)
+        self.device = torch.device('cpu')
         # numpy views of the actor's own float32 weights (not copies: what changes the module
         # changes these) for the one-observation call
         with torch.no_grad():
@@ -180,12 +181,20 @@ class Policy:
         obs = check_observations(obs, self.spec, self.name, np.float32)
         if len(obs) == 1:
             u = self._act_one(obs)
-        else:  # batches (evaluation): torch
+        else:  # batches (evaluation): torch, on self.device
             with torch.inference_mode():
-                u = self.actor(torch.from_numpy(obs)).double().numpy()
+                x = torch.from_numpy(obs).to(self.device)
+                u = self.actor(x).double().cpu().numpy()
         # float32 tanh * 0.2 can round to 0.2000000030 > 0.2: keep inside the saturation box
         limit = self.actor.action_limit
         return np.clip(u, -limit, limit)
+
+    def to(self, device: 'torch.device | str') -> 'Policy':
+        """Run batched calls (evaluation) on `device`. The one-observation call a node makes
+        stays numpy on the CPU (a launch per layer on a GPU costs more than the layer)."""
+        self.device = torch.device(device)
+        self.actor.to(self.device)
+        return self
 
     def predict(self, observation, state=None, episode_start=None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
@@ -203,8 +212,10 @@ class Policy:
                 'action_limit': float(self.actor.action_limit),
                 'architecture': {'hidden': list(self.hidden), 'activation': 'relu',
                                  'output': 'tanh'},
-                'obs_loc': self.actor.obs_loc.clone(), 'obs_scale': self.actor.obs_scale.clone(),
-                'actor_state_dict': {k: v.clone() for k, v in self.actor.state_dict().items()
+                'obs_loc': self.actor.obs_loc.cpu().clone(),
+                'obs_scale': self.actor.obs_scale.cpu().clone(),
+                'actor_state_dict': {k: v.cpu().clone() for k, v in
+                                     self.actor.state_dict().items()
                                      if k not in ('obs_loc', 'obs_scale')},
                 'metadata': self.metadata}
 

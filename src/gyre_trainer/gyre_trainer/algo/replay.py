@@ -1,4 +1,5 @@
-"""Replay memory of K agents that collect in lockstep: one preallocated ring per agent."""
+"""Replay memory of K agents that collect in lockstep: one preallocated ring per agent, on the
+device the update runs on; indices are drawn from the agents' CPU generators."""
 from __future__ import annotations
 
 from typing import Sequence
@@ -9,38 +10,45 @@ import torch
 class ReplayBuffer:
     """Preallocated tensors (K, capacity, ...): one ring per agent, written in lockstep."""
 
-    def __init__(self, k: int, capacity: int, obs_width: int) -> None:
+    def __init__(self, k: int, capacity: int, obs_width: int,
+                 device: torch.device | str = 'cpu') -> None:
         self.k, self.capacity = k, capacity
-        self.obs = torch.zeros(k, capacity, obs_width)
-        self.next_obs = torch.zeros(k, capacity, obs_width)
-        self.action = torch.zeros(k, capacity, 2)
-        self.reward = torch.zeros(k, capacity)
-        self.terminated = torch.zeros(k, capacity)
+        self.device = torch.device(device)
+        zeros = dict(device=self.device)
+        self.obs = torch.zeros(k, capacity, obs_width, **zeros)
+        self.next_obs = torch.zeros(k, capacity, obs_width, **zeros)
+        self.action = torch.zeros(k, capacity, 2, **zeros)
+        self.reward = torch.zeros(k, capacity, **zeros)
+        self.terminated = torch.zeros(k, capacity, **zeros)
+        # row offset of each agent's ring in the flattened (K * capacity) view
+        self._offsets = (torch.arange(k, device=self.device) * capacity)[:, None]
         self.pos = 0
         self.size = 0
 
     def add(self, obs, action, reward, next_obs, terminated) -> None:
         """Append n transitions per agent: obs (K, n, W), action (K, n, 2), reward (K, n)."""
         n = obs.shape[1]
-        idx = (torch.arange(n) + self.pos) % self.capacity
-        self.obs[:, idx] = obs
-        self.action[:, idx] = action
-        self.reward[:, idx] = reward
-        self.next_obs[:, idx] = next_obs
-        self.terminated[:, idx] = terminated
+        idx = (torch.arange(n, device=self.device) + self.pos) % self.capacity
+        dev = self.device
+        self.obs[:, idx] = obs.to(dev)
+        self.action[:, idx] = action.to(dev)
+        self.reward[:, idx] = reward.to(dev)
+        self.next_obs[:, idx] = next_obs.to(dev)
+        self.terminated[:, idx] = terminated.to(dev)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample_indices(self, generators: Sequence[torch.Generator], batch: int,
                        updates: int) -> torch.Tensor:
-        """(updates, K, batch) indices, each agent from its own generator."""
+        """(updates, K, batch) indices, each agent from its own generator, on the device."""
         return torch.stack([torch.randint(self.size, (updates, batch), generator=g)
-                            for g in generators], dim=1)
+                            for g in generators], dim=1).to(self.device)
 
     def gather(self, idx: torch.Tensor):
-        """Batches for indices (K, B): obs (K, B, W), action, reward (K, B), ..."""
+        """Batches for indices (K, B): obs (K, B, W), action, reward (K, B), ... Nothing
+        here waits for the host (a CUDA graph of the update captures it)."""
         k, b = idx.shape
-        flat = (idx + (torch.arange(k) * self.capacity)[:, None]).reshape(-1)
+        flat = (idx + self._offsets).reshape(-1)
 
         def take(t: torch.Tensor) -> torch.Tensor:
             return t.view(k * self.capacity, -1).index_select(0, flat).view(k, b, -1)
@@ -49,10 +57,13 @@ class ReplayBuffer:
                 take(self.next_obs), take(self.terminated).view(k, b))
 
     def state_dict(self) -> dict:
+        """The filled part in CPU tensors (loads on any device)."""
         n = self.size
-        return {'obs': self.obs[:, :n].clone(), 'next_obs': self.next_obs[:, :n].clone(),
-                'action': self.action[:, :n].clone(), 'reward': self.reward[:, :n].clone(),
-                'terminated': self.terminated[:, :n].clone(), 'pos': self.pos, 'size': n}
+        return {'obs': self.obs[:, :n].cpu().clone(),
+                'next_obs': self.next_obs[:, :n].cpu().clone(),
+                'action': self.action[:, :n].cpu().clone(),
+                'reward': self.reward[:, :n].cpu().clone(),
+                'terminated': self.terminated[:, :n].cpu().clone(), 'pos': self.pos, 'size': n}
 
     def load_state_dict(self, s: dict) -> None:
         n = s['size']

@@ -10,7 +10,12 @@ trained in a batch follows the same updates as the same agent trained alone.
 
 Actions inside TD3 are in normalised units [-1, 1]; the env command is action * u_max.
 Read top to bottom: config, pure loss pieces, batched MLP, the update. The replay buffer is
-gyre_trainer.algo.replay.
+gyre_trainer.algo.replay; the update replayed as a CUDA graph is gyre_trainer.algo.graphs.
+
+Devices: the networks, targets, Adam moments and the update live on `device`. Every random
+draw (initial weights, exploration, warm-up, replay indices, smoothing noise) comes from the
+agents' CPU generators, so an agent draws the same numbers on every device and its RNG state
+resumes across devices; state_dict() holds CPU tensors only.
 """
 from __future__ import annotations
 
@@ -129,9 +134,10 @@ def scale_action(action: torch.Tensor, u_max: float) -> torch.Tensor:
 
 # ----------------------------------------------------------------------------- batched MLP
 def relu_(h: torch.Tensor) -> torch.Tensor:
-    """In-place ReLU. bf16 through its int16 bits: a set sign bit (negative, -0, -NaN)
-    becomes +0, the same values as relu but for -NaN, without a float pass over the tensor."""
-    if h.dtype == torch.bfloat16:
+    """In-place ReLU. bf16 on the CPU through its int16 bits: a set sign bit (negative, -0,
+    -NaN) becomes +0, the same values as relu but for -NaN, without a float pass over the
+    tensor (faster on the CPU only; a GPU's relu is one fused pass either way)."""
+    if h.dtype == torch.bfloat16 and h.device.type == 'cpu':
         h.view(torch.int16).clamp_min_(0)
         return h
     return h.relu_()
@@ -188,6 +194,14 @@ class StackedMLP:
         for p in self.parameters():
             p.requires_grad_(True)
 
+    def to_(self, device: torch.device) -> 'StackedMLP':
+        """Move the weights to `device` (initialised on the CPU: the same on every device)."""
+        self.weights = [w.detach().to(device).requires_grad_(w.requires_grad)
+                        for w in self.weights]
+        self.biases = [b.detach().to(device).requires_grad_(b.requires_grad)
+                       for b in self.biases]
+        return self
+
     @torch.no_grad()
     def init_member(self, i: int, fan_in: int, g: torch.Generator) -> None:
         """nn.Linear's default init, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), drawn from g in the
@@ -242,8 +256,12 @@ class BatchedTD3:
     the caller (the policy's fixed loc/scale, applied once when stored) and zero-padded to the
     widest."""
 
-    def __init__(self, cfg: TD3Config, obs_dims: Sequence[int], seeds: Sequence[int]) -> None:
+    def __init__(self, cfg: TD3Config, obs_dims: Sequence[int], seeds: Sequence[int],
+                 device: torch.device | str = 'cpu', capturable: bool = False) -> None:
+        """capturable: Adam keeps its step counts on the device, as a CUDA graph of the
+        update needs (gyre_trainer.algo.graphs)."""
         self.cfg = cfg
+        self.device = torch.device(device)
         self.k = len(obs_dims)
         self.obs_dims = list(obs_dims)
         self.width = max(obs_dims)
@@ -255,12 +273,14 @@ class BatchedTD3:
         twin_fans = [d + 2 for d in self.obs_dims for _ in range(2)]
         self.critic = StackedMLP(2 * self.k, twin_fans, self.width + 2, h, 1, twin_gens)
         self._fix_action_rows(twin_fans)
+        self.actor.to_(self.device)
+        self.critic.to_(self.device)
         self.actor_target = self.actor.clone_detached()
         self.critic_target = self.critic.clone_detached()
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.learning_rate,
-                                          fused=True)
+                                          fused=True, capturable=capturable)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.learning_rate,
-                                           fused=True)
+                                           fused=True, capturable=capturable)
         self.updates = 0
         # bf16: forwards and backwards run on these copies, refreshed after every step.
         self.low: dict[str, LowPrecisionCopy] = {}
@@ -306,7 +326,9 @@ class BatchedTD3:
         """(Q1, Q2), each (K, B), for obs (K, B, W) and actions (K, B, 2)."""
         # [obs padded to W, action], cast before it is repeated for the twins
         x = torch.cat([obs, action], dim=-1).to(self._net(critic).weights[0].dtype)
-        x = x.repeat_interleave(2, dim=0)  # (2K, B, W + 2): nets 2k, 2k + 1 see agent k
+        # (2K, B, W + 2): nets 2k, 2k + 1 see agent k (repeat_interleave without its
+        # host-side size computation, which a CUDA graph cannot capture)
+        x = x.unsqueeze(1).expand(-1, 2, -1, -1).reshape(2 * self.k, *x.shape[1:])
         q = self._run(critic, x, weight_grads=weight_grads).squeeze(-1).view(self.k, 2, -1)
         return q[:, 0], q[:, 1]
 
@@ -317,7 +339,16 @@ class BatchedTD3:
 
     def update(self, batch, noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """One TD3 update of all agents. batch from ReplayBuffer.gather; noise (K, B, 2)
-        standard normal from the agents' generators. Returns per-agent losses (K,)."""
+        standard normal from the agents' generators. Returns per-agent losses (K,); the
+        actor, its loss and the targets are updated every policy_delay-th call."""
+        self.updates += 1
+        return self.update_step(batch, noise, self.updates % self.cfg.policy_delay == 0)
+
+    def update_step(self, batch, noise: torch.Tensor, actor_step: bool
+                    ) -> dict[str, torch.Tensor]:
+        """The computation of one update without the counter: the critics, and with
+        actor_step the actor and the targets. Nothing in it waits for the host (a CUDA graph
+        captures it)."""
         cfg = self.cfg
         obs, action, reward, next_obs, terminated = batch
         with torch.no_grad():
@@ -330,9 +361,8 @@ class BatchedTD3:
         self.critic_opt.zero_grad(set_to_none=True)
         critic_losses.sum().backward()
         self._step('critic', self.critic_opt)
-        self.updates += 1
         out = {'critic_loss': critic_losses.detach(), 'q': q1.detach().mean(-1)}
-        if self.updates % cfg.policy_delay == 0:
+        if actor_step:
             pi = self.act(obs, weight_grads=True)
             q1_pi = self.q1_values('critic', obs, pi)
             if cfg.bc_alpha > 0:
@@ -353,40 +383,45 @@ class BatchedTD3:
     def smoothing_noise(self, batch: int, updates: int) -> torch.Tensor:
         """(updates, K, batch, 2) standard normal, each agent from its own generator."""
         return torch.stack([torch.randn(updates, batch, 2, generator=g)
-                            for g in self.generators], dim=1)
+                            for g in self.generators], dim=1).to(self.device)
 
     def exploration(self, n: int) -> torch.Tensor:
         """(K, n, 2) standard normal exploration noise."""
-        return torch.stack([torch.randn(n, 2, generator=g) for g in self.generators])
+        return torch.stack([torch.randn(n, 2, generator=g)
+                            for g in self.generators]).to(self.device)
 
     def uniform_actions(self, n: int) -> torch.Tensor:
         """(K, n, 2) uniform actions in [-1, 1] for the warm-up."""
-        return torch.stack([torch.rand(n, 2, generator=g) * 2 - 1 for g in self.generators])
+        return torch.stack([torch.rand(n, 2, generator=g) * 2 - 1
+                            for g in self.generators]).to(self.device)
 
     # -- per-agent export and full state
     def actor_member(self, i: int) -> dict[str, torch.Tensor]:
         """Agent i's actor as an ActorMLP state_dict (net.0, net.2, net.4), unpadded."""
         d = self.obs_dims[i]
         (w1, w2, w3), (b1, b2, b3) = self.actor.weights, self.actor.biases
-        return {'net.0.weight': w1[i, :d].detach().T.contiguous(),
-                'net.0.bias': b1[i, 0].detach().clone(),
-                'net.2.weight': w2[i].detach().T.contiguous(),
-                'net.2.bias': b2[i, 0].detach().clone(),
-                'net.4.weight': w3[i].detach().T.contiguous(),
-                'net.4.bias': b3[i, 0].detach().clone()}
+        return {'net.0.weight': w1[i, :d].detach().T.contiguous().cpu(),
+                'net.0.bias': b1[i, 0].detach().cpu().clone(),
+                'net.2.weight': w2[i].detach().T.contiguous().cpu(),
+                'net.2.bias': b2[i, 0].detach().cpu().clone(),
+                'net.4.weight': w3[i].detach().T.contiguous().cpu(),
+                'net.4.bias': b3[i, 0].detach().cpu().clone()}
 
     def state_dict(self) -> dict:
-        return {'actor': [p.detach().clone() for p in self.actor.parameters()],
-                'critic': [p.detach().clone() for p in self.critic.parameters()],
-                'actor_target': [p.clone() for p in self.actor_target.parameters()],
-                'critic_target': [p.clone() for p in self.critic_target.parameters()],
-                'actor_opt': self.actor_opt.state_dict(),
-                'critic_opt': self.critic_opt.state_dict(),
+        """The full learner state in CPU tensors (loads on any device)."""
+        return {'actor': [p.detach().cpu().clone() for p in self.actor.parameters()],
+                'critic': [p.detach().cpu().clone() for p in self.critic.parameters()],
+                'actor_target': [p.cpu().clone() for p in self.actor_target.parameters()],
+                'critic_target': [p.cpu().clone() for p in self.critic_target.parameters()],
+                'actor_opt': to_cpu(self.actor_opt.state_dict()),
+                'critic_opt': to_cpu(self.critic_opt.state_dict()),
                 'generators': [g.get_state() for g in self.generators],
                 'updates': self.updates}
 
     @torch.no_grad()
     def load_state_dict(self, s: dict) -> None:
+        """Load a state_dict() saved on any device (Adam moves its moments to the weights'
+        device, and keeps step counts where this optimiser keeps them)."""
         for name in ('actor', 'critic', 'actor_target', 'critic_target'):
             for p, v in zip(getattr(self, name).parameters(), s[name]):
                 p.copy_(v)
@@ -397,3 +432,15 @@ class BatchedTD3:
         self.updates = int(s['updates'])
         for low in self.low.values():
             low.refresh()
+
+
+def to_cpu(obj):
+    """A nested dict / list with every tensor copied to the CPU (copies: a state loaded from
+    it must not share Adam's moments with the learner it came from)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu().clone()
+    if isinstance(obj, dict):
+        return {k: to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_cpu(v) for v in obj)
+    return obj

@@ -1,6 +1,8 @@
-"""`gyre bench td3`: gradient updates per second of the batched TD3 (K = 1, 8; fp32, bf16)
-beside a plain single-agent nn.Module TD3 update and Stable-Baselines3's TD3, all on the
-velocity_history (M = 10) observation, batch 256, 2 x 256 hidden, in the same process.
+"""`gyre bench td3`: gradient updates per second of the batched TD3 (K = 1, 8 by default;
+fp32, bf16) beside a plain single-agent nn.Module TD3 update and Stable-Baselines3's TD3, all
+on the velocity_history (M = 10) observation, batch 256, 2 x 256 hidden, in the same process.
+With --device cuda, every batched row also runs on the GPU, replayed as a CUDA graph and
+eagerly, each against the same row on this machine's CPU.
 
 The machine's speed drifts by tens of percent within a minute, so every implementation is
 timed once per round, rounds interleave them, and the table gives medians over rounds and the
@@ -15,6 +17,8 @@ import torch
 from torch import nn
 
 from gyre_agent.contract.constants import U_MAX
+from gyre_trainer.algo.device import describe, resolve_device
+from gyre_trainer.algo.graphs import UpdateStep
 from gyre_trainer.algo.replay import ReplayBuffer
 from gyre_trainer.algo.td3 import BatchedTD3, TD3Config
 
@@ -22,10 +26,13 @@ DIM = 22
 BATCH = 256
 
 
-def _time(fn, seconds: float, repeats: int = 3) -> float:
-    """Median seconds per call of fn() over `repeats` windows of about `seconds`."""
+def _time(fn, seconds: float, repeats: int = 3, sync=None) -> float:
+    """Median seconds per call of fn() over `repeats` windows of about `seconds`; sync()
+    waits for queued device work (CUDA) before a window's clock is read."""
     fn()
     fn()
+    sync = sync or (lambda: None)
+    sync()
     per_call = []
     for _ in range(repeats):
         calls = 0
@@ -33,18 +40,25 @@ def _time(fn, seconds: float, repeats: int = 3) -> float:
         while time.perf_counter() - t0 < seconds:
             fn()
             calls += 1
+            if calls % 16 == 0:
+                sync()  # a window ends on finished work, not on a full launch queue
+        sync()
         per_call.append((time.perf_counter() - t0) / calls)
     return statistics.median(per_call)
 
 
-def batched_update_fn(k: int, bf16: bool):
+def batched_update_fn(k: int, bf16: bool, device: torch.device | str = 'cpu',
+                      graph: bool = False):
+    """One update of K agents per call, as the trainer runs it (UpdateStep, indices and
+    noise drawn from the CPU generators in chunks of 64 updates)."""
     cfg = TD3Config(bf16=bf16)
-    td3 = BatchedTD3(cfg, [DIM] * k, list(range(k)))
-    buf = ReplayBuffer(k, 20000, DIM)
+    td3 = BatchedTD3(cfg, [DIM] * k, list(range(k)), device, capturable=graph)
+    buf = ReplayBuffer(k, 20000, DIM, device)
     g = torch.Generator().manual_seed(0)
     buf.add(torch.randn(k, 20000, DIM, generator=g), torch.rand(k, 20000, 2, generator=g) * 2 - 1,
             torch.randn(k, 20000, generator=g), torch.randn(k, 20000, DIM, generator=g),
             torch.zeros(k, 20000))
+    update = UpdateStep(td3, buf, graph)
     chunk = 64
     state = {'i': chunk}
 
@@ -54,7 +68,7 @@ def batched_update_fn(k: int, bf16: bool):
             state['noise'] = td3.smoothing_noise(BATCH, chunk)
             state['i'] = 0
         i = state['i']
-        td3.update(buf.gather(state['idx'][i]), state['noise'][i])
+        update(state['idx'][i], state['noise'][i])
         state['i'] += 1
     return step
 
@@ -125,26 +139,40 @@ def sb3_update_fn():
     return step, 8
 
 
-def bench_td3(seconds: float = 1.0, threads: int = 0, rounds: int = 5) -> list[dict]:
+def bench_td3(seconds: float = 1.0, threads: int = 0, rounds: int = 5,
+              agents: tuple[int, ...] = (1, 8), device: str = 'cpu',
+              precisions: tuple[str, ...] = ('fp32', 'bf16')) -> list[dict]:
     if threads:
         torch.set_num_threads(threads)
+    dev = resolve_device(device)
+    cuda = dev.type == 'cuda'
     print(f'TD3 gradient updates/s, obs dim {DIM}, batch {BATCH}, 2x256 hidden, '
-          f'{torch.get_num_threads()} threads; {rounds} interleaved rounds of one '
-          f'{seconds:.1f} s window per implementation', flush=True)
-    # name -> (function, updates per call, agents per update)
-    impls: dict[str, tuple] = {'plain nn.Module TD3 (K=1)': (plain_update_fn(), 1, 1)}
+          f'{torch.get_num_threads()} CPU threads{", " + describe(dev) if cuda else ""}; '
+          f'{rounds} interleaved rounds of one {seconds:.1f} s window per implementation',
+          flush=True)
+    sync = torch.cuda.synchronize if cuda else None
+    # name -> (function, updates per call, agents per update, sync, CPU row of the same K)
+    impls: dict[str, tuple] = {'plain nn.Module TD3 (K=1)': (plain_update_fn(), 1, 1, None,
+                                                             None)}
     sb3 = sb3_update_fn()
     if sb3 is not None:
         fn, per = sb3
-        impls['stable-baselines3 TD3 (K=1)'] = (fn, per, 1)
-    for k in (1, 8):
-        for bf16 in (False, True):
-            impls[f'gyre batched TD3 K={k} {"bf16" if bf16 else "fp32"}'] = (
-                batched_update_fn(k, bf16), 1, k)
+        impls['stable-baselines3 TD3 (K=1)'] = (fn, per, 1, None, None)
+    for k in agents:
+        for precision in precisions:
+            bf16 = precision == 'bf16'
+            cpu_name = f'gyre batched TD3 K={k} {precision}'
+            impls[cpu_name] = (batched_update_fn(k, bf16), 1, k, None, None)
+            if cuda:
+                for graph in (True, False):
+                    name = f'{cpu_name} cuda {"graph" if graph else "eager"}'
+                    impls[name] = (batched_update_fn(k, bf16, dev, graph), 1, k, sync,
+                                   cpu_name)
     per_agent: dict[str, list[float]] = {name: [] for name in impls}
     for _ in range(rounds):
-        for name, (fn, per_call, agents) in impls.items():
-            per_agent[name].append(_time(fn, seconds, repeats=1) / (per_call * agents))
+        for name, (fn, per_call, k, sync_fn, _) in impls.items():
+            per_agent[name].append(_time(fn, seconds, repeats=1, sync=sync_fn)
+                                   / (per_call * k))
     plain = per_agent['plain nn.Module TD3 (K=1)']
     sb3_s = per_agent.get('stable-baselines3 TD3 (K=1)')
 
@@ -153,16 +181,19 @@ def bench_td3(seconds: float = 1.0, threads: int = 0, rounds: int = 5) -> list[d
             return 'n/a'
         return f'{statistics.median(b / x for b, x in zip(base, xs)):.1f}x'
 
-    print(f"{'implementation':<34}{'ms/update':>10}{'ms/agent-update':>17}{'range':>14}"
-          f"{'agent-upd/s':>13}{'vs plain':>10}{'vs SB3':>9}")
+    width = max(len(n) for n in impls) + 2
+    print(f"{'implementation':<{width}}{'ms/update':>10}{'ms/agent-update':>17}{'range':>14}"
+          f"{'agent-upd/s':>13}{'vs plain':>10}{'vs SB3':>9}{'vs CPU':>9}")
     rows = []
-    for name, (_, _, agents) in impls.items():
+    for name, (_, _, k, _, cpu_name) in impls.items():
         xs = per_agent[name]
         med = statistics.median(xs)
         span = f'{min(xs) * 1e3:.2f}-{max(xs) * 1e3:.2f}'
-        print(f'{name:<34}{med * agents * 1e3:>10.2f}{med * 1e3:>17.2f}{span:>14}'
-              f'{1 / med:>13,.0f}{ratio(plain, xs):>10}{ratio(sb3_s, xs):>9}', flush=True)
-        rows.append({'name': name, 'ms_per_update': med * agents * 1e3,
+        vs_cpu = ratio(per_agent[cpu_name], xs) if cpu_name else ''
+        print(f'{name:<{width}}{med * k * 1e3:>10.3f}{med * 1e3:>17.3f}{span:>14}'
+              f'{1 / med:>13,.0f}{ratio(plain, xs):>10}{ratio(sb3_s, xs):>9}{vs_cpu:>9}',
+              flush=True)
+        rows.append({'name': name, 'agents': k, 'ms_per_update': med * k * 1e3,
                      'ms_per_agent_update': med * 1e3,
                      'ms_per_agent_update_rounds': [x * 1e3 for x in xs]})
     return rows

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from gyre_trainer.algo.device import DEVICES
 from gyre_trainer.cli.common import CliError, float_at_least, int_at_least
 
 
@@ -14,7 +15,12 @@ def cmd_bench(args) -> int:
         bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
     elif args.what == 'td3':
         from gyre_trainer.bench.td3 import bench_td3
-        bench_td3(seconds=args.seconds, rounds=args.rounds or 5)
+        try:
+            bench_td3(seconds=args.seconds, rounds=args.rounds or 5,
+                      agents=tuple(args.agents), device=args.device,
+                      precisions=tuple(args.precision))
+        except ValueError as e:
+            raise CliError(str(e)) from None
     elif args.what == 'ros':
         from gyre_agent.policy import resolve_checkpoint
         from gyre_trainer.bench.ros import bench_ros, bench_viz
@@ -46,6 +52,13 @@ def add_parsers(sub) -> None:
     b.add_argument('--rounds', type=int_at_least(1), help='interleaved rounds (bench td3: 5, '
                    'bench ros: 2, with --viz: 8; bench bag: 3)')
     b.add_argument('--n', type=int_at_least(1), nargs='+', help='env counts (bench env)')
+    b.add_argument('--agents', type=int_at_least(1), nargs='+', default=[1, 8], metavar='K',
+                   help='bench td3: batch sizes K of the batched TD3')
+    b.add_argument('--device', choices=DEVICES, default='cpu',
+                   help='bench td3: cuda adds every batched row on the GPU (CUDA graph and '
+                   'eager) against the same row on the CPU; auto: cuda when there is one')
+    b.add_argument('--precision', choices=['fp32', 'bf16'], nargs='+',
+                   default=['fp32', 'bf16'], help='bench td3: precisions of the batched rows')
     b.add_argument('--rates', type=float_at_least(0, strict=True), nargs='+',
                    help='bench bag: only the realtime streams at these steps/s (default: the '
                    'whole benchmark, then 1000 and 2000)')

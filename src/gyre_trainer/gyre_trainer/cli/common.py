@@ -74,3 +74,15 @@ def distinct_labels(paths: list[str]) -> list[str]:
         if len(set(labels)) == len(labels):
             return labels
     return [os.path.normpath(p) for p in paths]
+
+
+def add_device_flags(parser, graph: bool = True, default: str = 'auto',
+                     what: str = 'the networks, replay rings and updates') -> None:
+    """--device (and --no-cuda-graph) of the commands that run networks."""
+    parser.add_argument('--device', default=default, metavar='{auto,cpu,cuda[:N]}',
+                        help=f'torch device of {what}; auto: the GPU when torch sees one, '
+                        'else the CPU. The envs step in numpy on the CPU')
+    if graph:
+        parser.add_argument('--no-cuda-graph', action='store_true',
+                            help='on CUDA, run the update eagerly instead of replaying it as a '
+                            'CUDA graph')

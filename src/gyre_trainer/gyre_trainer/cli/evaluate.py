@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from gyre_trainer.cli.common import CliError, command_line, distinct_labels, int_at_least, \
-    output_file
+from gyre_trainer.cli.common import CliError, add_device_flags, command_line, distinct_labels, \
+    int_at_least, output_file
 
 
 def _load_actors(args) -> list:
@@ -35,8 +35,15 @@ def cmd_eval(args) -> int:
     if args.store and args.seed is not None:
         raise CliError('--store records held-out results only (leave out --seed)')
     actors = _load_actors(args)
+    from gyre_trainer.algo.device import resolve_device
+    try:
+        device = resolve_device(args.device)
+    except ValueError as e:
+        raise CliError(str(e)) from None
     for actor in actors:
         _check_preset(actor, args.preset)
+        if hasattr(actor, 'to'):
+            actor.to(device)
     where = 'held-out set' if args.seed is None else f'episodes seeded {args.seed}..'
     print(f'# {len(actors)} policies, {args.episodes} episodes of the {where}, '
           f'preset {args.preset}', flush=True)
@@ -130,6 +137,9 @@ def add_parsers(sub, presets: list[str]) -> None:
     e.add_argument('--rerun-episodes', type=int_at_least(1), default=4,
                    help='episodes to log (--rerun)')
     e.add_argument('--no-progress', action='store_true', help='no progress bar')
+    add_device_flags(e, graph=False, default='cpu',
+                     what='the policies\' batched forward (cpu by default: the same numbers '
+                     'on every machine)')
     e.set_defaults(func=cmd_eval)
 
     pl = sub.add_parser('plot', help='PNG figures: a trajectory over the vorticity field, '

@@ -4,29 +4,44 @@ from __future__ import annotations
 import argparse
 import time
 
-from gyre_trainer.cli.common import CliError, command_line, int_at_least
+from gyre_trainer.cli.common import CliError, add_device_flags, command_line, int_at_least
 
 
 def cmd_experiment(args) -> int:
     from gyre_agent.policy import CheckpointError
     from gyre_trainer.experiments.grid import Experiment, estimate_wall_time
     if args.estimate:
-        e = estimate_wall_time(args.budget, args.preset, threads=args.threads, grid=args.grid)
-        print(f"# budget {args.budget}: {e['agents']} agents; "
-              f"{e['ms_per_batched_update']:.1f} ms per batched update "
-              f"({e['ms_per_agent_update']:.2f} ms per agent), "
-              f"{e['ms_per_env_step_all_agents']:.1f} ms per env step of all agents -> "
-              f"about {e['training_hours']:.1f} h of training on this machine")
+        from gyre_trainer.algo.device import resolve_device
+        try:
+            devices = None if args.device == 'auto' else [str(resolve_device(args.device))]
+        except ValueError as e:
+            raise CliError(str(e)) from None
+        e = estimate_wall_time(args.budget, args.preset, threads=args.threads, grid=args.grid,
+                               devices=devices, workers=args.workers,
+                               slice_episodes=args.slice_episodes)
+        if args.json:
+            from gyre_trainer.cli.common import output_file
+            import json
+            output_file(args.json, '--json')
+            with open(args.json, 'w') as f:
+                json.dump(e, f, indent=2)
+        print(format_estimate(e))
         return 0
     if args.out is None:
         raise CliError('--out is required (the results folder, e.g. results/cpu-paper)')
     try:
         exp = Experiment(args.budget, args.out, args.preset, command_line(), args.threads,
-                         grid=args.grid, train_from=args.train_from)
+                         grid=args.grid, train_from=args.train_from, device=args.device,
+                         ray=args.ray, group_by=args.group_by,
+                         cpus_per_task=args.cpus_per_task)
         t0 = time.perf_counter()
         results = exp.run()
     except (CheckpointError, FileNotFoundError, ValueError) as e:
         raise CliError(str(e)) from None
+    finally:
+        if args.ray is not None:
+            from gyre_trainer.experiments import cluster
+            cluster.shutdown()
     from gyre_trainer.experiments.report import results_table
     print(results_table(results))
     print(f'# {len(exp.agents)} agents; wall {time.perf_counter() - t0:.0f} s; report: '
@@ -34,8 +49,42 @@ def cmd_experiment(args) -> int:
     return 0
 
 
+def _span(hours: float) -> str:
+    return f'{hours:.1f} h' if hours >= 1 else f'{60 * hours:.1f} min'
+
+
+def format_estimate(e: dict) -> str:
+    lines = [f"# {e['grid']} grid, budget {e['budget']}: {e['agents']} agents; measured on this "
+             f"machine ({e['threads']} torch threads)"]
+    for device, d in e['devices'].items():
+        lines.append(f"{device}: one batch: {d['ms_per_batched_update']:.1f} ms per batched "
+                     f"update ({d['ms_per_agent_update']:.2f} ms per agent), "
+                     f"{d['ms_per_env_step_all_agents']:.1f} ms per env step of all agents -> "
+                     f"about {_span(d['training_hours'])} of training")
+        if 'slice' in d:
+            sl = d['slice']
+            lines.append(f"{device}: a {sl['episodes']}-episode slice of the grid trained for real "
+                         f"in {sl['wall_s']:.0f} s: {sl['s_per_warmup_round']:.2f} s per warm-up "
+                         f"round, {sl['s_per_training_round']:.2f} s per training round -> "
+                         f"about {_span(sl['training_hours'])} of training")
+        for by, r in e['ray'].get(device, {}).items():
+            hours = sorted(r['group_hours'].values())
+            spans = ', '.join(f'{n} worker{"s" if n > 1 else ""} {_span(h)}'
+                              for n, h in r['workers'].items())
+            lines.append(f"{device}: Ray, {r['groups']} groups by {by} ({_span(hours[0])} to "
+                         f"{_span(hours[-1])} each): {spans}")
+    if e['validation_hours']:
+        lines.append(f"validation every {e['budget_eval_every']} episodes (CPU): about "
+                     f"{_span(e['validation_hours'])} on top")
+    if not any(d.startswith('cuda') for d in e['devices']):
+        lines.append('cuda: not measured (--device cpu)' if e['cuda_available'] else
+                     'cuda: not measured (torch sees no CUDA device here); run '
+                     'scripts/gpu_check.sh on a GPU machine')
+    return '\n'.join(lines)
+
+
 def add_parsers(sub, presets: list[str]) -> None:
-    from gyre_trainer.experiments.grid import BUDGETS, GRIDS
+    from gyre_trainer.experiments.grid import BUDGETS, GRIDS, GROUP_BY
     x = sub.add_parser('experiment', help="the paper's agent grid, baselines, robustness, "
                        'report (resumable)',
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -52,5 +101,24 @@ def add_parsers(sub, presets: list[str]) -> None:
                    help='take the trained agents from this gyre train folder instead of '
                    'training (copied into OUT/train)')
     x.add_argument('--estimate', action='store_true',
-                   help='only measure a few updates and project the training wall time')
+                   help='only measure a few updates and env steps and project the training '
+                   'wall time: in one process on each device here, and as Ray groups')
+    add_device_flags(x, graph=False)
+    ray = x.add_argument_group('Ray (gyre_trainer.experiments.cluster; docs/training.md)')
+    ray.add_argument('--ray', nargs='?', const='local', metavar='ADDRESS',
+                     help="train the groups and run the evaluation stages as Ray tasks: "
+                     "'local' (the default with a bare --ray) starts an instance on this "
+                     'machine bound to 127.0.0.1; else a cluster address (host:port, or auto '
+                     'for RAY_ADDRESS). OUT must be storage every node sees')
+    ray.add_argument('--group-by', choices=GROUP_BY, default='kind',
+                     help='--ray: one training task per agent kind (its seeds) or per seed')
+    ray.add_argument('--cpus-per-task', type=int_at_least(1), default=1,
+                     help='--ray: CPUs (and torch threads) of each training task')
+    x.add_argument('--slice-episodes', type=int_at_least(0), default=0, metavar='N',
+                   help='--estimate: also train the whole grid for N episodes (half warm-up) '
+                   'for real and project from its rounds')
+    x.add_argument('--json', metavar='FILE', help='--estimate: also write the figures as JSON')
+    ray.add_argument('--workers', type=int_at_least(1), nargs='+', metavar='N',
+                     help='--estimate: project for Ray clusters of N workers (default: 1, 4 '
+                     'and one per group)')
     x.set_defaults(func=cmd_experiment)

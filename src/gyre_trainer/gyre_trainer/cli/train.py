@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from gyre_trainer.cli.common import CliError, command_line, float_at_least, int_at_least
+from gyre_trainer.cli.common import (CliError, add_device_flags, command_line, float_at_least,
+                                     int_at_least)
 from gyre_trainer.cli.flags import add_dataclass_flags
 
 TRAIN_ONLY = ('bc_alpha',)
@@ -50,7 +51,8 @@ def cmd_train(args) -> int:
                         eval_episodes=args.eval_episodes,
                         checkpoint_minutes=args.checkpoint_minutes,
                         save_buffer=not args.no_buffer_in_state, threads=args.threads,
-                        progress=not args.no_progress, tensorboard=args.tensorboard or '')
+                        progress=not args.no_progress, tensorboard=args.tensorboard or '',
+                        device=args.device, cuda_graph=not args.no_cuda_graph)
         trainer = Trainer(agents, cfg, run, command_line())
     except ValueError as e:
         raise CliError(str(e)) from None
@@ -89,7 +91,8 @@ def cmd_train_offline(args) -> int:
     try:
         policy = train_offline(data, cfg, args.updates, args.seed, args.preset,
                                {'command': command_line(), 'bags': list(args.bags)},
-                               progress=not args.no_progress)
+                               progress=not args.no_progress, device=args.device,
+                               cuda_graph=not args.no_cuda_graph)
         policy.save(args.out)
     except ValueError as e:
         raise CliError(str(e)) from None
@@ -142,6 +145,7 @@ def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
     t.add_argument('--threads', type=int_at_least(0), default=run['threads'],
                    help='torch intra-op threads (0: torch default)')
     t.add_argument('--no-progress', action='store_true', help='no progress bar or lines')
+    add_device_flags(t)
     t.add_argument('--tensorboard', metavar='DIR', help='TensorBoard scalars under DIR, one run '
                    'per agent: training return, success and its moving average, validation, '
                    'critic and actor losses, Q estimates, updates/s')
@@ -169,6 +173,7 @@ def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
     o.add_argument('--namespace', default='', help='robot namespace inside the bags')
     o.add_argument('--preset', choices=presets, default='paper')
     o.add_argument('--no-progress', action='store_true', help='no progress bar or lines')
+    add_device_flags(o)
     o.add_argument('--out', required=True, help='checkpoint to write (.pt)')
     o.set_defaults(func=cmd_train_offline)
 

@@ -10,7 +10,8 @@ kinds x seeds (15 agents).
 Stages, each resumable (an output that is there and still matches its inputs is kept;
 training resumes from its train_state.pt), in OUT:
   train/            the batched training run (gyre train layout: one folder per agent), or a
-                    copy of a run trained elsewhere (--train-from)
+                    copy of a run trained elsewhere (--train-from); with --ray one such run per
+                    group of agents, train/<group>/ (gyre_trainer.experiments.cluster)
   eval/*.json       held-out result of every agent's evaluated actor, per-episode successes
   baselines/*.json  straight, flow_compensating, oracle on the same held-out set
   robustness/*.json sensor noise, flow parameters outside the training ranges, actuation delay
@@ -142,6 +143,20 @@ def group_of(a: AgentSpec) -> str:
     return a.label.rsplit('_s', 1)[0]
 
 
+GROUP_BY = ('kind', 'seed')
+
+
+def training_groups(agents: Sequence[AgentSpec], by: str) -> dict[str, list[AgentSpec]]:
+    """The grid split into separately trained batches: one per agent kind (its seeds) or one
+    per seed (every kind)."""
+    if by not in GROUP_BY:
+        raise ValueError(f'group by {by!r}: one of {GROUP_BY}')
+    groups: dict[str, list[AgentSpec]] = {}
+    for a in agents:
+        groups.setdefault(group_of(a) if by == 'kind' else f'seed{a.seed}', []).append(a)
+    return groups
+
+
 def _write_json(path: pathlib.Path, data: Any) -> None:
     tmp = path.with_name(path.name + '.tmp')
     tmp.write_text(json.dumps(data, indent=2) + '\n')
@@ -188,9 +203,16 @@ def _jsonl(path: pathlib.Path) -> list[dict]:
 
 class Experiment:
     def __init__(self, budget: str, out: str, preset: str = 'paper', command: str = '',
-                 threads: int = 0, grid: str = 'paper', train_from: str | None = None) -> None:
+                 threads: int = 0, grid: str = 'paper', train_from: str | None = None,
+                 device: str = 'cpu', ray: str | None = None, group_by: str = 'kind',
+                 cpus_per_task: int = 1) -> None:
+        """ray: None (one process), 'local' (a Ray instance on this machine) or a cluster
+        address; the groups (group_by) then train as separate Ray tasks."""
         if budget not in BUDGETS:
             raise ValueError(f'budget {budget!r} is not one of {sorted(BUDGETS)}')
+        if ray is not None and train_from:
+            raise ValueError('--ray trains the grid; --train-from takes it trained elsewhere: '
+                             'give one of them')
         self.budget = BUDGETS[budget]
         self.grid = grid
         self.preset = get_preset(preset).name
@@ -199,7 +221,27 @@ class Experiment:
         self.threads = threads
         self.train_from = pathlib.Path(train_from) if train_from else None
         self.agents = grid_agents(self.budget, self.preset, grid)
+        self.device, self.ray, self.cpus_per_task = device, ray, cpus_per_task
+        self.group_by = group_by if ray is not None else None
+        self.groups = training_groups(self.agents, group_by) if ray is not None else None
         self.timings: dict[str, float] = {}
+
+    def task_args(self) -> dict:
+        """Constructor arguments that rebuild this experiment in a Ray worker (one process:
+        a worker runs the stage's code itself)."""
+        return {'budget': self.budget.name, 'out': str(self.out), 'preset': self.preset,
+                'command': self.command, 'threads': self.threads, 'grid': self.grid,
+                'device': self.device, 'ray': self.ray, 'group_by': self.group_by or 'kind',
+                'cpus_per_task': self.cpus_per_task}
+
+    def run_dir(self, a: AgentSpec) -> pathlib.Path:
+        """The gyre train folder that holds agent a: OUT/train, or OUT/train/<group>."""
+        if self.groups is None:
+            return self.out / 'train'
+        return self.out / 'train' / next(g for g, m in self.groups.items() if a in m)
+
+    def agent_dir(self, a: AgentSpec) -> pathlib.Path:
+        return self.run_dir(a) / a.label
 
     # ---------------------------------------------------------------- stages
     def run(self) -> dict:
@@ -208,6 +250,13 @@ class Experiment:
         spec = {'grid': self.grid, 'budget': self.budget.training(), 'preset': self.preset,
                 'agents': [a.label for a in self.agents]}
         old = _read_json(meta)
+        layout = {'ray_groups': self.group_by}
+        if old is not None and old.get('ray_groups') != self.group_by:
+            was, now = old.get('ray_groups'), self.group_by
+            raise ValueError(
+                f'{self.out} was trained {f"as Ray groups by {was}" if was else "in one process"}'
+                f'; this run would train {f"as Ray groups by {now}" if now else "in one process"}'
+                f' ({"--ray ... --group-by " + was if was else "leave out --ray"} resumes it)')
         if old is not None:
             old_budget = old.get('budget', {})
             was = {'grid': old.get('grid', 'paper'), 'preset': old.get('preset'),
@@ -221,7 +270,8 @@ class Experiment:
             old['budget_spec'] = dataclasses.asdict(self.budget)
             _write_json(meta, old)
         else:
-            _write_json(meta, {**spec, 'budget_spec': dataclasses.asdict(self.budget),
+            _write_json(meta, {**spec, **layout,
+                               'budget_spec': dataclasses.asdict(self.budget),
                                'command': self.command,
                                'train_from': str(self.train_from) if self.train_from else None})
         # wall time spent in each stage, summed over resumed invocations (a skipped stage adds
@@ -246,22 +296,38 @@ class Experiment:
     def train(self) -> None:
         if self.train_from is not None:
             self.copy_training()
-            return
+        elif self.groups is not None:
+            from gyre_trainer.experiments import cluster  # noqa: PLC0415 - imports ray
+            cluster.train_groups(self)
+        else:
+            self.train_batch(self.agents, self.out / 'train')
+
+    def td3_config(self) -> TD3Config:
         b = self.budget
-        run = RunConfig(out=str(self.out / 'train'), preset=self.preset, eval_every=b.eval_every,
+        return TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes,
+                         hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.buffer_size,
+                         updates_per_step=b.utd, bf16=b.bf16)
+
+    def train_batch(self, agents: Sequence[AgentSpec], out: pathlib.Path) -> None:
+        """Train `agents` as one batch in the gyre train folder `out` (resumed when its
+        train_state.pt is there)."""
+        b = self.budget
+        run = RunConfig(out=str(out), preset=self.preset, eval_every=b.eval_every,
                         eval_episodes=b.validation_episodes, save_buffer=False,
-                        threads=self.threads, progress=False)
-        cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes,
-                        hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.buffer_size,
-                        updates_per_step=b.utd, bf16=b.bf16)
-        resume = (self.out / 'train' / 'train_state.pt').exists()
-        if resume and trainer_finished(self.out / 'train', self.agents, b.episodes):
-            _log('train: done before, skipped')
+                        threads=self.threads, progress=False, device=self.device)
+        resume = (out / 'train_state.pt').exists()
+        if resume and trainer_finished(out, agents, b.episodes):
+            _log(f'train {out.name}: done before, skipped')
             return
-        trainer = Trainer(self.agents, cfg, run, self.command)  # allocates the replay rings
-        _log(f'train: {len(self.agents)} agents x {b.episodes} episodes'
-             f'{" (resumed)" if resume else ""}')
+        trainer = Trainer(agents, self.td3_config(), run, self.command)  # allocates the rings
+        _log(f'train {out.name}: {len(agents)} agents x {b.episodes} episodes on '
+             f'{trainer.device}{" (resumed)" if resume else ""}')
         trainer.train(resume=resume)
+
+    def train_group(self, group: str) -> str:
+        """One Ray group's batch (a Ray task runs this)."""
+        self.train_batch(self.groups[group], self.out / 'train' / group)
+        return group
 
     def copy_training(self) -> None:
         """Take the agents of a `gyre train` run folder trained elsewhere (a worktree at a
@@ -288,50 +354,74 @@ class Experiment:
 
     def policy_path(self, a: AgentSpec) -> pathlib.Path:
         name = 'best.pt' if self.budget.actor == 'best' else 'policy.pt'
-        return self.out / 'train' / a.label / name
+        return self.agent_dir(a) / name
 
     def trained_episodes(self, a: AgentSpec) -> int:
-        rows = _jsonl(self.out / 'train' / a.label / 'metrics.jsonl')
+        rows = _jsonl(self.agent_dir(a) / 'metrics.jsonl')
         return rows[-1]['episode'] + 1 if rows else 0
+
+    def _map(self, method: str, items: Sequence) -> list:
+        """self.<method>(item) for every item: here, or as Ray tasks with --ray."""
+        if self.ray is None:
+            bar = progress(len(items), method.replace('_', ' '), 'jobs')
+            out = []
+            for item in items:
+                out.append(getattr(self, method)(item))
+                if bar is not None:
+                    bar.update(1)
+            if bar is not None:
+                bar.close()
+            return out
+        from gyre_trainer.experiments import cluster  # noqa: PLC0415 - imports ray
+        return cluster.map_tasks(self, method, items)
 
     def evaluate_agents(self) -> None:
         (self.out / 'eval').mkdir(exist_ok=True)
         (self.out / 'policies').mkdir(exist_ok=True)
-        n, done = self.budget.eval_episodes, 0
-        bar = progress(len(self.agents), 'eval', 'agents')
         for a in self.agents:
-            if bar is not None:
-                bar.update(1)
-            path = self.out / 'eval' / f'{a.label}.json'
             ckpt = self.policy_path(a)
             if not ckpt.exists():
                 raise FileNotFoundError(f'{ckpt}: the agent has no {ckpt.name} to evaluate')
-            sha = _sha256(ckpt)
-            old = _read_json(path)
-            if old and old.get('policy_sha256') == sha and old.get('episodes') == n and \
-                    'success_bits' in old:
-                continue
-            policy = Policy.load(ckpt)
-            res = evaluate(policy, self.preset, n, name=a.label)
-            rec = {**res.summary(), 'kind': a.spec.kind, 'memory': a.spec.memory,
-                   'with_params': a.spec.with_params, 'seed': a.seed,
-                   'set': {'name': TEST_SET, 'episodes': n}, 'actor': ckpt.name,
-                   'policy_sha256': sha, 'actor_episodes': policy.metadata.get('episodes'),
-                   'trained_episodes': self.trained_episodes(a),
-                   'success_bits': _bits(res.success)}
-            if old and old.get('episodes') == n and old.get('policy_sha256') is None and \
-                    abs(old['success_rate'] - rec['success_rate']) > 1e-12:
-                _log(f'eval: {a.label} now {rec["success_rate"]:.4f}, was '
-                     f'{old["success_rate"]:.4f} (same actor file and set)')
-            _write_json(path, rec)
-            policy.metadata['trained_episodes'] = rec['trained_episodes']
-            policy.metadata['evaluation'] = {'heldout_test': res.summary(),
-                                             'set': rec['set'], 'command': self.command}
-            policy.save(self.out / 'policies' / f'{a.label}.pt')
-            done += 1
-        if bar is not None:
-            bar.close()
-        _log(f'eval: {len(self.agents)} agents on {n} held-out episodes ({done} evaluated now)')
+        done = sum(self._map('evaluate_agent', [a.label for a in self.agents]))
+        _log(f'eval: {len(self.agents)} agents on {self.budget.eval_episodes} held-out '
+             f'episodes ({done} evaluated now)')
+
+    def evaluate_agent(self, label: str) -> bool:
+        """Agent `label` on the test set, unless its result is there for this actor file;
+        True when it was evaluated now."""
+        a = next(x for x in self.agents if x.label == label)
+        n = self.budget.eval_episodes
+        path = self.out / 'eval' / f'{a.label}.json'
+        ckpt = self.policy_path(a)
+        sha = _sha256(ckpt)
+        old = _read_json(path)
+        if old and old.get('policy_sha256') == sha and old.get('episodes') == n and \
+                'success_bits' in old:
+            return False
+        policy = Policy.load(ckpt)
+        res = evaluate(policy, self.preset, n, name=a.label)
+        rec = {**res.summary(), 'kind': a.spec.kind, 'memory': a.spec.memory,
+               'with_params': a.spec.with_params, 'seed': a.seed,
+               'set': {'name': TEST_SET, 'episodes': n}, 'actor': ckpt.name,
+               'policy_sha256': sha, 'actor_episodes': policy.metadata.get('episodes'),
+               'trained_episodes': self.trained_episodes(a),
+               'success_bits': _bits(res.success)}
+        if old and old.get('episodes') == n and old.get('policy_sha256') is None and \
+                abs(old['success_rate'] - rec['success_rate']) > 1e-12:
+            _log(f'eval: {a.label} now {rec["success_rate"]:.4f}, was '
+                 f'{old["success_rate"]:.4f} (same actor file and set)')
+        _write_json(path, rec)
+        policy.metadata['trained_episodes'] = rec['trained_episodes']
+        policy.metadata['evaluation'] = {'heldout_test': res.summary(),
+                                         'set': rec['set'], 'command': self.command}
+        policy.save(self.out / 'policies' / f'{a.label}.pt')
+        return True
+
+    def baseline(self, job: tuple[str, str]) -> None:
+        """Baseline `name` under `preset` on the test set: baselines/name[@preset].json."""
+        name, preset = job
+        suffix = '' if preset == self.preset else f'@{preset}'
+        self._baseline(name, preset, self.out / 'baselines' / f'{name}{suffix}.json')
 
     def _baseline(self, name: str, preset: str, path: pathlib.Path) -> None:
         n = self.budget.oracle_episodes if name == 'oracle' else self.budget.eval_episodes
@@ -350,8 +440,7 @@ class Experiment:
 
     def baselines(self) -> None:
         (self.out / 'baselines').mkdir(exist_ok=True)
-        for name in BASELINES:
-            self._baseline(name, self.preset, self.out / 'baselines' / f'{name}.json')
+        self._map('baseline', [(name, self.preset) for name in BASELINES])
         _log('baselines: ' + ', '.join(BASELINES))
 
     @property
@@ -361,8 +450,7 @@ class Experiment:
         return 'paper-literal' if self.preset == 'paper' else 'paper'
 
     def other_preset(self) -> None:
-        for name in BASELINES:
-            self._baseline(name, self.other, self.out / 'baselines' / f'{name}@{self.other}.json')
+        self._map('baseline', [(name, self.other) for name in BASELINES])
         _log(f'baselines under preset {self.other}: ' + ', '.join(BASELINES))
 
     def conditions(self) -> list[tuple[str, dict]]:
@@ -389,29 +477,28 @@ class Experiment:
 
     def robustness(self) -> None:
         (self.out / 'robustness').mkdir(exist_ok=True)
-        conds = self.conditions()
-        actors = [(a.label, self.policy_path(a)) for a in self.agents]
-        actors += [(name, None) for name in ('straight', 'flow_compensating')]
-        bar = progress(len(actors), 'robustness', 'policies')
-        for label, ckpt in actors:
-            if bar is not None:
-                bar.update(1)
-            path = self.out / 'robustness' / f'{label}.json'
-            sha = _sha256(ckpt) if ckpt is not None else None
-            old = _read_json(path)
-            if old is not None and old.get('policy_sha256') == sha:  # None: a controller
-                continue
-            actor = Policy.load(ckpt) if ckpt is not None else make_controller(label)
-            res: dict[str, Any] = {}
-            for cond, kw in conds:
-                kw = {'preset': self.preset, **kw}
-                res[cond] = evaluate(actor, name=label, **kw).summary()
-            if sha is not None:
-                res['policy_sha256'] = sha
-            _write_json(path, res)
-        if bar is not None:
-            bar.close()
-        _log(f'robustness: {len(conds)} conditions x {len(actors)} policies')
+        labels = [a.label for a in self.agents] + ['straight', 'flow_compensating']
+        self._map('robust_policy', labels)
+        _log(f'robustness: {len(self.conditions())} conditions x {len(labels)} policies')
+
+    def robust_policy(self, label: str) -> None:
+        """Every robustness condition for agent or controller `label`, unless its result is
+        there for this actor file."""
+        agent = next((a for a in self.agents if a.label == label), None)
+        ckpt = self.policy_path(agent) if agent is not None else None
+        path = self.out / 'robustness' / f'{label}.json'
+        sha = _sha256(ckpt) if ckpt is not None else None
+        old = _read_json(path)
+        if old is not None and old.get('policy_sha256') == sha:  # None: a controller
+            return
+        actor = Policy.load(ckpt) if ckpt is not None else make_controller(label)
+        res: dict[str, Any] = {}
+        for cond, kw in self.conditions():
+            kw = {'preset': self.preset, **kw}
+            res[cond] = evaluate(actor, name=label, **kw).summary()
+        if sha is not None:
+            res['policy_sha256'] = sha
+        _write_json(path, res)
 
     # ---------------------------------------------------------------- results
     def collect(self) -> dict:
@@ -444,7 +531,10 @@ class Experiment:
             'robustness': robust, 'budget_spec': dataclasses.asdict(b),
             'stage_wall_s': self.timings, 'command': self.command,
             'train_from': str(self.train_from) if self.train_from else None,
-            'train_command': (_read_json(self.out / 'train' / 'run.json') or {}).get('command'),
+            'train_command': (_read_json(self.run_dir(self.agents[0]) / 'run.json')
+                              or {}).get('command'),
+            'ray_groups': ({g: [a.label for a in m] for g, m in self.groups.items()}
+                           if self.groups is not None else None),
         }
         from gyre_trainer.experiments.report import judge_claims  # noqa: PLC0415 - its figures
         # need matplotlib, judge_claims does not
@@ -458,8 +548,8 @@ class Experiment:
         ev = [evals[a.label] for a in members]
         per_seed_cost = {k: [float(e[f'mean_{k}']) for e in ev]
                          for k in ('distance_cost', 'control_cost', 'return')}
-        metrics = [_jsonl(self.out / 'train' / a.label / 'metrics.jsonl') for a in members]
-        valid = [_jsonl(self.out / 'train' / a.label / 'evals.jsonl') for a in members]
+        metrics = [_jsonl(self.agent_dir(a) / 'metrics.jsonl') for a in members]
+        valid = [_jsonl(self.agent_dir(a) / 'evals.jsonl') for a in members]
         trained = [len(m) for m in metrics]
         ma200: dict[str, dict] = {}
         for at in [*READ_AT, 'end']:
@@ -530,27 +620,28 @@ class Experiment:
         return out
 
 
-def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
-                       steps: int = 50, threads: int = 0, grid: str = 'paper') -> dict:
-    """Time a few batched updates and env steps of the budget's whole grid and project the
-    training wall time (updates dominate: 8 envs x HORIZON steps x utd updates per round)."""
+def measure_batch(agents: Sequence[AgentSpec], budget: Budget, preset: str, device: str,
+                  updates: int = 10, steps: int = 50) -> tuple[float, float]:
+    """Seconds per batched update and per env step (action and step of every env) of
+    `agents` trained as one batch on `device`, as the trainer runs them."""
     import torch  # noqa: PLC0415
-    if threads:
-        torch.set_num_threads(threads)
-    b = BUDGETS[budget]
-    agents = grid_agents(b, preset, grid)
+    b = budget
     cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes, hidden=b.hidden,
                     batch_size=b.batch_size, buffer_size=max(b.batch_size, 10_000),
                     updates_per_step=b.utd, bf16=b.bf16)
     tr = Trainer(agents, cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
-                                        progress=False))
+                                        progress=False, device=device))
+    sync = torch.cuda.synchronize if tr.device.type == 'cuda' else (lambda: None)
     tr.buffer.size = tr.buffer.capacity  # zeros are as fast to learn from as data
-    idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, updates + 1)
-    noise = tr.td3.smoothing_noise(cfg.batch_size, updates + 1)
-    tr.td3.update(tr.buffer.gather(idx[0]), noise[0])  # warm-up of the kernels
+    idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, updates + 2)
+    noise = tr.td3.smoothing_noise(cfg.batch_size, updates + 2)
+    tr.update(idx[0], noise[0])  # warm-up of the kernels (and the captures of CUDA graphs)
+    tr.update(idx[1], noise[1])
+    sync()
     t0 = time.perf_counter()
-    for u in range(1, updates + 1):
-        tr.td3.update(tr.buffer.gather(idx[u]), noise[u])
+    for u in range(2, updates + 2):
+        tr.update(idx[u], noise[u])
+    sync()
     per_update = (time.perf_counter() - t0) / updates
     for a, env in zip(agents, tr.envs):
         env.reset(seed=[a.seed] * cfg.envs_per_agent)
@@ -559,18 +650,119 @@ def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
     t0 = time.perf_counter()
     for _ in range(steps):
         with torch.no_grad():
-            acts = tr.td3.act(obs).numpy()
+            acts = tr.td3.act(obs).cpu().numpy()
         outs = [env.step(acts[i] * U_MAX) for i, env in enumerate(tr.envs)]
         obs = tr._normalise([o[0] for o in outs])
     per_step = (time.perf_counter() - t0) / steps
-    rounds = b.episodes // cfg.envs_per_agent
-    train_rounds = rounds - b.warmup_episodes // cfg.envs_per_agent
-    steps_per_round = HORIZON
-    hours = (rounds * steps_per_round * per_step + train_rounds * steps_per_round *
-             cfg.envs_per_agent * b.utd * per_update) / 3600
-    return {'agents': len(agents), 'ms_per_batched_update': 1e3 * per_update,
+    return per_update, per_step
+
+
+def training_hours(budget: Budget, per_update: float, per_step: float,
+                   envs_per_agent: int = 8) -> float:
+    """Training wall time of a batch from its seconds per update and per env step: every
+    round steps the envs HORIZON times; rounds after the warm-up add utd updates per
+    collected step of each env."""
+    rounds = budget.episodes // envs_per_agent
+    train_rounds = rounds - budget.warmup_episodes // envs_per_agent
+    return (rounds * HORIZON * per_step + train_rounds * HORIZON * envs_per_agent
+            * budget.utd * per_update) / 3600
+
+
+def makespan(hours: Sequence[float], workers: int) -> float:
+    """Wall time of independent tasks on `workers` equal workers, longest first to the
+    least loaded worker (what a scheduler that starts tasks as workers free up achieves)."""
+    loads = [0.0] * workers
+    for h in sorted(hours, reverse=True):
+        loads[loads.index(min(loads))] += h
+    return max(loads)
+
+
+def validation_hours(budget: Budget, agents: Sequence[AgentSpec], preset: str) -> float:
+    """Wall time of the periodic validation of a run: one agent's validation measured
+    (an untrained actor: the episodes run to the horizon either way), times the agents and
+    the validations of the budget."""
+    if not budget.eval_every:
+        return 0.0
+    b = budget
+    cfg = TD3Config(hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.batch_size)
+    tr = Trainer(agents[:1], cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
+                                            progress=False))
+    t0 = time.perf_counter()
+    evaluate(tr.policy_of(0), preset, pinned=heldout_episodes(b.validation_episodes, preset,
+                                                              name='validation'))
+    return (time.perf_counter() - t0) * len(agents) * (b.episodes // b.eval_every) / 3600
+
+
+def measure_slice(agents: Sequence[AgentSpec], budget: Budget, preset: str, device: str,
+                  episodes: int) -> dict:
+    """Train the batch for real for `episodes` episodes (half of them warm-up) in a scratch
+    folder; median seconds of a warm-up round and of a training round, and the projection of
+    the budget's run from them."""
+    import tempfile  # noqa: PLC0415
+    b = budget
+    n = 8
+    episodes = max(2 * n, episodes - episodes % (2 * n))
+    cfg = TD3Config(episodes=episodes, warmup_episodes=episodes // 2, hidden=b.hidden,
+                    batch_size=b.batch_size, buffer_size=b.buffer_size, updates_per_step=b.utd,
+                    bf16=b.bf16, envs_per_agent=n)
+    with tempfile.TemporaryDirectory(prefix='gyre-slice-') as tmp:
+        tr = Trainer(agents, cfg, RunConfig(out=tmp, preset=preset, eval_every=0,
+                                            checkpoint_minutes=1e9, save_buffer=False,
+                                            progress=False, device=device))
+        t0 = time.perf_counter()
+        tr.train()
+        wall = time.perf_counter() - t0
+    warm = float(np.median([s for w, s in tr.round_seconds if w]))
+    train = float(np.median([s for w, s in tr.round_seconds if not w]))
+    rounds = b.episodes // n
+    warm_rounds = b.warmup_episodes // n
+    return {'episodes': episodes, 'wall_s': wall, 's_per_warmup_round': warm,
+            's_per_training_round': train,
+            'training_hours': (warm_rounds * warm + (rounds - warm_rounds) * train) / 3600}
+
+
+def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
+                       steps: int = 50, threads: int = 0, grid: str = 'paper',
+                       devices: Sequence[str] | None = None,
+                       workers: Sequence[int] | None = None,
+                       slice_episodes: int = 0) -> dict:
+    """Measure a few batched updates and env steps and project the training wall time: the
+    whole grid as one batch on each device (default: cpu, and cuda when torch sees one), and
+    the grid as Ray groups (by kind and by seed, each group measured as its own batch) on
+    clusters of `workers` workers, each as fast as this machine on that device. The
+    periodic validation (CPU) comes on top. slice_episodes > 0: also train the whole grid for
+    that many episodes for real and project from its measured rounds."""
+    import torch  # noqa: PLC0415
+    if threads:
+        torch.set_num_threads(threads)
+    b = BUDGETS[budget]
+    agents = grid_agents(b, preset, grid)
+    if devices is None:
+        devices = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
+    out: dict[str, Any] = {'agents': len(agents), 'budget': b.name, 'grid': grid,
+                           'budget_eval_every': b.eval_every,
+                           'cuda_available': torch.cuda.is_available(),
+                           'threads': torch.get_num_threads(), 'devices': {}, 'ray': {},
+                           'validation_hours': validation_hours(b, agents, preset)}
+    for device in devices:
+        per_update, per_step = measure_batch(agents, b, preset, device, updates, steps)
+        out['devices'][device] = {
+            'ms_per_batched_update': 1e3 * per_update,
             'ms_per_agent_update': 1e3 * per_update / len(agents),
-            'ms_per_env_step_all_agents': 1e3 * per_step, 'training_hours': hours}
+            'ms_per_env_step_all_agents': 1e3 * per_step,
+            'training_hours': training_hours(b, per_update, per_step)}
+        if slice_episodes:
+            out['devices'][device]['slice'] = measure_slice(agents, b, preset, device,
+                                                            slice_episodes)
+        for by in GROUP_BY:
+            groups = training_groups(agents, by)
+            hours = {g: training_hours(b, *measure_batch(m, b, preset, device, updates, steps))
+                     for g, m in groups.items()}
+            ns = sorted(set(workers or (1, 4, len(groups))))
+            out['ray'].setdefault(device, {})[by] = {
+                'groups': len(groups), 'group_hours': hours,
+                'workers': {n: makespan(list(hours.values()), n) for n in ns}}
+    return out
 
 
 def trainer_finished(run_dir: pathlib.Path, agents: Sequence[AgentSpec], episodes: int) -> bool:

@@ -361,7 +361,7 @@ def oracle_lines(results: dict) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- figures
-def plot_training_bands(out: pathlib.Path, results: dict, train_dir: pathlib.Path,
+def plot_training_bands(out: pathlib.Path, results: dict, agent_dirs: dict[str, pathlib.Path],
                         params: bool) -> pathlib.Path | None:
     """The paper's training figure: return (smoothed over 200 episodes) and success (moving
     average of 200 training episodes) per agent kind, the mean over seeds with a band from
@@ -373,7 +373,7 @@ def plot_training_bands(out: pathlib.Path, results: dict, train_dir: pathlib.Pat
     plt = plots._pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.0), dpi=plots.DPI)
     for j, r in enumerate(rows):
-        data = [plots.read_metrics(train_dir / label) for label in r['labels']]
+        data = [plots.read_metrics(agent_dirs[label]) for label in r['labels']]
         n = min(len(d['episode']) for d in data)
         x = data[0]['episode'][:n] + 1
         c = plots.COLOURS[j % len(plots.COLOURS)]
@@ -502,9 +502,10 @@ def write_outputs(exp: Any, results: dict) -> None:
     (out / 'results.md').write_text(f'# Results ({results["grid"]} grid, preset '
                                     f'{results["preset"]}, budget {results["budget"]})\n\n'
                                     f'{table}')
+    dirs = {a.label: exp.agent_dir(a) for a in exp.agents}
     makers: list[Callable[[], Any]] = [
-        lambda: plot_training_bands(figs / 'training_blind.png', results, out / 'train', False),
-        lambda: plot_training_bands(figs / 'training_params.png', results, out / 'train', True),
+        lambda: plot_training_bands(figs / 'training_blind.png', results, dirs, False),
+        lambda: plot_training_bands(figs / 'training_params.png', results, dirs, True),
         lambda: plot_heldout(figs / 'heldout_success.png', results),
         lambda: plot_costs(figs / 'costs.png', results),
         lambda: plot_memory(figs / 'memory_sweep.png', results)]

@@ -14,6 +14,8 @@ from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset
 from gyre_agent.contract.constants import U_MAX
+from gyre_trainer.algo.device import resolve_device
+from gyre_trainer.algo.graphs import UpdateStep
 from gyre_trainer.algo.replay import ReplayBuffer
 from gyre_trainer.algo.td3 import BatchedTD3, TD3Config
 from gyre_trainer.data.dataset import Transitions, build_transitions
@@ -40,9 +42,12 @@ def load_transitions(bags: Sequence[str], spec: ObservationSpec, namespace: str 
 
 def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
                   preset: str = 'paper', metadata: dict | None = None,
-                  progress: bool = False) -> Policy:
-    """`updates` TD3 (cfg.bc_alpha = 0) or TD3+BC updates on a fixed dataset. Refuses a
-    dataset with a non-finite value, and never returns an actor with non-finite weights."""
+                  progress: bool = False, device: str = 'cpu',
+                  cuda_graph: bool = True) -> Policy:
+    """`updates` TD3 (cfg.bc_alpha = 0) or TD3+BC updates on a fixed dataset, on `device`
+    (cpu, cuda[:N], auto; on CUDA replayed as a CUDA graph unless cuda_graph is False).
+    Refuses a dataset with a non-finite value, and never returns an actor with non-finite
+    weights."""
     spec = data.spec
     for name in ('obs', 'next_obs', 'action', 'reward'):
         if not np.isfinite(getattr(data, name)).all():
@@ -50,8 +55,11 @@ def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
                              'them (the dataset builder skips such episodes)')
     p = get_preset(preset)
     loc, scale = agent_normalisation([spec], p)
-    td3 = BatchedTD3(cfg, [spec.dim], [seed])
-    buf = ReplayBuffer(1, max(len(data), cfg.batch_size), spec.dim)
+    dev = resolve_device(device)
+    graph = dev.type == 'cuda' and cuda_graph
+    td3 = BatchedTD3(cfg, [spec.dim], [seed], dev, capturable=graph)
+    buf = ReplayBuffer(1, max(len(data), cfg.batch_size), spec.dim, dev)
+    update = UpdateStep(td3, buf, graph)
     buf.add(normalise([data.obs], loc, scale), torch.from_numpy(
         (data.action / U_MAX).astype(np.float32))[None],
         torch.from_numpy(data.reward.astype(np.float32))[None],
@@ -66,7 +74,7 @@ def train_offline(data: Transitions, cfg: TD3Config, updates: int, seed: int,
         idx = buf.sample_indices(td3.generators, cfg.batch_size, n)
         noise = td3.smoothing_noise(cfg.batch_size, n)
         for u in range(n):
-            td3.update(buf.gather(idx[u]), noise[u])
+            update(idx[u], noise[u])
         done += n
         if bar is not None:
             bar.update(n)

@@ -34,6 +34,8 @@ from gyre_agent.policy import Policy, atomic_torch_save, load_torch_file
 from gyre_sim.env import DoubleGyreNavVectorEnv
 from gyre_sim.episodes import Episodes, get_preset, heldout_episodes
 from gyre_sim.reward import is_success
+from gyre_trainer.algo.device import resolve_device
+from gyre_trainer.algo.graphs import UpdateStep
 from gyre_trainer.algo.replay import ReplayBuffer
 from gyre_trainer.algo.td3 import BatchedTD3, TD3Config, scale_action
 from gyre_trainer.evaluation import evaluate
@@ -71,6 +73,11 @@ class RunConfig:
     progress: bool = True
     tensorboard: str = ''
     """Write TensorBoard scalars under this folder, one run per agent ('': none)."""
+    device: str = 'cpu'
+    """Where the networks, replay rings and updates live: cpu, cuda[:N] or auto. The envs
+    step in numpy on the CPU either way."""
+    cuda_graph: bool = True
+    """On CUDA, replay the update as a CUDA graph (gyre_trainer.algo.graphs)."""
 
 
 class Trainer:
@@ -97,9 +104,13 @@ class Trainer:
         dims = [a.spec.dim for a in agents]
         self.width = max(dims)
         self.loc, self.scale = agent_normalisation([a.spec for a in agents], self.preset)
-        self.td3 = BatchedTD3(cfg, dims, [a.seed for a in agents])
+        self.device = resolve_device(run.device)
+        graph = self.device.type == 'cuda' and run.cuda_graph
+        self.td3 = BatchedTD3(cfg, dims, [a.seed for a in agents], self.device,
+                              capturable=graph)
         self.buffer = ReplayBuffer(self.k, min(cfg.buffer_size, cfg.episodes * HORIZON),
-                                   self.width)
+                                   self.width, self.device)
+        self.update = UpdateStep(self.td3, self.buffer, graph)
         self.round = 0
         self.env_steps = 0
         self.update_credit = 0.0
@@ -107,6 +118,8 @@ class Trainer:
         self.recent = [deque(maxlen=MA_WINDOW) for _ in agents]
         self.validation: Episodes | None = None
         self.writers: list = []  # TensorBoard, one per agent
+        self.round_seconds: list[tuple[bool, float]] = []
+        """(warm-up round?, wall seconds of its collection and updates) of every round run."""
         self._sums: dict[str, torch.Tensor] = {}
         self._counts: dict[str, int] = {}
         if run.eval_every:
@@ -114,7 +127,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ helpers
     def _normalise(self, obs_list: Sequence[np.ndarray]) -> torch.Tensor:
-        return normalise(obs_list, self.loc, self.scale)
+        return normalise(obs_list, self.loc, self.scale).to(self.device)
 
     def policy_of(self, i: int) -> Policy:
         a = self.agents[i]
@@ -286,7 +299,7 @@ class Trainer:
                         else:
                             noise = self.td3.exploration(n) * cfg.exploration_noise
                             action = (self.td3.act(obs) + noise).clamp(-1.0, 1.0)
-                    command = scale_action(action, U_MAX).double().numpy()
+                    command = scale_action(action, U_MAX).double().cpu().numpy()
                     outs = [env.step(command[i]) for i, env in enumerate(self.envs)]
                     reward = np.stack([o[1] for o in outs])
                     truncated = outs[0][3]
@@ -306,9 +319,10 @@ class Trainer:
                     if not warm:
                         self._learn(n)
                 hits = np.stack([o[4]['hits'] for o in outs])
+                now = time.monotonic()
+                self.round_seconds.append((warm, now - t_round))
                 self._log_round(logs, ret, dist, ctrl, hits)
                 self.round += 1
-                now = time.monotonic()
                 ups = (self.td3.updates - updates_before) / max(now - t_round, 1e-9)
                 t_round, updates_before = now, self.td3.updates
                 self._log_tensorboard(ret, hits, ups)
@@ -369,7 +383,7 @@ class Trainer:
         idx = self.buffer.sample_indices(self.td3.generators, self.cfg.batch_size, updates)
         noise = self.td3.smoothing_noise(self.cfg.batch_size, updates)
         for u in range(updates):
-            out = self.td3.update(self.buffer.gather(idx[u]), noise[u])
+            out = self.update(idx[u], noise[u])
             for key, values in out.items():
                 self._scalars(key, values)
 
