@@ -315,10 +315,10 @@ class Experiment:
         run = RunConfig(out=str(out), preset=self.preset, eval_every=b.eval_every,
                         eval_episodes=b.validation_episodes, save_buffer=False,
                         threads=self.threads, progress=False, device=self.device)
-        resume = (out / 'train_state.pt').exists()
-        if resume and trainer_finished(out, agents, b.episodes):
-            _log(f'train {out.name}: done before, skipped')
+        if trainer_finished(out, agents, b.episodes):  # its state may not be there: a
+            _log(f'train {out.name}: done before, skipped')  # results folder omits it
             return
+        resume = (out / 'train_state.pt').exists()
         trainer = Trainer(agents, self.td3_config(), run, self.command)  # allocates the rings
         _log(f'train {out.name}: {len(agents)} agents x {b.episodes} episodes on '
              f'{trainer.device}{" (resumed)" if resume else ""}')
