@@ -42,13 +42,37 @@ def check_actions(action, n: int) -> np.ndarray:
     return a
 
 
+class BuilderGroup:
+    """Observation builders of consecutive blocks of n episodes, one spec per block: what
+    NavigationCore calls for the envs of several agents stepped as one physics batch. Its
+    reset, push and observe return one (n, dim_i) array per block."""
+
+    def __init__(self, specs: Sequence[ObservationSpec], n: int) -> None:
+        self.n = n
+        self.builders = [ObservationBuilder(s, n) for s in specs]
+        self.blocks = [slice(i * n, (i + 1) * n) for i in range(len(specs))]
+
+    def reset(self, readings: Readings, mask: np.ndarray | None = None) -> list[np.ndarray]:
+        return [b.reset(readings.take(s), None if mask is None else mask[s])
+                for b, s in zip(self.builders, self.blocks)]
+
+    def push(self, readings: Readings) -> list[np.ndarray]:
+        return [b.push(readings.take(s)) for b, s in zip(self.builders, self.blocks)]
+
+    def observe(self, readings: Readings) -> list[np.ndarray]:
+        return [b.observe(readings.take(s)) for b, s in zip(self.builders, self.blocks)]
+
+
 class NavigationCore:
-    """State and physics of N episodes that step together (all arrays float64)."""
+    """State and physics of N episodes that step together (all arrays float64). The
+    observations come from one ObservationBuilder of `spec`, or with `builder` given from
+    that (a BuilderGroup: blocks of episodes with their own specs)."""
 
     def __init__(self, n: int, spec: ObservationSpec, preset: Preset, dt: float = dynamics.DT,
                  horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
                  delta: float = DELTA, u_max: float = dynamics.U_MAX,
-                 sensor_noise: Mapping[str, float] | None = None, noise_seed: int = 0) -> None:
+                 sensor_noise: Mapping[str, float] | None = None, noise_seed: int = 0,
+                 builder: 'BuilderGroup | None' = None) -> None:
         dynamics.check_settings(dt, horizon, integrator)
         if not u_max > 0:
             raise ValueError(f'u_max must be > 0, got {u_max}')
@@ -57,7 +81,7 @@ class NavigationCore:
         self.n, self.spec, self.preset = n, spec, preset
         self.dt, self.horizon, self.integrator = float(dt), int(horizon), integrator
         self.alpha, self.delta, self.u_max = float(alpha), float(delta), float(u_max)
-        self.builder = ObservationBuilder(spec, n)
+        self.builder = builder if builder is not None else ObservationBuilder(spec, n)
         self.x = np.zeros(n)
         self.y = np.zeros(n)
         self.k = np.zeros(n, dtype=np.int64)
@@ -395,6 +419,94 @@ class DoubleGyreNavVectorEnv(VectorEnv):
             eps = Episodes.concatenate([draw_episode(self._rngs[i], self.preset) for i in idx])
             obs = self.core.start(eps, truncated)
         return obs.astype(np.float32), reward, terminated, truncated, info
+
+
+class AgentEnvs:
+    """The vector envs of K agents (n episodes each, its own observation spec and episode
+    streams) stepped as one physics batch of K x n episodes: per agent exactly what its own
+    DoubleGyreNavVectorEnv(n, spec) would return (the physics is elementwise), at the cost
+    of one step of K x n episodes instead of K steps of n. The trainer's envs.
+
+    reset(seeds) and step(actions (K, n, 2)) return per-agent lists of observations and
+    (K, n) arrays; get_state / set_state hold one (rng states, episodes) pair per agent, the
+    same as each agent's vector env's.
+    """
+
+    def __init__(self, specs: Sequence[ObservationSpec], n: int,
+                 preset: str | Preset = 'paper', horizon: int = HORIZON) -> None:
+        if n < 1 or not specs:
+            raise ValueError(f'need at least one agent and one env each, got {len(specs)} x {n}')
+        self.k, self.n = len(specs), n
+        self.specs = list(specs)
+        self.preset = _preset(preset, None)
+        self.group = BuilderGroup(specs, n)
+        self.core = NavigationCore(self.k * n, specs[0], self.preset, horizon=horizon,
+                                   builder=self.group)
+        self._rngs = [seeding.np_random(None)[0] for _ in range(self.k * n)]
+        self._started = False
+
+    def _split(self, flat: np.ndarray) -> np.ndarray:
+        return flat.reshape(self.k, self.n, *flat.shape[1:])
+
+    def observe(self) -> list[np.ndarray]:
+        """Every agent's current observations (n, dim_i), float32."""
+        return [o.astype(np.float32) for o in self.group.observe(self.core.readings())]
+
+    def reset(self, seeds: Sequence[Sequence[int]]) -> list[np.ndarray]:
+        """seeds[i][j]: the seed of agent i's env j (as its vector env's reset(seed=...))."""
+        if len(seeds) != self.k or any(len(s) != self.n for s in seeds):
+            raise ValueError(f'need {self.k} lists of {self.n} seeds')
+        self._rngs = [seeding.np_random(s)[0] for agent in seeds for s in agent]
+        eps = Episodes.concatenate([draw_episode(r, self.preset) for r in self._rngs])
+        obs = self.core.start(eps, np.ones(self.k * self.n, dtype=bool))
+        self._started = True
+        return [o.astype(np.float32) for o in obs]
+
+    def get_state(self) -> list[tuple[list[dict], Episodes]]:
+        """Per agent: its envs' bit-generator states and the episodes they run."""
+        out = []
+        for i, s in enumerate(self.group.blocks):
+            ep = self.core.episodes
+            out.append(([r.bit_generator.state for r in self._rngs[s]],
+                        Episodes(*(np.array(f[s]) for f in ep))))
+        return out
+
+    def set_state(self, states: Sequence[tuple[Sequence[dict], Episodes]]) -> list[np.ndarray]:
+        """Restore get_state() (or each agent's vector env's): streams, and episodes started
+        afresh at step 0."""
+        if len(states) != self.k:
+            raise ValueError(f'state of {len(states)} agents for {self.k}')
+        for (rngs, episodes), s in zip(states, self.group.blocks):
+            if len(rngs) != self.n or len(episodes) != self.n:
+                raise ValueError(f'state of {len(rngs)} envs for agents of {self.n}')
+            for r, st in zip(self._rngs[s], rngs):
+                r.bit_generator.state = st
+        eps = Episodes.concatenate([e for _, e in states])
+        obs = self.core.start(eps, np.ones(self.k * self.n, dtype=bool))
+        self._started = True
+        return [o.astype(np.float32) for o in obs]
+
+    def step(self, actions: np.ndarray):
+        """actions (K, n, 2) in m/s -> (obs list, reward (K, n), terminated (K, n), truncated
+        (K, n), info with (K, n) arrays and, when episodes ended, 'final_obs': the per-agent
+        last observations of the ended episodes)."""
+        if not self._started:
+            raise RuntimeError('step() called before reset()')
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.k, self.n, 2):
+            raise ValueError(f'actions of shape {actions.shape}, need ({self.k}, {self.n}, 2): '
+                             'one (x, y) command per env of every agent')
+        obs, info = self.core.step(actions.reshape(self.k * self.n, 2))
+        truncated = self.core.k >= self.core.horizon
+        out = {k: self._split(v) for k, v in info.items()}
+        if truncated.any():
+            out['final_obs'] = [o.astype(np.float32) for o in obs]
+            idx = np.flatnonzero(truncated)
+            eps = Episodes.concatenate([draw_episode(self._rngs[i], self.preset) for i in idx])
+            obs = self.core.start(eps, truncated)
+        reward = out.pop('reward')
+        return ([o.astype(np.float32) for o in obs], reward,
+                np.zeros((self.k, self.n), dtype=bool), self._split(truncated), out)
 
 
 def register() -> None:

@@ -29,6 +29,12 @@ class Readings(NamedTuple):
         """The vorticity reading (N,)."""
         return self.sensors['vorticity'][:, 0]
 
+    def take(self, rows: slice) -> 'Readings':
+        """The readings of robots `rows` (views, not copies)."""
+        return Readings(self.t[rows], self.position[rows], self.goal[rows],
+                        {n: v[rows] for n, v in self.sensors.items()}, self.A[rows],
+                        self.eps[rows], self.omega[rows])
+
     def with_sensors(self, **values: np.ndarray) -> 'Readings':
         return self._replace(sensors={**self.sensors, **values})
 

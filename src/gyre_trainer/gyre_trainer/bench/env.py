@@ -1,5 +1,7 @@
 """`gyre bench env`: env-steps per second of the batched vector env beside gymnasium's
-SyncVectorEnv over the single env, same N, same observation kind, in the same run."""
+SyncVectorEnv over the single env, same N, same observation kind, in the same run; with
+--agents K, also the trainer's envs of K agents (the kinds of the paper grid in turn) x 8
+episodes as one physics batch (AgentEnvs) beside K separate vector envs, interleaved."""
 from __future__ import annotations
 
 import statistics
@@ -9,7 +11,8 @@ import gymnasium as gym
 import numpy as np
 
 from gyre_agent.contract.constants import U_MAX
-from gyre_sim.env import DoubleGyreNavEnv, DoubleGyreNavVectorEnv
+from gyre_agent.observations import KINDS, ObservationSpec
+from gyre_sim.env import AgentEnvs, DoubleGyreNavEnv, DoubleGyreNavVectorEnv
 
 
 def _rate(env, n: int, seconds: float, repeats: int) -> float:
@@ -47,3 +50,39 @@ def bench_env(ns=(1, 64, 1024, 8192), observation: str = 'velocity_history', mem
                      'ratio': ours / base})
         print(f'{n:>6}{ours:>18,.0f}{base:>16,.0f}{ours / base:>8.1f}x', flush=True)
     return rows
+
+
+def bench_agent_envs(k: int, n: int = 8, seconds: float = 1.0, rounds: int = 5) -> dict:
+    """ms per step of all K agents' envs: K DoubleGyreNavVectorEnv(n) stepped one after the
+    other (the trainer before AgentEnvs) against one AgentEnvs of K x n episodes."""
+    specs = [ObservationSpec(KINDS[i % len(KINDS)], 10) for i in range(k)]
+    separate = [DoubleGyreNavVectorEnv(n, s) for s in specs]
+    for i, env in enumerate(separate):
+        env.reset(seed=[i * n + j for j in range(n)])
+    fused = AgentEnvs(specs, n)
+    fused.reset([[i * n + j for j in range(n)] for i in range(k)])
+    actions = np.random.default_rng(0).uniform(-U_MAX, U_MAX, (16, k, n, 2))
+
+    def window(step) -> float:
+        calls = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            step(actions[calls % 16])
+            calls += 1
+        return (time.perf_counter() - t0) / calls
+
+    def step_separate(a):
+        for i, env in enumerate(separate):
+            env.step(a[i])
+
+    times: dict[str, list[float]] = {'separate': [], 'fused': []}
+    for _ in range(rounds):
+        times['separate'].append(window(step_separate))
+        times['fused'].append(window(fused.step))
+    sep, fus = (statistics.median(times[x]) for x in ('separate', 'fused'))
+    ratio = statistics.median(a / b for a, b in zip(times['separate'], times['fused']))
+    print(f'{k} agents x {n} envs, one step of all: {k} vector envs {1e3 * sep:.2f} ms, '
+          f'AgentEnvs {1e3 * fus:.2f} ms (median of {rounds} interleaved rounds; '
+          f'{ratio:.1f}x)', flush=True)
+    return {'agents': k, 'envs_per_agent': n, 'separate_ms': 1e3 * sep, 'fused_ms': 1e3 * fus,
+            'ratio': ratio}

@@ -11,8 +11,11 @@ from gyre_trainer.cli.common import CliError, float_at_least, int_at_least
 
 def cmd_bench(args) -> int:
     if args.what == 'env':
-        from gyre_trainer.bench.env import bench_env
-        bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
+        from gyre_trainer.bench.env import bench_agent_envs, bench_env
+        if args.env_agents:
+            bench_agent_envs(args.env_agents, seconds=args.seconds, rounds=args.rounds or 5)
+        else:
+            bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
     elif args.what == 'td3':
         from gyre_trainer.bench.td3 import bench_td3
         try:
@@ -52,6 +55,9 @@ def add_parsers(sub) -> None:
     b.add_argument('--rounds', type=int_at_least(1), help='interleaved rounds (bench td3: 5, '
                    'bench ros: 2, with --viz: 8; bench bag: 3)')
     b.add_argument('--n', type=int_at_least(1), nargs='+', help='env counts (bench env)')
+    b.add_argument('--env-agents', type=int_at_least(1), metavar='K',
+                   help='bench env: the trainer\'s envs of K agents x 8 as one physics batch '
+                   'against K separate vector envs')
     b.add_argument('--agents', type=int_at_least(1), nargs='+', default=[1, 8], metavar='K',
                    help='bench td3: batch sizes K of the batched TD3')
     b.add_argument('--device', choices=DEVICES, default='cpu',

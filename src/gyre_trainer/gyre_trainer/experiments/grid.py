@@ -643,16 +643,13 @@ def measure_batch(agents: Sequence[AgentSpec], budget: Budget, preset: str, devi
         tr.update(idx[u], noise[u])
     sync()
     per_update = (time.perf_counter() - t0) / updates
-    for a, env in zip(agents, tr.envs):
-        env.reset(seed=[a.seed] * cfg.envs_per_agent)
-    obs = tr._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
-                         for env in tr.envs])
+    tr.envs.reset([[a.seed] * cfg.envs_per_agent for a in agents])
+    obs = tr._normalise(tr.envs.observe())
     t0 = time.perf_counter()
     for _ in range(steps):
         with torch.no_grad():
             acts = tr.td3.act(obs).cpu().numpy()
-        outs = [env.step(acts[i] * U_MAX) for i, env in enumerate(tr.envs)]
-        obs = tr._normalise([o[0] for o in outs])
+        obs = tr._normalise(tr.envs.step(acts * U_MAX)[0])
     per_step = (time.perf_counter() - t0) / steps
     return per_update, per_step
 

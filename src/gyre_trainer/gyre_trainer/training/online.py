@@ -1,7 +1,8 @@
 """Online training of K TD3 agents in one process (`gyre train`).
 
-Each agent has its own vector env (envs_per_agent episodes in parallel), RNG streams, replay
-ring and Adam moments; all agents' networks update together as one batched computation
+Each agent has its own envs (envs_per_agent episodes in parallel, stepped with every other
+agent's as one physics batch: gyre_sim.env.AgentEnvs), RNG streams, replay ring and Adam
+moments; all agents' networks update together as one batched computation
 (td3.BatchedTD3). Episodes of all agents end together (fixed horizon), so a *round* is one
 horizon of steps; checkpoints are taken at round boundaries, which makes resume exact.
 
@@ -31,7 +32,7 @@ import torch
 
 from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_agent.policy import Policy, atomic_torch_save, load_torch_file
-from gyre_sim.env import DoubleGyreNavVectorEnv
+from gyre_sim.env import AgentEnvs
 from gyre_sim.episodes import Episodes, get_preset, heldout_episodes
 from gyre_sim.reward import is_success
 from gyre_trainer.algo.device import resolve_device
@@ -100,7 +101,7 @@ class Trainer:
         self.rounds = cfg.episodes // n
         self.warmup_rounds = cfg.warmup_episodes // n
         self.refill_to = 0  # transitions to collect before updating (resume without buffer)
-        self.envs = [DoubleGyreNavVectorEnv(n, a.spec, preset=self.preset) for a in agents]
+        self.envs = AgentEnvs([a.spec for a in agents], n, self.preset)
         dims = [a.spec.dim for a in agents]
         self.width = max(dims)
         self.loc, self.scale = agent_normalisation([a.spec for a in agents], self.preset)
@@ -142,11 +143,9 @@ class Trainer:
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:
-        envs = []
-        for env in self.envs:
-            rngs, episodes = env.get_state()
-            envs.append({'rngs': [json.dumps(r) for r in rngs],
-                         'episodes': [torch.from_numpy(np.array(f)) for f in episodes]})
+        envs = [{'rngs': [json.dumps(r) for r in rngs],
+                 'episodes': [torch.from_numpy(np.array(f)) for f in episodes]}
+                for rngs, episodes in self.envs.get_state()]
         return {'format': STATE_FORMAT, 'labels': [a.label for a in self.agents],
                 'config': dataclasses.asdict(self.cfg), 'round': self.round,
                 'env_steps': self.env_steps, 'update_credit': self.update_credit,
@@ -201,9 +200,9 @@ class Trainer:
         self.update_credit, self.best = s['update_credit'], list(s['best'])
         self.recent = [deque(r, maxlen=MA_WINDOW) for r in s['recent']]
         self.td3.load_state_dict(s['td3'])
-        for env, es in zip(self.envs, s['envs']):
-            env.set_state([json.loads(st) for st in es['rngs']],
-                          Episodes(*(t.numpy() for t in es['episodes'])))
+        self.envs.set_state([([json.loads(st) for st in es['rngs']],
+                              Episodes(*(t.numpy() for t in es['episodes'])))
+                             for es in s['envs']])
         if s['buffer'] is not None:
             self.buffer.load_state_dict(s['buffer'])
         else:
@@ -261,9 +260,9 @@ class Trainer:
                 raise FileExistsError(f'{self.out} already holds a run; --resume continues it, '
                                       '--restart starts it again (deleting what is there), or '
                                       'choose another --out')
-            for i, (a, env) in enumerate(zip(self.agents, self.envs)):
+            for i in range(self.k):
                 self._agent_dir(i).mkdir(parents=True)
-                env.reset(seed=env_seeds(a.seed, self.cfg.envs_per_agent))
+            self.envs.reset([env_seeds(a.seed, self.cfg.envs_per_agent) for a in self.agents])
             meta = {'agents': [{'label': a.label, 'seed': a.seed, 'spec': a.spec.to_dict()}
                                for a in self.agents],
                     'config': dataclasses.asdict(self.cfg), 'run': dataclasses.asdict(self.run),
@@ -279,8 +278,7 @@ class Trainer:
             self.writers = [SummaryWriter(str(pathlib.Path(self.run.tensorboard) / a.label))
                             for a in self.agents]
         cfg, n = self.cfg, self.cfg.envs_per_agent
-        obs = self._normalise([env.core.builder.observe(env.core.readings()).astype(np.float32)
-                               for env in self.envs])
+        obs = self._normalise(self.envs.observe())
         logs = [open(self._agent_dir(i) / 'metrics.jsonl', 'a') for i in range(self.k)]
         bar = progress(self.rounds * n, 'train', 'episodes', self.run.progress,
                        initial=self.round * n)
@@ -300,25 +298,20 @@ class Trainer:
                             noise = self.td3.exploration(n) * cfg.exploration_noise
                             action = (self.td3.act(obs) + noise).clamp(-1.0, 1.0)
                     command = scale_action(action, U_MAX).double().cpu().numpy()
-                    outs = [env.step(command[i]) for i, env in enumerate(self.envs)]
-                    reward = np.stack([o[1] for o in outs])
-                    truncated = outs[0][3]
-                    next_obs = self._normalise([o[0] for o in outs])
-                    if truncated.any():
-                        final = self._normalise([o[4]['final_obs'] for o in outs])
-                    else:
-                        final = next_obs
-                    term = torch.from_numpy(np.stack([o[2] for o in outs]).astype(np.float32))
+                    next_raw, reward, terminated, truncated, info = self.envs.step(command)
+                    next_obs = self._normalise(next_raw)
+                    final = self._normalise(info['final_obs']) if truncated.any() else next_obs
+                    term = torch.from_numpy(terminated.astype(np.float32))
                     self.buffer.add(obs, action, torch.from_numpy(reward.astype(np.float32)),
                                     final, term)
                     obs = next_obs
                     self.env_steps += self.k * n
                     ret += reward
-                    dist += np.stack([o[4]['distance_cost'] for o in outs])
-                    ctrl += np.stack([o[4]['control_cost'] for o in outs])
+                    dist += info['distance_cost']
+                    ctrl += info['control_cost']
                     if not warm:
                         self._learn(n)
-                hits = np.stack([o[4]['hits'] for o in outs])
+                hits = info['hits']
                 now = time.monotonic()
                 self.round_seconds.append((warm, now - t_round))
                 self._log_round(logs, ret, dist, ctrl, hits)
