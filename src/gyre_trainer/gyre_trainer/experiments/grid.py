@@ -315,8 +315,9 @@ class Experiment:
         run = RunConfig(out=str(out), preset=self.preset, eval_every=b.eval_every,
                         eval_episodes=b.validation_episodes, save_buffer=False,
                         threads=self.threads, progress=False, device=self.device)
-        if trainer_finished(out, agents, b.episodes):  # its state may not be there: a
-            _log(f'train {out.name}: done before, skipped')  # results folder omits it
+        # a finished run is skipped even without its state (results folders leave it out)
+        if trainer_finished(out, agents, b.episodes):
+            _log(f'train {out.name}: done before, skipped')
             return
         resume = (out / 'train_state.pt').exists()
         trainer = Trainer(agents, self.td3_config(), run, self.command)  # allocates the rings
