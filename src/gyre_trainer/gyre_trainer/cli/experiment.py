@@ -11,21 +11,22 @@ def cmd_experiment(args) -> int:
     from gyre_agent.policy import CheckpointError
     from gyre_trainer.experiments.grid import Experiment, estimate_wall_time
     if args.estimate:
+        import json
         from gyre_trainer.algo.device import resolve_device
+        from gyre_trainer.cli.common import output_file
+        if args.json:
+            output_file(args.json, '--json')
         try:
             devices = None if args.device == 'auto' else [str(resolve_device(args.device))]
         except ValueError as e:
             raise CliError(str(e)) from None
-        e = estimate_wall_time(args.budget, args.preset, threads=args.threads, grid=args.grid,
-                               devices=devices, workers=args.workers,
-                               slice_episodes=args.slice_episodes)
+        est = estimate_wall_time(args.budget, args.preset, threads=args.threads, grid=args.grid,
+                                 devices=devices, workers=args.workers,
+                                 slice_episodes=args.slice_episodes)
         if args.json:
-            from gyre_trainer.cli.common import output_file
-            import json
-            output_file(args.json, '--json')
             with open(args.json, 'w') as f:
-                json.dump(e, f, indent=2)
-        print(format_estimate(e))
+                json.dump(est, f, indent=2)
+        print(format_estimate(est))
         return 0
     if args.out is None:
         raise CliError('--out is required (the results folder, e.g. results/cpu-paper)')
