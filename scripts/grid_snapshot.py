@@ -5,6 +5,7 @@ inexact resume: the replay is refilled for 2 collection rounds before updating a
 
     python scripts/grid_snapshot.py save runs/paper-blind results/paper-blind/snapshot
     python scripts/grid_snapshot.py restore results/paper-blind/snapshot runs/paper-blind
+    python scripts/grid_snapshot.py table results/paper-blind/snapshot   # progress, markdown
 
 Logs are cut to the episodes the state has done, so the restored run continues exactly where
 its state stopped. Take it right after the trainer saved its state (SIGSTOP it meanwhile): an
@@ -78,12 +79,47 @@ def restore(snapshot: pathlib.Path, run: pathlib.Path) -> None:
     print(f'# {run}: restored; continue with the command in {run / "run.json"} plus --resume')
 
 
+def table(run: pathlib.Path, every: int = 1000) -> str:
+    """A markdown table of a run's (or snapshot's) progress per agent: episodes done, the
+    paper's metric (moving average of 200 training episodes) at the last episode, and the
+    validation success (deterministic, on the validation episodes) every `every` episodes and
+    at the last validation."""
+    meta = json.loads((run / 'run.json').read_text())
+    rows, points = [], set()
+    for agent in meta['agents']:
+        d = run / agent['label']
+        metrics = [json.loads(x) for x in _complete_lines(d / 'metrics.jsonl', bool).splitlines()]
+        evals = [json.loads(x) for x in _complete_lines(d / 'evals.jsonl', bool).splitlines()]
+        curve = {r['train_episodes']: r['success_rate'] for r in evals}
+        points |= set(curve)
+        rows.append((agent['label'], len(metrics),
+                     metrics[-1]['success_ma200'] if metrics else float('nan'), curve))
+    points = sorted(points)
+    points = [e for e in points if e % every == 0 or e == points[-1]]
+    head = ('| agent | episodes | training MA200 (last) | best validation | '
+            + ' | '.join(f'val@{e}' for e in points) + ' |')
+    lines = [head, '|' + '---|' * (4 + len(points))]
+    for label, n, ma, curve in rows:
+        best = max(curve.values()) if curve else float('nan')
+        lines.append(f'| {label} | {n} | {ma:.3f} | {best:.3f} | '
+                     + ' | '.join(f'{curve[e]:.3f}' if e in curve else '' for e in points)
+                     + ' |')
+    return '\n'.join(lines) + '\n'
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('action', choices=['save', 'restore'])
+    ap.add_argument('action', choices=['save', 'restore', 'table'])
     ap.add_argument('source', type=pathlib.Path)
-    ap.add_argument('dest', type=pathlib.Path)
+    ap.add_argument('dest', type=pathlib.Path, nargs='?')
+    ap.add_argument('--every', type=int, default=1000,
+                    help='table: validation columns every N training episodes (and the last)')
     args = ap.parse_args(argv)
+    if args.action == 'table':
+        print(table(args.source, args.every), end='')
+        return 0
+    if args.dest is None:
+        ap.error(f'{args.action} needs a destination folder')
     (save if args.action == 'save' else restore)(args.source, args.dest)
     return 0
 

@@ -28,7 +28,8 @@ def gyre(*args, timeout=900) -> subprocess.CompletedProcess:
 @pytest.fixture(scope='module')
 def ray_run(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp('ray') / 'smoke'
-    r = gyre('experiment', 'paper', '--budget', 'smoke', '--ray', 'local', '--out', out)
+    r = gyre('experiment', 'paper', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
+             '--out', out)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'train: 12 Ray tasks (groups by kind' in r.stdout
     return out
@@ -66,7 +67,8 @@ def test_a_ray_group_equals_the_group_trained_alone(ray_run, tmp_path):
 
 def test_a_rerun_resumes_and_the_layout_is_kept(ray_run):
     (ray_run / 'eval' / 'naive_s1.json').unlink()
-    r = gyre('experiment', 'paper', '--budget', 'smoke', '--ray', 'local', '--out', ray_run)
+    r = gyre('experiment', 'paper', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
+             '--out', ray_run)
     assert r.returncode == 0, r.stderr[-3000:]
     assert 'train naive: done before, skipped' in r.stdout + r.stderr
     assert '(1 evaluated now)' in r.stdout

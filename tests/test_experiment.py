@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -109,6 +110,16 @@ def test_blind_grid_from_a_run_trained_elsewhere(smoke_grid, tmp_path):
     missing = gyre('experiment', 'blind', '--budget', 'smoke', '--train-from', tmp_path / 'none',
                    '--out', tmp_path / 'x')
     assert missing.returncode == 2 and 'no metrics for agents' in missing.stderr
+    other = tmp_path / 'other'
+    shutil.copytree(smoke_grid / 'train', other, ignore=shutil.ignore_patterns('*.pt'))
+    meta = json.loads((other / 'run.json').read_text())
+    meta['config']['updates_per_step'] = 0.125
+    (other / 'run.json').write_text(json.dumps(meta))
+    wrong = gyre('experiment', 'blind', '--budget', 'smoke', '--train-from', other,
+                 '--out', tmp_path / 'y')
+    assert wrong.returncode == 2
+    assert 'trained with updates_per_step 0.125 (budget smoke: 0.25)' in wrong.stderr
+    assert not (tmp_path / 'y' / 'train').exists()
 
 
 def test_estimate_projects_the_training_time(tmp_path):

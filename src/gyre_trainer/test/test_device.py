@@ -1,10 +1,12 @@
 """The device path of the batched TD3: UpdateStep (the update a CUDA graph replays, run
 eagerly here), warm-up without side effects, device-free states, --device errors; and on a
 machine with CUDA, the graph against the eager update and a CPU state resumed on CUDA."""
+import warnings
+
 import pytest
 import torch
 
-from gyre_trainer.algo.device import resolve_device
+from gyre_trainer.algo.device import resolve_device, slow_bf16_reason
 from gyre_trainer.algo.graphs import UpdateStep
 from gyre_trainer.algo.replay import ReplayBuffer
 from gyre_trainer.algo.td3 import BatchedTD3, TD3Config
@@ -151,3 +153,17 @@ def test_a_cpu_state_resumes_on_cuda_and_back():
     buf_b.load_state_dict(buf_g.state_dict())
     assert back.updates == 8
     train(back, buf_b, UpdateStep(back, buf_b, graph=False), 2)
+
+
+def test_bf16_warns_exactly_where_it_is_emulated():
+    assert slow_bf16_reason(torch.device('cuda')) is None
+    reason = slow_bf16_reason(torch.device('cpu'))
+    assert (reason is None) == torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        learner(bf16=True)
+        learner(bf16=False)
+    slow = [w for w in caught if 'bf16' in str(w.message)]
+    assert len(slow) == (0 if reason is None else 1)
+    if reason is not None:
+        assert issubclass(slow[0].category, RuntimeWarning) and '--bf16' in str(slow[0].message)

@@ -40,3 +40,15 @@ def describe(device: 'torch.device') -> str:
     if device.type == 'cuda':
         return f'{device} ({torch.cuda.get_device_name(device)})'
     return f'cpu ({torch.get_num_threads()} threads)'
+
+
+def slow_bf16_reason(device: 'torch.device') -> str | None:
+    """Why bf16 matmuls are slow on `device`, or None where they are native (CUDA, or a CPU
+    with AVX512-BF16 / AMX that oneDNN uses). Elsewhere torch emulates them: on an AVX2-only
+    CPU a batched K = 15 update took 17.7x as long in bf16 as in fp32 (docs/performance.md)."""
+    import torch  # noqa: PLC0415
+    if device.type != 'cpu' or torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        return None
+    return (f'this CPU ({torch.backends.cpu.get_cpu_capability()}) has no bf16 instructions, '
+            'so torch emulates bf16 and the update runs many times slower than fp32; '
+            'leave out --bf16 here')

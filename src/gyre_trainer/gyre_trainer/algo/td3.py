@@ -21,10 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from typing import Sequence
 
 import torch
 import torch.nn.functional as F
+
+from gyre_trainer.algo.device import slow_bf16_reason
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,7 +67,8 @@ class TD3Config:
     """Replay capacity per agent (transitions)."""
     bf16: bool = False
     """Run the networks in bf16 (AMX matmuls, fp32 accumulation) on bf16 copies of the fp32
-    weights; gradients, Adam and the Polyak averages stay fp32."""
+    weights; gradients, Adam and the Polyak averages stay fp32. Fast only where bf16 is native
+    (CUDA; CPUs with AVX512-BF16 or AMX): elsewhere a RuntimeWarning says it is slower."""
     bc_alpha: float = 0.0
     """TD3+BC (Fujimoto and Gu, 2021) when > 0 (their 2.5): the actor minimises
     -alpha Q / mean|Q| + (pi(s) - a)^2, for learning from a fixed dataset."""
@@ -285,6 +289,9 @@ class BatchedTD3:
         # bf16: forwards and backwards run on these copies, refreshed after every step.
         self.low: dict[str, LowPrecisionCopy] = {}
         if cfg.bf16:
+            reason = slow_bf16_reason(self.device)
+            if reason is not None:
+                warnings.warn(f'bf16: {reason}', RuntimeWarning, stacklevel=2)
             for name in ('actor', 'critic', 'actor_target', 'critic_target'):
                 self.low[name] = LowPrecisionCopy(getattr(self, name), torch.bfloat16)
 

@@ -34,7 +34,7 @@ def cmd_experiment(args) -> int:
         exp = Experiment(args.budget, args.out, args.preset, command_line(), args.threads,
                          grid=args.grid, train_from=args.train_from, device=args.device,
                          ray=args.ray, group_by=args.group_by,
-                         cpus_per_task=args.cpus_per_task)
+                         cpus_per_task=args.cpus_per_task, ray_cpus=args.ray_cpus)
         t0 = time.perf_counter()
         results = exp.run()
     except (CheckpointError, FileNotFoundError, ValueError) as e:
@@ -97,7 +97,7 @@ def add_parsers(sub, presets: list[str]) -> None:
     x.add_argument('--out', help='results folder, e.g. results/cpu-paper (not needed with '
                    '--estimate)')
     x.add_argument('--threads', type=int_at_least(0), default=0,
-                   help='torch threads (0: default)')
+                   help='torch threads of every stage (0: torch default)')
     x.add_argument('--train-from', metavar='RUN_DIR',
                    help='take the trained agents from this gyre train folder instead of '
                    'training (copied into OUT/train)')
@@ -115,6 +115,8 @@ def add_parsers(sub, presets: list[str]) -> None:
                      help='--ray: one training task per agent kind (its seeds) or per seed')
     ray.add_argument('--cpus-per-task', type=int_at_least(1), default=1,
                      help='--ray: CPUs (and torch threads) of each training task')
+    ray.add_argument('--ray-cpus', type=int_at_least(1), metavar='N',
+                     help='--ray local: CPUs of the local instance (default: all of them)')
     x.add_argument('--slice-episodes', type=int_at_least(0), default=0, metavar='N',
                    help='--estimate: also train the whole grid for N episodes (half warm-up) '
                    'for real and project from its rounds')

@@ -57,7 +57,7 @@ def _call(cls: type, args: dict, method: str, item: Any) -> Any:
 def train_groups(exp) -> None:
     """Every group of exp.groups as one Ray task, each on exp.cpus_per_task CPUs (torch uses
     that many threads) or, with --device cuda, one GPU."""
-    ray = _init(exp.ray, None)
+    ray = _init(exp.ray, exp.ray_cpus)
     gpus = 1 if exp.device.startswith('cuda') else 0
     args = exp.task_args()
     if not args['threads']:
@@ -74,7 +74,7 @@ def train_groups(exp) -> None:
 
 def map_tasks(exp, method: str, items: Sequence) -> list:
     """exp.<method>(item) for every item as Ray tasks of one CPU each, in item order."""
-    ray = _init(exp.ray, None)
+    ray = _init(exp.ray, exp.ray_cpus)
     args = exp.task_args()
     args['threads'] = 1
     task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_call)

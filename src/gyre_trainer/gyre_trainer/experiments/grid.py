@@ -31,6 +31,7 @@ import time
 from typing import Any, Sequence
 
 import numpy as np
+import torch
 
 from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_agent.controllers import make_controller
@@ -72,7 +73,9 @@ class Budget:
     batch_size: int = 256
     buffer_size: int = 1_000_000
     utd: float = 0.25
-    bf16: bool = True
+    bf16: bool = False
+    """bf16 updates: 2x faster on CPUs with AMX, many times slower on those without
+    (docs/performance.md), so fp32 unless a budget was trained in bf16."""
     eval_every: int = 0
     """Validation every this many training episodes (0: none); needed for actor = 'best'
     and for the learning-speed figures."""
@@ -109,7 +112,7 @@ BUDGETS = {
     # 800 batched updates at UTD 1/8) takes 130-190 s with --threads 2 on the 2-core machine,
     # so 600 episodes train in about 2.2 h. Its final actors on the quick 1,000-episode set.
     'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 200,
-                  buffer_size=250_000, utd=0.125),
+                  buffer_size=250_000, utd=0.125, bf16=True),
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
                     buffer_size=20_000, bf16=False, eval_every=8, validation_episodes=6,
                     actor='best', velocity_noise=(0.0, 0.05), vorticity_noise=(0.0, 0.25),
@@ -205,23 +208,32 @@ class Experiment:
     def __init__(self, budget: str, out: str, preset: str = 'paper', command: str = '',
                  threads: int = 0, grid: str = 'paper', train_from: str | None = None,
                  device: str = 'cpu', ray: str | None = None, group_by: str = 'kind',
-                 cpus_per_task: int = 1) -> None:
-        """ray: None (one process), 'local' (a Ray instance on this machine) or a cluster
-        address; the groups (group_by) then train as separate Ray tasks."""
+                 cpus_per_task: int = 1, ray_cpus: int | None = None) -> None:
+        """ray: None (one process), 'local' (a Ray instance on this machine, of ray_cpus
+        CPUs or all) or a cluster address; the groups (group_by) then train as separate Ray
+        tasks."""
         if budget not in BUDGETS:
             raise ValueError(f'budget {budget!r} is not one of {sorted(BUDGETS)}')
         if ray is not None and train_from:
             raise ValueError('--ray trains the grid; --train-from takes it trained elsewhere: '
                              'give one of them')
+        if ray_cpus is not None and ray != 'local':
+            raise ValueError(f'--ray-cpus {ray_cpus} sizes a local Ray instance (--ray local); '
+                             f'a cluster ({ray or "no --ray"}) has the CPUs its nodes started with')
         self.budget = BUDGETS[budget]
         self.grid = grid
         self.preset = get_preset(preset).name
         self.out = pathlib.Path(out)
         self.command = command
         self.threads = threads
+        if threads:
+            # every stage, not only training: torch's default team of one thread per core
+            # stalls whenever another process holds one of the cores
+            torch.set_num_threads(threads)
         self.train_from = pathlib.Path(train_from) if train_from else None
         self.agents = grid_agents(self.budget, self.preset, grid)
         self.device, self.ray, self.cpus_per_task = device, ray, cpus_per_task
+        self.ray_cpus = ray_cpus
         self.group_by = group_by if ray is not None else None
         self.groups = training_groups(self.agents, group_by) if ray is not None else None
         self.timings: dict[str, float] = {}
@@ -338,6 +350,7 @@ class Experiment:
         missing = [a.label for a in self.agents if not (src / a.label / 'metrics.jsonl').exists()]
         if missing:
             raise FileNotFoundError(f'--train-from {src}: no metrics for agents {missing}')
+        self._check_trained_as_budget(src)
         dst = self.out / 'train'
         dst.mkdir(parents=True, exist_ok=True)
         if (src / 'run.json').exists():
@@ -352,6 +365,25 @@ class Experiment:
                     shutil.copyfile(src / a.label / name, dst / a.label / name)
         done = min(len(_jsonl(dst / a.label / 'metrics.jsonl')) for a in self.agents)
         _log(f'train: copied {len(self.agents)} agents from {src} ({done} episodes each)')
+
+    def _check_trained_as_budget(self, src: pathlib.Path) -> None:
+        """--train-from: the run must have been trained with this budget's TD3 settings,
+        preset and validation, or the report would describe another training."""
+        meta = _read_json(src / 'run.json')
+        if meta is None:
+            return  # a folder of actors and logs only: nothing to check against
+        want = dataclasses.asdict(self.td3_config())
+        have = meta.get('config', {})
+        diffs = [(k, have[k], want[k]) for k in want
+                 if k != 'episodes' and k in have and have[k] != want[k]]
+        run = meta.get('run', {})
+        for key, value in (('preset', self.preset), ('eval_every', self.budget.eval_every),
+                           ('eval_episodes', self.budget.validation_episodes)):
+            if key in run and run[key] != value:
+                diffs.append((key, run[key], value))
+        if diffs:
+            raise ValueError(f'--train-from {src}: trained with ' + '; '.join(
+                f'{k} {h!r} (budget {self.budget.name}: {w!r})' for k, h, w in diffs))
 
     def policy_path(self, a: AgentSpec) -> pathlib.Path:
         name = 'best.pt' if self.budget.actor == 'best' else 'policy.pt'
@@ -625,7 +657,6 @@ def measure_batch(agents: Sequence[AgentSpec], budget: Budget, preset: str, devi
                   updates: int = 10, steps: int = 50) -> tuple[float, float]:
     """Seconds per batched update and per env step (action and step of every env) of
     `agents` trained as one batch on `device`, as the trainer runs them."""
-    import torch  # noqa: PLC0415
     b = budget
     cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes, hidden=b.hidden,
                     batch_size=b.batch_size, buffer_size=max(b.batch_size, 10_000),
@@ -730,7 +761,6 @@ def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
     clusters of `workers` workers, each as fast as this machine on that device. The
     periodic validation (CPU) comes on top. slice_episodes > 0: also train the whole grid for
     that many episodes for real and project from its measured rounds."""
-    import torch  # noqa: PLC0415
     if threads:
         torch.set_num_threads(threads)
     b = BUDGETS[budget]
