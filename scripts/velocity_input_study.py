@@ -22,20 +22,11 @@ import numpy as np
 
 from gyre_agent.observations import ObservationSpec
 from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.experiments.grid import trainer_finished
 from gyre_trainer.training.agents import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
 
 VARIANTS = {'standard': 1.0, 'v_x0.25': 0.25, 'v_x4': 4.0, 'position_only': 0.0}
-
-
-def _finished(run: pathlib.Path, batch: list[AgentSpec], episodes: int) -> bool:
-    """Whether every agent of the batch was validated after its last episode."""
-    for a in batch:
-        evals = run / a.label / 'evals.jsonl'
-        lines = evals.read_text().splitlines() if evals.exists() else []
-        if not lines or json.loads(lines[-1])['train_episodes'] < episodes:
-            return False
-    return True
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             tr.loc[:, 2:4], tr.scale[:, 2:4] = 0.0, np.float32(1e30)
         else:
             tr.scale[:, 2:4] /= np.float32(factor)
-        if _finished(out / name, batch, args.episodes):
+        if trainer_finished(out / name, batch, args.episodes):
             print(f'# {name}: done before, skipped', flush=True)
         else:
             # a variant without its state (a lost machine) starts again from scratch

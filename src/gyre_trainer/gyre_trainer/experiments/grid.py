@@ -219,7 +219,8 @@ class Experiment:
                              'give one of them')
         if ray_cpus is not None and ray != 'local':
             raise ValueError(f'--ray-cpus {ray_cpus} sizes a local Ray instance (--ray local); '
-                             f'a cluster ({ray or "no --ray"}) has the CPUs its nodes started with')
+                             f'a cluster ({ray or "no --ray"}) has the CPUs its nodes started '
+                             'with')
         self.budget = BUDGETS[budget]
         self.grid = grid
         self.preset = get_preset(preset).name

@@ -546,7 +546,8 @@ def write_outputs(exp: Any, results: dict) -> None:
              f'{actor}, on {b.eval_episodes} held-out test episodes ({b.oracle_episodes} for the '
              f'oracle), {b.robust_episodes} per robustness condition.', '',
              f'Wall time of `gyre experiment` on this folder, summed over its runs (a stage '
-             f'found done adds nothing): {sum(walls.values()) / 3600:.2f} h; per stage (s): ' + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items()), '',
+             f'found done adds nothing): {sum(walls.values()) / 3600:.2f} h; per stage (s): '
+             + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items()), '',
              '## Held-out results (metric: deterministic held-out success)', '', table,
              '## The paper\'s metric (training moving average)', '', training_table(results),
              '## Comparisons', '', comparisons_table(results),
