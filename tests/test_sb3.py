@@ -42,12 +42,14 @@ def test_make_vec_env_and_gym_make_vec():
 def test_an_sb3_model_imports_and_acts_as_sb3_predicts(tmp_path, algo):
     import stable_baselines3 as sb3
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import Logger
     torch.manual_seed(0)
     venv = make_vec_env(ENV_ID, n_envs=2, env_kwargs={'observation': 'velocity_history',
                                                        'memory': 4, 'normalize': True})
     model = getattr(sb3, algo)('MlpPolicy', venv, learning_starts=100, seed=0,
                                policy_kwargs={'net_arch': [32, 32]}, train_freq=1,
                                batch_size=64)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3 folder in /tmp
     model.learn(400)  # a few hundred steps: SB3 learns on the env unchanged
     zip_path = tmp_path / f'{algo}.zip'
     model.save(zip_path)

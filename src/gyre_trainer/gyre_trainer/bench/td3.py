@@ -116,6 +116,7 @@ def plain_update_fn():
 def sb3_update_fn():
     try:
         from stable_baselines3 import TD3
+        from stable_baselines3.common.logger import Logger
     except ImportError:
         return None
     import numpy as np
@@ -124,6 +125,8 @@ def sb3_update_fn():
     env = DoubleGyreNavEnv('velocity_history', 10)
     model = TD3('MlpPolicy', env, batch_size=BATCH, learning_starts=0, buffer_size=20000,
                 policy_kwargs={'net_arch': [256, 256]}, device='cpu', verbose=0)
+    # a logger of its own: SB3's default one makes a folder in /tmp on every setup
+    model.set_logger(Logger(folder=None, output_formats=[]))
     rb = model.replay_buffer
     rng = np.random.default_rng(0)
     for _ in range(20000 // 1000):
