@@ -16,7 +16,7 @@ from gyre_trainer.evaluation import evaluate, format_table
 from gyre_trainer.experiments.rerun_export import entity_name
 from gyre_trainer.algo.td3 import TD3Config
 from gyre_trainer.training.agents import AgentSpec
-from gyre_trainer.training.online import REFILL_ROUNDS, RunConfig, Trainer
+from gyre_trainer.training.online import REFILL_ROUNDS, RunConfig, Trainer, changed_settings
 
 
 class RandomActor:
@@ -151,6 +151,21 @@ def test_resume_without_buffer_refills_before_updating(tmp_path):
 
 
 @pytest.mark.slow
+def test_changed_settings_names_each_difference_but_the_episode_count():
+    recorded = {'config': {'hidden': 256, 'updates_per_step': 0.125, 'episodes': 400},
+                'run': {'preset': 'paper', 'eval_every': 200, 'eval_episodes': 200,
+                        'threads': 1}}
+    wanted = {'config': {'hidden': 256, 'updates_per_step': 0.25, 'episodes': 8000,
+                         'bf16': False},
+              'run': {'preset': 'paper-literal', 'eval_every': 200, 'eval_episodes': 200,
+                      'threads': 2}}
+    # threads may change between resumes; bf16 is absent from the (older) record
+    assert changed_settings(recorded, wanted) == [('updates_per_step', 0.25, 0.125),
+                                                  ('preset', 'paper-literal', 'paper')]
+    assert changed_settings({}, wanted) == []
+    assert changed_settings(recorded, recorded) == []
+
+
 def test_cli_rejects_bad_input(tmp_path):
     p = run_cli('train', '--observation', 'sonar', '--out', str(tmp_path / 'x'))
     out, _ = p.communicate(timeout=60)

@@ -43,7 +43,7 @@ from gyre_trainer.evaluation import evaluate
 from gyre_trainer.progress import progress
 from gyre_trainer.algo.td3 import TD3Config
 from gyre_trainer.training.agents import AgentSpec
-from gyre_trainer.training.online import RunConfig, Trainer
+from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
 
 BASELINES = ('straight', 'flow_compensating', 'oracle')
 HISTORY = ('velocity_history', 'vorticity_history')
@@ -373,18 +373,13 @@ class Experiment:
         meta = _read_json(src / 'run.json')
         if meta is None:
             return  # a folder of actors and logs only: nothing to check against
-        want = dataclasses.asdict(self.td3_config())
-        have = meta.get('config', {})
-        diffs = [(k, have[k], want[k]) for k in want
-                 if k != 'episodes' and k in have and have[k] != want[k]]
-        run = meta.get('run', {})
-        for key, value in (('preset', self.preset), ('eval_every', self.budget.eval_every),
-                           ('eval_episodes', self.budget.validation_episodes)):
-            if key in run and run[key] != value:
-                diffs.append((key, run[key], value))
+        diffs = changed_settings(meta, {
+            'config': dataclasses.asdict(self.td3_config()),
+            'run': {'preset': self.preset, 'eval_every': self.budget.eval_every,
+                    'eval_episodes': self.budget.validation_episodes}})
         if diffs:
             raise ValueError(f'--train-from {src}: trained with ' + '; '.join(
-                f'{k} {h!r} (budget {self.budget.name}: {w!r})' for k, h, w in diffs))
+                f'{k} {h!r} (budget {self.budget.name}: {w!r})' for k, w, h in diffs))
 
     def policy_path(self, a: AgentSpec) -> pathlib.Path:
         name = 'best.pt' if self.budget.actor == 'best' else 'policy.pt'

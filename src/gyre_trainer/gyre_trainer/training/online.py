@@ -52,6 +52,19 @@ RUN_FIXED = ('preset', 'eval_every', 'eval_episodes')
 
 class ResumeMismatch(ValueError):
     """--resume with settings that differ from the run's, naming each flag and both values."""
+
+
+def changed_settings(recorded: dict, wanted: dict) -> list[tuple[str, Any, Any]]:
+    """(name, wanted value, recorded value) of each setting that differs between a run's
+    record and the settings wanted now: the TD3Config fields under 'config' but the number of
+    episodes (more episodes extend a run) and the RUN_FIXED options under 'run'. A setting
+    the record lacks (an older run) is not a difference."""
+    diffs = []
+    for part, names in (('config', None), ('run', RUN_FIXED)):
+        was, now = recorded.get(part) or {}, wanted.get(part) or {}
+        diffs += [(k, now[k], was[k]) for k in (names or now)
+                  if k != 'episodes' and k in now and k in was and now[k] != was[k]]
+    return diffs
 REFILL_ROUNDS = 2
 """Collection rounds after a resume without replay buffer before updates start again."""
 
@@ -166,12 +179,10 @@ class Trainer:
             raise ResumeMismatch(f"--resume: the run trains {s['labels']}, these flags give "
                                  f'{[a.label for a in self.agents]}')
         was = dict(s['config'])
-        now = dataclasses.asdict(self.cfg)
-        diffs = [(k, now[k], was[k]) for k in now if k != 'episodes' and k in was
-                 and now[k] != was[k]]
-        run = s.get('run') or self._run_json().get('run', {})
-        diffs += [(k, getattr(self.run, k), run[k]) for k in RUN_FIXED
-                  if k in run and getattr(self.run, k) != run[k]]
+        diffs = changed_settings(
+            {'config': was, 'run': s.get('run') or self._run_json().get('run', {})},
+            {'config': dataclasses.asdict(self.cfg),
+             'run': {k: getattr(self.run, k) for k in RUN_FIXED}})
         if diffs:
             raise ResumeMismatch('--resume would change the run: ' + '; '.join(
                 f'--{k.replace("_", "-")} {new!r} (the run has {old!r})'
