@@ -159,14 +159,23 @@ def test_sigint_and_sigterm_mid_stream_close_the_bag(tmp_path):
     itself, promptly, with a complete bag: footer, metadata and whole episodes."""
     from gyre_trainer.closed_loop import processes, ros_env, stop
     bags = [tmp_path / 'bag_int', tmp_path / 'bag_term']
+    summary = tmp_path / 'episodes.jsonl'
     cmds = [node_command('gyre_agent.policy_node', ['--controller', 'straight']),
             *[node_command('gyre_trainer.data.recorder_node', ['--out', str(b)]) for b in bags],
             node_command('gyre_sim.sim_node', params={'episodes': 0, 'horizon': 100,
-                                                      'wait_subscribers': 3})]
+                                                      'wait_subscribers': 3,
+                                                      'summary_path': str(summary)})]
     with processes(cmds, ros_env(), tmp_path / 'logs') as procs:
         deadline = time.monotonic() + 120
-        # until both have flushed an episode (the first checkpoint after an episode start)
-        while not all(sum(f.stat().st_size for f in b.glob('*.mcap')) for b in bags):
+
+        def streamed() -> bool:
+            # two whole episodes sent (a file that is not empty may hold only the start of
+            # the first: a pause of 0.5 s flushes too), and both recorders have written
+            done = len(summary.read_text().splitlines()) if summary.exists() else 0
+            return done >= 2 and all(sum(f.stat().st_size for f in b.glob('*.mcap'))
+                                     for b in bags)
+
+        while not streamed():
             assert time.monotonic() < deadline, 'the recorders never wrote an episode'
             time.sleep(0.1)
         codes = []
