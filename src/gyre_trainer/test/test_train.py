@@ -112,9 +112,12 @@ def test_kill_9_then_resume_gives_the_uninterrupted_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_sigint_stops_training_with_a_message_not_a_traceback(tmp_path):
+@pytest.mark.parametrize('signum, code, said', [
+    (signal.SIGINT, 130, 'gyre train: interrupted'),
+    (signal.SIGTERM, 143, 'gyre train: terminated (SIGTERM)')])
+def test_a_signal_stops_training_with_a_message_not_a_traceback(tmp_path, signum, code, said):
     # SIGINT as a terminal delivers it, also where this runs with SIGINT ignored (a
-    # background job), which a child would inherit
+    # background job), which a child would inherit; SIGTERM as kill or docker stop send it
     victim = run_cli(*TRAIN_ARGS[:6], '400', *TRAIN_ARGS[7:], '--out', str(tmp_path / 'run'),
                      preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     metrics = tmp_path / 'run' / 'naive_s4' / 'metrics.jsonl'
@@ -122,10 +125,13 @@ def test_sigint_stops_training_with_a_message_not_a_traceback(tmp_path):
     while not (metrics.exists() and len(metrics.read_text().splitlines()) >= 4):
         assert time.monotonic() < deadline and victim.poll() is None
         time.sleep(0.05)
-    victim.send_signal(signal.SIGINT)
+    victim.send_signal(signum)
     out, _ = victim.communicate(timeout=60)
-    assert victim.returncode == 130 and 'gyre train: interrupted' in out, out
+    assert victim.returncode == code and said in out, out
     assert 'Traceback' not in out, out
+    # the logs were flushed and closed: every line whole
+    for line in metrics.read_text().splitlines():
+        json.loads(line)
 
 
 def test_resume_without_buffer_refills_before_updating(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from gyre_trainer.cli.common import CliError, distinct_labels  # noqa: F401 - public
@@ -50,15 +51,33 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would raise KeyboardInterrupt."""
+
+
+def _raise_terminated(signum: int, frame) -> None:
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault('RERUN_TELEMETRY_ENABLED', 'false')  # as gyre_sim.viz.disable_analytics
     os.environ.setdefault('TELEMETRY_ENABLED', 'false')
     args = parse(argv)
+    # kill, docker stop and timeout send SIGTERM: stop as Ctrl-C does (logs flushed, child
+    # nodes stopped) rather than die mid-write. A background job of a script ignores SIGINT
+    # (POSIX), so SIGTERM is how such a run is stopped.
+    try:
+        signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread (main() called from a test's thread)
+        pass
     try:
         return args.func(args)
     except CliError as e:
         print(f'gyre: error: {e}', file=sys.stderr)
         return 2
+    except Terminated:
+        print(f'gyre {args.cmd}: terminated (SIGTERM)', file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:  # Ctrl-C: what was written stays (train, experiment resume)
         print(f'gyre {args.cmd}: interrupted', file=sys.stderr)
         return 130
