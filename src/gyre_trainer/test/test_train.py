@@ -156,7 +156,6 @@ def test_resume_without_buffer_refills_before_updating(tmp_path):
     assert by_episode[13] > updates_at_cut  # then learning goes on
 
 
-@pytest.mark.slow
 def test_changed_settings_names_each_difference_but_the_episode_count():
     recorded = {'config': {'hidden': 256, 'updates_per_step': 0.125, 'episodes': 400},
                 'run': {'preset': 'paper', 'eval_every': 200, 'eval_episodes': 200,
@@ -172,6 +171,7 @@ def test_changed_settings_names_each_difference_but_the_episode_count():
     assert changed_settings(recorded, recorded) == []
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_input(tmp_path):
     p = run_cli('train', '--observation', 'sonar', '--out', str(tmp_path / 'x'))
     out, _ = p.communicate(timeout=60)

@@ -54,6 +54,10 @@ class ResumeMismatch(ValueError):
     """--resume with settings that differ from the run's, naming each flag and both values."""
 
 
+REFILL_ROUNDS = 2
+"""Collection rounds after a resume without replay buffer before updates start again."""
+
+
 def changed_settings(recorded: dict, wanted: dict) -> list[tuple[str, Any, Any]]:
     """(name, wanted value, recorded value) of each setting that differs between a run's
     record and the settings wanted now: the TD3Config fields under 'config' but the number of
@@ -65,8 +69,6 @@ def changed_settings(recorded: dict, wanted: dict) -> list[tuple[str, Any, Any]]
         diffs += [(k, now[k], was[k]) for k in (names or now)
                   if k != 'episodes' and k in now and k in was and now[k] != was[k]]
     return diffs
-REFILL_ROUNDS = 2
-"""Collection rounds after a resume without replay buffer before updates start again."""
 
 
 @dataclasses.dataclass(frozen=True)
