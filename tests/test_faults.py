@@ -55,7 +55,11 @@ def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factor
     _, env = ros_domain
     listener = listener_factory()
     summary = tmp_path / 'summary.jsonl'
+    # wait_subscribers 2: the sim starts once it knows the listener (its odom subscription)
+    # as well as the policy, so the garbage publisher on cmd_vel/stamped is matched before the
+    # two short episodes (0.3 s on an idle machine) are over
     sim = node_command('gyre_sim.sim_node', params={'episodes': 2, 'horizon': 150, 'seed': 3,
+                                                    'wait_subscribers': 2,
                                                     'summary_path': str(summary)})
     pol = node_command('gyre_agent.policy_node', ['--controller', 'flow_compensating'])
     names = [topics.CMD_STAMPED, topics.ODOM, 'flow/velocity', topics.GOAL, topics.EPISODE]
