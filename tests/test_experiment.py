@@ -91,9 +91,25 @@ def test_smoke_grid_runs_every_stage_and_resumes(smoke_grid):
 
 def test_blind_grid_from_a_run_trained_elsewhere(smoke_grid, tmp_path):
     out = tmp_path / 'blind'
+    # the stages that need no agent first, as while the grid still trains
+    early = gyre('experiment', 'blind', '--budget', 'smoke', '--train-from',
+                 smoke_grid / 'train', '--out', out, '--baselines-only')
+    assert early.returncode == 0, early.stderr
+    assert 'oracle@paper-literal: success' in early.stdout
+    assert not (out / 'train').exists() and not (out / 'eval').exists()
+    assert sorted(p.name for p in (out / 'robustness').iterdir()) == [
+        'flow_compensating.json', 'straight.json']
+    done_early = {p: p.stat().st_mtime_ns for p in [*(out / 'baselines').iterdir(),
+                                                   *(out / 'robustness').iterdir()]}
+    assert len(done_early) == 8
     r = gyre('experiment', 'blind', '--budget', 'smoke', '--train-from', smoke_grid / 'train',
              '--out', out)
     assert r.returncode == 0, r.stderr
+    for path, written in done_early.items():
+        assert path.stat().st_mtime_ns == written, f'{path.name} was written again'
+    assert (out / 'robustness' / 'naive_s1.json').exists()
+    walls = json.loads((out / 'stage_wall_s.json').read_text())
+    assert set(walls) == {'train', 'evaluate_agents', 'baselines', 'other_preset', 'robustness'}
     assert 'train: copied 5 agents' in r.stdout
     labels = sorted(p.name for p in (out / 'train').iterdir() if p.is_dir())
     assert labels == ['naive_s1', 'velocity_history_m10_s1', 'velocity_s1',

@@ -36,18 +36,35 @@ def cmd_experiment(args) -> int:
                          ray=args.ray, group_by=args.group_by,
                          cpus_per_task=args.cpus_per_task, ray_cpus=args.ray_cpus)
         t0 = time.perf_counter()
-        results = exp.run()
+        results = exp.run(baselines_only=args.baselines_only)
     except (CheckpointError, FileNotFoundError, ValueError) as e:
         raise CliError(str(e)) from None
     finally:
         if args.ray is not None:
             from gyre_trainer.experiments import cluster
             cluster.shutdown()
+    if results is None:
+        print(format_baselines(exp.out))
+        print(f'# baselines only; wall {time.perf_counter() - t0:.0f} s; the full run (without '
+              '--baselines-only) takes them as done')
+        return 0
     from gyre_trainer.experiments.report import results_table
     print(results_table(results))
     print(f'# {len(exp.agents)} agents; wall {time.perf_counter() - t0:.0f} s; report: '
           f'{exp.out / "report.md"}')
     return 0
+
+
+def format_baselines(out) -> str:
+    """The success of each baseline file in OUT/baselines, one line each."""
+    import json
+    lines = []
+    for path in sorted((out / 'baselines').glob('*.json')):
+        r = json.loads(path.read_text())
+        lo, hi = r['success_ci95']
+        lines.append(f"{path.stem}: success {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] on "
+                     f"{r['episodes']} test episodes ({r['wall_s']:.0f} s)")
+    return '\n'.join(lines)
 
 
 def _span(hours: float) -> str:
@@ -104,6 +121,10 @@ def add_parsers(sub, presets: list[str]) -> None:
     x.add_argument('--estimate', action='store_true',
                    help='only measure a few updates and env steps and project the training '
                    'wall time: in one process on each device here, and as Ray groups')
+    x.add_argument('--baselines-only', action='store_true',
+                   help='run only the stages that need no agent: straight, flow_compensating '
+                   'and the oracle on the test set under both presets, and the controllers\' '
+                   'robustness (e.g. while the grid still trains); the full run reuses them')
     add_device_flags(x, graph=False)
     ray = x.add_argument_group('Ray (gyre_trainer.experiments.cluster; docs/training.md)')
     ray.add_argument('--ray', nargs='?', const='local', metavar='ADDRESS',

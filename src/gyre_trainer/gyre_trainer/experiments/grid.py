@@ -257,7 +257,12 @@ class Experiment:
         return self.run_dir(a) / a.label
 
     # ---------------------------------------------------------------- stages
-    def run(self) -> dict:
+    def run(self, baselines_only: bool = False) -> dict | None:
+        """Every stage, each skipped where its outputs are there, then the results and
+        the report. baselines_only: only the stages that need no agent (the baselines
+        under both presets, the controllers' robustness), e.g. while the grid still
+        trains elsewhere; the full run later takes their outputs as done. Returns the
+        results (None with baselines_only)."""
         self.out.mkdir(parents=True, exist_ok=True)
         meta = self.out / 'experiment.json'
         spec = {'grid': self.grid, 'budget': self.budget.training(), 'preset': self.preset,
@@ -291,16 +296,20 @@ class Experiment:
         # 0; an interrupted one adds what it ran)
         timings_path = self.out / 'stage_wall_s.json'
         self.timings = _read_json(timings_path) or {}
-        for stage in (self.train, self.evaluate_agents, self.baselines, self.other_preset,
-                      self.robustness):
+        stages = [('baselines', self.baselines), ('other_preset', self.other_preset),
+                  ('robustness', lambda: self.robustness(with_agents=not baselines_only))]
+        if not baselines_only:
+            stages[:0] = [('train', self.train), ('evaluate_agents', self.evaluate_agents)]
+        for name, stage in stages:
             t0 = time.perf_counter()
             try:
                 stage()
             finally:
-                name = stage.__name__
                 self.timings[name] = round(self.timings.get(name, 0.0)
                                            + time.perf_counter() - t0, 1)
                 _write_json(timings_path, self.timings)
+        if baselines_only:
+            return None
         results = self.collect()
         from gyre_trainer.experiments.report import write_outputs  # noqa: PLC0415 - matplotlib
         write_outputs(self, results)
@@ -504,9 +513,10 @@ class Experiment:
         out.append(('action_delay=1', {'action_delay': 1, 'episodes': n}))
         return out
 
-    def robustness(self) -> None:
+    def robustness(self, with_agents: bool = True) -> None:
         (self.out / 'robustness').mkdir(exist_ok=True)
-        labels = [a.label for a in self.agents] + ['straight', 'flow_compensating']
+        labels = [a.label for a in self.agents] if with_agents else []
+        labels += ['straight', 'flow_compensating']
         self._map('robust_policy', labels)
         _log(f'robustness: {len(self.conditions())} conditions x {len(labels)} policies')
 
