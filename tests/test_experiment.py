@@ -12,6 +12,7 @@ import pytest
 from gyre_agent.controllers import ReadingsController, make_controller
 from gyre_trainer.closed_loop import ros_env
 from gyre_trainer.evaluation import evaluate
+from gyre_trainer.experiments import stats
 from gyre_trainer.experiments.grid import BUDGETS, grid_agents
 from gyre_trainer.experiments.report import judge_claims
 
@@ -221,3 +222,17 @@ def test_claims_follow_from_the_intervals_and_ignorance_never_confirms():
     best_m = {c['claim']: c for c in judge_claims(res)}[
         'M = 10 is the best memory of velocity history (against M = 5 and 15)']
     assert best_m['verdict'] == 'not judged'
+
+
+def test_a_learning_speed_claim_with_a_seed_that_never_reached_the_level_is_not_resolved():
+    res = _results({('velocity', 'vorticity'): (-0.1, -0.2, 0.0)})
+    seeds, budget = [1, 5, 10], [8000] * 3
+    # stored as velocity vs vorticity; the claim reads vorticity - velocity
+    res['comparisons']['velocity vs vorticity']['episodes_to_0.5'] = stats.episodes_difference(
+        seeds, [None, 3000, None], budget, seeds, [600, 800, 1000], budget)
+    claim = {c['claim']: c for c in judge_claims(res)}[
+        'Vorticity learns faster than velocity (fewer episodes to 0.5 validation success)']
+    assert claim['verdict'] == 'not resolved'
+    evidence = claim['tests'][0]['evidence']
+    assert 'at most -5,533' in evidence, evidence
+    assert 'velocity seeds 1, 10 never reached 0.5 in 8,000 episodes' in evidence, evidence

@@ -123,3 +123,22 @@ def test_difference_of_means_and_episodes_to_reach():
     assert stats.episodes_to_reach(evals, 0.5) == 400
     assert stats.episodes_to_reach(evals, 0.7) == 800
     assert stats.episodes_to_reach(evals, 0.9) is None
+
+
+def test_episodes_difference_bounds_a_censored_side_and_gives_no_interval():
+    seeds, budget = [1, 5, 10], [8000, 8000, 8000]
+    full = stats.episodes_difference(seeds, [400, 600, 800], budget,
+                                     seeds, [1400, 1600, 1700], budget)
+    assert full['mean'] == pytest.approx(-966.67, abs=0.01) and full['hi'] < 0
+    # B's seeds 1 and 10 never reached it in 8,000 episodes: A - B is at most the bound
+    d = stats.episodes_difference(seeds, [400, 600, 800], budget,
+                                  seeds, [None, 1600, None], budget)
+    assert d['censored'] and d['bound'] == 'at most' and 'lo' not in d
+    assert d['mean'] == pytest.approx(600 - (8000 + 1600 + 8000) / 3)
+    assert d['never_reached_a'] == [] and d['never_reached_b'] == [1, 10]
+    a = stats.episodes_difference(seeds, [None, 600, 800], budget, seeds, [400, 500, 600],
+                                  budget)
+    assert a['bound'] == 'at least' and a['mean'] > 0
+    both = stats.episodes_difference(seeds, [None, 600, 800], budget, seeds, [400, None, 600],
+                                     budget)
+    assert both['censored'] and both['bound'] is None and both['mean'] is None

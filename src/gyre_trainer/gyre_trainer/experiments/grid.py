@@ -45,7 +45,10 @@ from gyre_trainer.algo.td3 import TD3Config
 from gyre_trainer.training.agents import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
 
-BASELINES = ('straight', 'flow_compensating', 'oracle')
+CONTROLLERS = ('straight', 'flow_compensating')
+"""The baselines without flow knowledge: cheap, so they also run the robustness conditions and
+every agent is compared with them."""
+BASELINES = CONTROLLERS + ('oracle',)
 HISTORY = ('velocity_history', 'vorticity_history')
 GRIDS = ('paper', 'blind')
 TEST_SET = 'test'
@@ -516,7 +519,7 @@ class Experiment:
     def robustness(self, with_agents: bool = True) -> None:
         (self.out / 'robustness').mkdir(exist_ok=True)
         labels = [a.label for a in self.agents] if with_agents else []
-        labels += ['straight', 'flow_compensating']
+        labels += list(CONTROLLERS)
         self._map('robust_policy', labels)
         _log(f'robustness: {len(self.conditions())} conditions x {len(labels)} policies')
 
@@ -644,13 +647,13 @@ class Experiment:
                                                      sb, rows[b][k]['per_seed']).to_dict()
             for th, la in rows[a]['learning'].items():
                 lb = rows[b]['learning'].get(th)
-                ra, rb = la['per_seed'], lb['per_seed'] if lb else None
-                if rb is not None and None not in ra and None not in rb:
-                    entry[f'episodes_to_{th}'] = stats.difference_of_means(sa, ra, sb,
-                                                                           rb).to_dict()
+                if lb is not None:
+                    entry[f'episodes_to_{th}'] = stats.episodes_difference(
+                        sa, la['per_seed'], la['censored_at'],
+                        sb, lb['per_seed'], lb['censored_at'])
             out[f'{a} vs {b}'] = entry
         for g, m in groups.items():  # every group against the two classical baselines
-            for name in ('straight', 'flow_compensating'):
+            for name in CONTROLLERS:
                 if baselines.get(name):
                     succ = success_of(baselines[name])
                     out[f'{g} vs {name}'] = {'a': g, 'b': name, 'success': stats.compare(

@@ -77,8 +77,27 @@ def _difference(results: dict, a: str, b: str, metric: str) -> dict | None:
         d = entry['success']['difference'] if metric == 'success' else entry.get(metric)
         if d is None:
             return None
+        if d.get('censored'):
+            return {**d, 'mean': None if d['mean'] is None else -d['mean'],
+                    'bound': {'at most': 'at least', 'at least': 'at most'}.get(d['bound']),
+                    'never_reached_a': d['never_reached_b'],
+                    'never_reached_b': d['never_reached_a'],
+                    'budget_a': d['budget_b'], 'budget_b': d['budget_a']}
         return {**d, 'mean': -d['mean'], 'lo': -d['hi'], 'hi': -d['lo']}
     return None
+
+
+def _censored_evidence(d: dict, a: str, b: str, metric: str) -> str:
+    """What a censored learning-speed difference says: who never reached the level, and the
+    one-sided bound on the difference where there is one."""
+    level = metric.removeprefix('episodes_to_')
+    never = [f'{name} seeds {", ".join(map(str, d[f"never_reached_{x}"]))} never reached '
+             f'{level} in {d[f"budget_{x}"]:,} episodes'
+             for x, name in (('a', a), ('b', b)) if d[f'never_reached_{x}']]
+    bound = (f'{a} - {b}: {METRIC_TEXT[metric]} {d["bound"]} {d["mean"]:+,.0f} (a censored '
+             f'seed counted at its budget; a bound, not an interval)'
+             if d['bound'] else f'{a} - {b}: no bound (censored on both sides)')
+    return f'{bound}; {"; ".join(never)}'
 
 
 METRIC_TEXT = {'success': 'held-out success', 'control_cost': 'control cost',
@@ -95,9 +114,11 @@ def _test(results: dict, test: str, a: str, b: str, metric: str) -> tuple[str, s
         return NOT_JUDGED, f'{" and ".join(absent)} not in this grid'
     d = _difference(results, a, b, metric)
     if d is None:
-        why = ('no validation curve, or a seed never reached the level'
-               if metric.startswith('episodes') else 'no comparison')
+        why = 'no validation curve' if metric.startswith('episodes') else 'no comparison'
         return NOT_JUDGED, f'{display(rows[a])} vs {display(rows[b])}: {why}'
+    if d.get('censored'):
+        return stats.UNRESOLVED, _censored_evidence(d, display(rows[a]), display(rows[b]),
+                                                     metric)
     lower_better = metric != 'success'
     if test == 'beats':
         verdict = stats.superiority(d, higher_is_better=not lower_better)
@@ -559,7 +580,10 @@ def write_outputs(exp: Any, results: dict) -> None:
              f'within the equivalence margin of +-{results["equivalence_margin"]:.2f} and '
              f'contradicted when it lies wholly outside it. A claim of several parts is '
              f'confirmed when all are, contradicted when one is. Overlapping intervals never '
-             f'confirm.', '', *claims_markdown(results), '',
+             f'confirm. A learning-speed part where a seed never reached the level within its '
+             f'training has no interval (the count is censored): it is not resolved, and its '
+             f'evidence gives the one-sided bound with the censored seeds counted at their '
+             f'budget.', '', *claims_markdown(results), '',
              '## The oracle', '',
              'A cross-entropy sampling MPC with the exact flow model and the episode\'s '
              'parameters (gyre_sim.oracle): a heuristic planner with full flow knowledge. What '

@@ -222,6 +222,36 @@ def difference_of_means(seeds_a: Sequence[int], values_a: Sequence[float],
     return welch_interval(values_a, values_b)
 
 
+def episodes_difference(seeds_a: Sequence[int], reach_a: Sequence[int | None],
+                        trained_a: Sequence[int], seeds_b: Sequence[int],
+                        reach_b: Sequence[int | None], trained_b: Sequence[int]) -> dict:
+    """Episodes to a validation level, mean(A) - mean(B), where a seed that never reached the
+    level (None) is censored: it would have needed more than the episodes it trained.
+
+    Nothing censored: difference_of_means, an interval that a verdict can rest on. Censored
+    on one side only, the seeds' training budgets in place of their unknown counts bound the
+    difference of the means on one side (B censored: A - B is at most that figure; A
+    censored: at least); the bound is reported (`censored`, `bound`, `mean`, who never
+    reached it) with no interval, so it judges nothing. Censored on both sides: no bound."""
+    never_a = [s for s, r in zip(seeds_a, reach_a) if r is None]
+    never_b = [s for s, r in zip(seeds_b, reach_b) if r is None]
+    if not never_a and not never_b:
+        return difference_of_means(seeds_a, reach_a, seeds_b, reach_b).to_dict()
+    out: dict = {'censored': True, 'never_reached_a': never_a, 'never_reached_b': never_b,
+                 'budget_a': max((n for r, n in zip(reach_a, trained_a) if r is None),
+                                 default=None),
+                 'budget_b': max((n for r, n in zip(reach_b, trained_b) if r is None),
+                                 default=None),
+                 'bound': None, 'mean': None}
+    if never_a and never_b:
+        return out
+    at_least_a = [n if r is None else r for r, n in zip(reach_a, trained_a)]
+    at_least_b = [n if r is None else r for r, n in zip(reach_b, trained_b)]
+    out['mean'] = float(np.mean(at_least_a) - np.mean(at_least_b))
+    out['bound'] = 'at most' if never_b else 'at least'
+    return out
+
+
 # ----------------------------------------------------------------------------- verdicts
 def superiority(diff: Estimate | dict, higher_is_better: bool = True) -> str:
     """Verdict on "A beats B" from the interval of A - B."""
