@@ -207,16 +207,20 @@ def test_gyre_plot_writes_pngs_of_the_declared_size(tmp_path):
     gyre('plot', 'trajectory', '--controller', 'straight', '--controller', 'flow_compensating',
          '--episode', 2, '--out', traj)
     assert png_size(traj) == (1000, 560)
-    run = tmp_path / 'run' / 'agent'
-    run.mkdir(parents=True)
     rng = np.random.default_rng(0)
-    with open(run / 'metrics.jsonl', 'w') as f:
-        for e in range(300):
-            f.write(json.dumps({'episode': e, 'return': float(rng.normal()), 'distance_cost': 1.0,
-                                'control_cost': 2.0, 'success_ma200': e / 300}) + '\n')
+    for agent, episodes in (('velocity_s1', 300), ('velocity_s5', 250)):
+        (tmp_path / 'run' / agent).mkdir(parents=True)
+        with open(tmp_path / 'run' / agent / 'metrics.jsonl', 'w') as f:
+            for e in range(episodes):
+                f.write(json.dumps({'episode': e, 'return': float(rng.normal()),
+                                    'distance_cost': 1.0, 'control_cost': 2.0,
+                                    'success_ma200': e / 300}) + '\n')
     curves = tmp_path / 'curves.png'
     gyre('plot', 'curves', tmp_path / 'run', '--out', curves)
     assert png_size(curves) == (1200, 800)
+    bands = tmp_path / 'bands.png'
+    gyre('plot', 'curves', tmp_path / 'run', '--seed-bands', '--out', bands)
+    assert png_size(bands) == (1200, 800) and bands.read_bytes() != curves.read_bytes()
     bad = gyre('plot', 'curves', tmp_path / 'missing', '--out', tmp_path / 'c.png', check=False)
     assert bad.returncode == 2 and 'no metrics.jsonl' in bad.stderr
     bad = gyre('plot', 'trajectory', '--controller', 'straight', '--episode', 5,

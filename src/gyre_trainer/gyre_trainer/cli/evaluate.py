@@ -109,7 +109,8 @@ def cmd_plot(args) -> int:
         else:
             if not args.runs:
                 raise CliError('plot curves needs run folders or metrics files')
-            plots.plot_training_curves(args.out, plots.metrics_files(args.runs), args.window)
+            plots.plot_training_curves(args.out, plots.metrics_files(args.runs), args.window,
+                                       bands=args.seed_bands)
     except (CheckpointError, FileNotFoundError, ValueError) as e:
         raise CliError(str(e)) from None
     print(f'# wrote {args.out}')
@@ -157,5 +158,8 @@ def add_parsers(sub, presets: list[str]) -> None:
                     help='trajectory: field snapshot time in s (default: the episode end)')
     pl.add_argument('--window', type=int_at_least(1), default=200,
                     help='curves: smoothing window')
+    pl.add_argument('--seed-bands', action='store_true',
+                    help='curves: one line per agent kind (agents <kind>_s<seed>), the mean '
+                    'over its seeds, with a band from the lowest to the highest seed')
     pl.add_argument('--out', required=True, help='the .png file to write')
     pl.set_defaults(func=cmd_plot)

@@ -3,12 +3,14 @@
 - trajectories of one episode over the vorticity field, with a colour bar and start and goal
   markers (and the target circle);
 - training curves from metrics.jsonl files: return, moving-average success (200 episodes, as
-  the paper plots it), distance and control costs, smoothed, one line per agent.
+  the paper plots it), distance and control costs, smoothed, one line per agent, or per
+  agent kind the mean over its seeds with a band from the lowest to the highest seed.
 """
 from __future__ import annotations
 
 import json
 import pathlib
+import re
 from typing import Sequence
 
 import numpy as np
@@ -131,22 +133,54 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return np.concatenate([np.cumsum(y[:window - 1]) / np.arange(1, window), out])
 
 
+SEEDED_LABEL = re.compile(r'^(?P<group>.+)_s(?P<seed>\d+)$')
+"""An agent label of `gyre train` (kind, memory, params, then _s<seed>)."""
+
+
+def seed_groups(labels: Sequence[str]) -> dict[str, list[str]]:
+    """Labels that differ only in their seed suffix (`velocity_s1`, `velocity_s5`) grouped
+    under the label without it, in order of first appearance; a label without a seed suffix
+    is a group of its own."""
+    groups: dict[str, list[str]] = {}
+    for label in labels:
+        m = SEEDED_LABEL.match(label)
+        groups.setdefault(m['group'] if m else label, []).append(label)
+    return groups
+
+
+def seed_band(runs: Sequence[dict[str, np.ndarray]], key: str,
+              window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(episode numbers from 1, mean over seeds, lowest seed, highest seed) of one metric of
+    read_metrics dicts, over the episodes every seed has done; smoothed over `window`
+    episodes except success_ma200, which is a moving average already."""
+    n = min(len(d['episode']) for d in runs)
+    ys = np.stack([d[key][:n] if key == 'success_ma200' else smooth(d[key][:n], window)
+                   for d in runs])
+    return runs[0]['episode'][:n] + 1, ys.mean(0), ys.min(0), ys.max(0)
+
+
 def plot_training_curves(out: str | pathlib.Path, runs: dict[str, str | pathlib.Path],
-                         window: int = 200) -> pathlib.Path:
+                         window: int = 200, bands: bool = False) -> pathlib.Path:
     """Return, moving-average success, distance and control cost per episode, one line per
-    run (label -> metrics file or agent folder); values smoothed over `window` episodes."""
+    run (label -> metrics file or agent folder); values smoothed over `window` episodes.
+    bands: one line per group of seeds (seed_groups), their mean, with a band from the
+    lowest to the highest seed."""
     data = {label: read_metrics(p) for label, p in runs.items()}
+    groups = seed_groups(list(data)) if bands else {label: [label] for label in data}
     plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=CURVES_SIZE, dpi=DPI, sharex=True)
     panels = [('return', 'return', axes[0, 0]), ('success_ma200', 'success (moving avg 200)',
                                                   axes[0, 1]),
               ('distance_cost', 'distance cost', axes[1, 0]),
               ('control_cost', 'control cost', axes[1, 1])]
-    for j, (label, d) in enumerate(data.items()):
-        c = COLOURS[j % len(COLOURS)] if len(data) > 1 else 'tab:blue'
+    for j, (group, labels) in enumerate(groups.items()):
+        c = COLOURS[j % len(COLOURS)] if len(groups) > 1 else 'tab:blue'
+        name = f'{group} ({len(labels)} seed{"s" * (len(labels) > 1)})' if bands else group
         for key, _, ax in panels:
-            y = d[key] if key == 'success_ma200' else smooth(d[key], window)
-            ax.plot(d['episode'], y, color=c, lw=1.5, label=label)
+            x, mean, lo, hi = seed_band([data[label] for label in labels], key, window)
+            ax.plot(x, mean, color=c, lw=1.5, label=name)
+            if len(labels) > 1:
+                ax.fill_between(x, lo, hi, color=c, alpha=0.2, lw=0)
     for key, name, ax in panels:
         ax.set_title(name)
         ax.grid(alpha=0.3)
@@ -154,7 +188,8 @@ def plot_training_curves(out: str | pathlib.Path, runs: dict[str, str | pathlib.
     axes[1, 1].set_xlabel('episode')
     axes[0, 1].set_ylim(0, 1)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f'training curves (costs and return smoothed over {window} episodes)')
+    what = ('mean over seeds, band = lowest to highest seed; ' if bands else '')
+    fig.suptitle(f'training curves ({what}costs and return smoothed over {window} episodes)')
     return _save(fig, out)
 
 

@@ -395,14 +395,11 @@ def plot_training_bands(out: pathlib.Path, results: dict, agent_dirs: dict[str, 
     fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.0), dpi=plots.DPI)
     for j, r in enumerate(rows):
         data = [plots.read_metrics(agent_dirs[label]) for label in r['labels']]
-        n = min(len(d['episode']) for d in data)
-        x = data[0]['episode'][:n] + 1
         c = plots.COLOURS[j % len(plots.COLOURS)]
         for ax, key in ((axes[0], 'return'), (axes[1], 'success_ma200')):
-            ys = np.stack([d[key][:n] if key == 'success_ma200' else
-                           plots.smooth(d[key][:n], 200) for d in data])
-            ax.plot(x, ys.mean(0), color=c, lw=1.6, label=f'{display(r)} ({len(data)} seeds)')
-            ax.fill_between(x, ys.min(0), ys.max(0), color=c, alpha=0.2, lw=0)
+            x, mean, lo, hi = plots.seed_band(data, key, 200)
+            ax.plot(x, mean, color=c, lw=1.6, label=f'{display(r)} ({len(data)} seeds)')
+            ax.fill_between(x, lo, hi, color=c, alpha=0.2, lw=0)
     axes[0].set_ylabel('return (smoothed over 200 episodes)')
     axes[1].set_ylabel('success (moving average of 200 training episodes)')
     axes[1].set_ylim(0, 1)
