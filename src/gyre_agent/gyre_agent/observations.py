@@ -14,6 +14,7 @@ sensor a kind reads, and whether it keeps a history or observes t, is the kind t
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -36,7 +37,10 @@ def kinds() -> tuple[str, ...]:
 
 @dataclasses.dataclass(frozen=True)
 class ObservationSpec:
-    """What an agent senses: kind, memory M (history kinds only) and the global parameters."""
+    """What an agent senses: kind, memory M (history kinds only) and the global parameters.
+
+    The derived values (sensor, channels, dim, needs) are computed once per spec: the policy
+    node's builder reads them at every step."""
 
     kind: str = 'velocity_history'
     memory: int = 10
@@ -58,32 +62,32 @@ class ObservationSpec:
         object.__setattr__(self, 'memory', int(self.memory))
         object.__setattr__(self, 'with_params', bool(self.with_params))
 
-    @property
+    @functools.cached_property
     def kind_row(self) -> table.Kind:
         return table.kind(self.kind)
 
-    @property
+    @functools.cached_property
     def is_history(self) -> bool:
-        return table.kind(self.kind).history
+        return self.kind_row.history
 
-    @property
+    @functools.cached_property
     def sensor(self) -> table.Sensor | None:
         """The sensor this kind reads (None: position only)."""
-        name = table.kind(self.kind).sensor
+        name = self.kind_row.sensor
         return table.SENSORS[name] if name is not None else None
 
-    @property
+    @functools.cached_property
     def channels(self) -> int:
         """Values per reading kept in memory: the sensor's channels, 0 without a sensor."""
         s = self.sensor
         return s.channels if s is not None else 0
 
-    @property
+    @functools.cached_property
     def dim(self) -> int:
-        base = 2 + (1 if table.kind(self.kind).time else 0) + self.channels * self.memory
+        base = 2 + (1 if self.kind_row.time else 0) + self.channels * self.memory
         return base + (2 if self.with_params else 0)
 
-    @property
+    @functools.cached_property
     def needs(self) -> frozenset[str]:
         """Sensor streams the agent reads beyond pose and goal ('params': flow/params)."""
         need = set()
@@ -94,7 +98,7 @@ class ObservationSpec:
         return frozenset(need)
 
     def feature_names(self) -> list[str]:
-        names = (['t'] if table.kind(self.kind).time else []) + ['d_x', 'd_y']
+        names = (['t'] if self.kind_row.time else []) + ['d_x', 'd_y']
         s = self.sensor
         for lag in range(self.memory if s is not None else 0):
             suffix = '[t]' if lag == 0 else f'[t-{lag}]'
@@ -198,7 +202,7 @@ def _layout(spec: ObservationSpec, r: Readings, window: np.ndarray | None) -> np
     n = len(d)
     out = np.empty((n, spec.dim))
     col = 0
-    if table.kind(spec.kind).time:
+    if spec.kind_row.time:
         out[:, 0] = r.t
         col = 1
     out[:, col:col + 2] = d

@@ -9,6 +9,7 @@ and the bag dataset builder treat episode boundaries the same way.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
@@ -16,6 +17,15 @@ import numpy as np
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import SENSORS
+
+
+@functools.lru_cache(maxsize=16)
+def _no_reading(channels: int) -> np.ndarray:
+    """The (1, channels) zeros of a sensor the assembler does not read (shared by every
+    step, so read-only)."""
+    zeros = np.zeros((1, channels))
+    zeros.flags.writeable = False
+    return zeros
 
 
 class Step(NamedTuple):
@@ -92,8 +102,8 @@ class ReadingAssembler:
             if (A, eps, omega) not in self.params:
                 return None  # flow/params of this episode not received yet
         k = info.step_of(ns)
-        values = {name: (self.sensed[name][ns] if name in self.sensed
-                         else np.zeros(s.channels))[None] for name, s in SENSORS.items()}
+        values = {name: (self.sensed[name][ns][None] if name in self.sensed
+                         else _no_reading(s.channels)) for name, s in SENSORS.items()}
         r = Readings(t=np.array([k * info.dt]), position=self.odom[ns][None],
                      goal=self.goal_of(info)[None], sensors=values,
                      A=np.array([A]), eps=np.array([eps]), omega=np.array([omega]))

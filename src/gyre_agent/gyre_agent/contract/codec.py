@@ -159,7 +159,8 @@ def twist_stamped_msg(ns: int, u: np.ndarray, frame_id: str = FRAME_ID) -> Twist
 _STAMP = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
 _XY = struct.Struct('<dd')
-_F64 = {1: struct.Struct('<d'), 2: _XY, 3: struct.Struct('<ddd')}  # CdrTemplate.encode
+_XYZ = struct.Struct('<ddd')
+_F64 = {1: struct.Struct('<d'), 2: _XY, 3: _XYZ}  # CdrTemplate.encode
 _OFFSET = {'x': 0, 'y': 8, 'z': 16}
 
 
@@ -171,6 +172,7 @@ def _align(off: int, n: int) -> int:
 # odom: twist.linear after pose.position (3), orientation (4) and the 6 x 6 covariance
 _TWIST_AFTER_POSITION = 8 * (3 + 4 + 36)
 _TWIST_TOPICS = ('cmd_vel/applied', 'cmd_vel/stamped')
+_XY_TOPICS = frozenset(('odom', 'odom/state', *_TWIST_TOPICS))  # read as (x, y)
 
 
 @functools.lru_cache(maxsize=64)
@@ -201,10 +203,12 @@ def width(base: str) -> int:
     return s.channels
 
 
-def _value_offset(base: str, data) -> tuple[int, int] | None:
+def _value_offset(base: str, data, sensor: sensor_table.Sensor | None = None
+                  ) -> tuple[int, int] | None:
     """(offset of the first float64 fast_decode reads, offset of the child_frame_id length or
     0) in a little-endian CDR message of a per-step topic, or None (another encoding, or a
-    message too short to hold its fields)."""
+    message too short to hold its fields). sensor: the sensor of topic `base`, when the
+    caller has looked it up."""
     if len(data) < 16 or data[1] != 1:  # not CDR little endian
         return None
     off = 16 + _U32.unpack_from(data, 12)[0]  # end of header.frame_id
@@ -219,8 +223,7 @@ def _value_offset(base: str, data) -> tuple[int, int] | None:
         off = _align(off, 8)
         end = off + 16
     else:
-        s = _sensor(base)
-        if s is None:
+        if (sensor or _sensor(base)) is None:
             return None
         off = _align(off, 8)
         end = off + 24
@@ -233,21 +236,28 @@ def fast_decode(base: str, data: bytes):
     a failure there is a corrupt message). odom -> position (2,); a sensor topic -> its
     reading (channels,); cmd_vel/applied and cmd_vel/stamped -> linear (x, y); odom/state ->
     (position, ground velocity)."""
-    where = _value_offset(base, data)
+    sensor = None if base in _XY_TOPICS else _sensor(base)
+    where = _value_offset(base, data, sensor)
     if where is None:
         return None
     off = where[0]
     sec, nsec = _STAMP.unpack_from(data, 4)
     if sec < 0:
         return None  # builtin_interfaces/Time of a real stamp is never negative
-    if base in ('odom', 'odom/state', *_TWIST_TOPICS):
+    if sensor is None:
         value = np.array(_XY.unpack_from(data, off))
         if base == 'odom/state':
             value = (value, np.array(_XY.unpack_from(data, off + _TWIST_AFTER_POSITION)))
     else:
-        vec = struct.unpack_from('<ddd', data, off)
-        value = np.array([vec[_OFFSET[f] // 8] for f in _sensor(base).fields])
+        vec = _XYZ.unpack_from(data, off)
+        value = np.array([vec[i] for i in _field_index(sensor)])
     return sec * NS_PER_S + nsec, value
+
+
+@functools.lru_cache(maxsize=64)
+def _field_index(sensor: sensor_table.Sensor) -> tuple[int, ...]:
+    """Which of a Vector3's (x, y, z) a sensor's fields are."""
+    return tuple(_OFFSET[f] // 8 for f in sensor.fields)
 
 
 def fast_decode_many(base: str, datas: list[bytes]) -> tuple[np.ndarray, np.ndarray,
