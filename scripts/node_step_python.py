@@ -43,7 +43,6 @@ def policy_step_us(ckpt: str, steps: int, repeats: int) -> list[float]:
 
     from gyre_agent.contract import codec  # noqa: PLC0415
     from gyre_agent.contract.episode import EpisodeInfo  # noqa: PLC0415
-    from gyre_agent.contract.sensors import SENSORS  # noqa: PLC0415
     from gyre_agent.policy_node import PolicyNode  # noqa: PLC0415
     rclpy.init()
     node = PolicyNode([Parameter('ckpt', value=ckpt)])
@@ -61,7 +60,7 @@ def policy_step_us(ckpt: str, steps: int, repeats: int) -> list[float]:
         messages = iter([
             (enc.odom(k * dt_ns, rng.uniform(0, 1, 2), np.zeros(2)),
              None if sensor is None else
-             enc.sensor(SENSORS[sensor.name], k * dt_ns, rng.normal(0, 0.3, sensor.channels)))
+             enc.sensor(sensor, k * dt_ns, rng.normal(0, 0.3, sensor.channels)))
             for k in range(total)])
 
         def one() -> None:

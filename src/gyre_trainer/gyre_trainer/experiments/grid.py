@@ -42,7 +42,7 @@ from gyre_trainer.experiments import stats
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.progress import progress
 from gyre_trainer.algo.td3 import TD3Config
-from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.training.agents import AgentSpec, group_label
 from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
 
 CONTROLLERS = ('straight', 'flow_compensating')
@@ -146,7 +146,7 @@ def grid_agents(budget: Budget, preset: str, grid: str = 'paper') -> list[AgentS
 
 def group_of(a: AgentSpec) -> str:
     """An agent's label without its seed: the seeds of one group are one agent kind."""
-    return a.label.rsplit('_s', 1)[0]
+    return group_label(a.label)
 
 
 GROUP_BY = ('kind', 'seed')

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import re
 from typing import Sequence
 
 import numpy as np
@@ -20,6 +19,7 @@ from gyre_sim.flow import sample_grid
 from gyre_sim.reward import DELTA
 from gyre_sim.render import vorticity_limit
 from gyre_trainer.evaluation import EvalResult
+from gyre_trainer.training.agents import group_label
 
 DPI = 100
 TRAJECTORY_SIZE = (10.0, 5.6)  # inches: 1000 x 560 px
@@ -133,18 +133,13 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return np.concatenate([np.cumsum(y[:window - 1]) / np.arange(1, window), out])
 
 
-SEEDED_LABEL = re.compile(r'^(?P<group>.+)_s(?P<seed>\d+)$')
-"""An agent label of `gyre train` (kind, memory, params, then _s<seed>)."""
-
-
 def seed_groups(labels: Sequence[str]) -> dict[str, list[str]]:
     """Labels that differ only in their seed suffix (`velocity_s1`, `velocity_s5`) grouped
     under the label without it, in order of first appearance; a label without a seed suffix
     is a group of its own."""
     groups: dict[str, list[str]] = {}
     for label in labels:
-        m = SEEDED_LABEL.match(label)
-        groups.setdefault(m['group'] if m else label, []).append(label)
+        groups.setdefault(group_label(label), []).append(label)
     return groups
 
 

@@ -17,6 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from gyre_trainer.experiments import plots, stats
+from gyre_trainer.training.agents import group_label
 
 LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
           'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}
@@ -336,8 +337,7 @@ def _groups(results: dict) -> dict[str, list[dict]]:
     """Robustness results per policy (seeds of one agent kind together)."""
     by_group: dict[str, list[dict]] = {}
     for label, conds in results['robustness'].items():
-        key = label.rsplit('_s', 1)[0] if '_s' in label else label
-        by_group.setdefault(key, []).append({k: v for k, v in conds.items()
+        by_group.setdefault(group_label(label), []).append({k: v for k, v in conds.items()
                                              if isinstance(v, dict)})
     return by_group
 
