@@ -14,7 +14,7 @@ from gyre_trainer.closed_loop import ros_env
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments import stats
 from gyre_trainer.experiments.grid import BUDGETS, grid_agents
-from gyre_trainer.experiments.report import judge_claims
+from gyre_trainer.experiments.report import comparisons_table, judge_claims
 
 pytestmark = pytest.mark.slow
 
@@ -76,14 +76,16 @@ def test_smoke_grid_runs_every_stage_and_resumes(smoke_grid):
     assert 'oracle' in (out / 'results.md').read_text()
     # resume: a lost output is redone, finished stages are skipped
     (out / 'eval' / f'{agents[0].label}.json').unlink()
+    (out / 'policies' / f'{agents[1].label}.pt').unlink()
     (out / 'robustness' / 'straight.json').unlink()
     again = gyre('experiment', 'paper', '--budget', 'smoke', '--out', out)
     assert again.returncode == 0, again.stderr
     assert 'train: done before, skipped' in again.stdout
-    assert '(1 evaluated now)' in again.stdout
+    assert '(2 evaluated now)' in again.stdout
     again_walls = json.loads((out / 'stage_wall_s.json').read_text())
     assert again_walls['train'] >= walls['train']  # summed over invocations, never reset
     assert (out / 'eval' / f'{agents[0].label}.json').exists()
+    assert (out / 'policies' / f'{agents[1].label}.pt').exists()
     assert (out / 'robustness' / 'straight.json').exists()
     other = gyre('experiment', 'paper', '--budget', 'smoke', '--preset', 'paper-literal',
                  '--out', out)
@@ -236,3 +238,16 @@ def test_a_learning_speed_claim_with_a_seed_that_never_reached_the_level_is_not_
     evidence = claim['tests'][0]['evidence']
     assert 'at most -5,533' in evidence, evidence
     assert 'velocity seeds 1, 10 never reached 0.5 in 8,000 episodes' in evidence, evidence
+
+
+def test_the_comparisons_table_gives_a_p_below_the_smallest_float_as_a_bound():
+    # 5,000 paired episodes of agents far apart: the exact McNemar p underflows to 0.0
+    res = _results({('naive', 'velocity'): (0.3, 0.2, 0.4)})
+    a, b = np.zeros(5000, bool), np.zeros(5000, bool)
+    a[:3300], b[:600] = True, True
+    pair = {'seed': 1, 'a': float(a.mean()), 'b': float(b.mean()), **stats.mcnemar(a, b)}
+    assert pair['p'] == 0.0
+    res['comparisons']['naive vs velocity']['success']['pairs'] = [
+        pair, {**pair, 'seed': 5, 'p': 0.031}]
+    table = comparisons_table(res)
+    assert 's1: +0.540 (p < 1e-300)' in table and 's5: +0.540 (p 0.031)' in table, table

@@ -67,6 +67,12 @@ def test_mcnemar_counts_the_discordant_episodes():
     assert stats.mcnemar(a, a)['p'] == 1.0
     big = stats.mcnemar(bits(0.8, 5000), bits(0.7, 5000))
     assert big['p'] < 1e-100 and big['z'] > 20
+    # close agents on 5,000 episodes: thousands of discordant episodes on both sides
+    rng = np.random.default_rng(3)
+    close = stats.mcnemar(bits(0.60, 5000, rng), bits(0.59, 5000, rng))
+    assert min(close['only_a'], close['only_b']) > 1000
+    normal = math.erfc(abs(close['z']) / math.sqrt(2))  # two-sided normal p
+    assert 0.0 < close['p'] <= 1.0 and close['p'] == pytest.approx(normal, abs=0.03)
     with pytest.raises(ValueError, match='same episodes'):
         stats.mcnemar(a, b[:4])
 

@@ -437,7 +437,7 @@ class Experiment:
         sha = _sha256(ckpt)
         old = _read_json(path)
         if old and old.get('policy_sha256') == sha and old.get('episodes') == n and \
-                'success_bits' in old:
+                'success_bits' in old and (self.out / 'policies' / f'{a.label}.pt').exists():
             return False
         policy = Policy.load(ckpt)
         res = evaluate(policy, self.preset, n, name=a.label)

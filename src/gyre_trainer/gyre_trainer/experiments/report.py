@@ -281,6 +281,17 @@ def training_table(results: dict) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def _p_value(p: float) -> str:
+    """An exact p below the smallest float (0.0 in the results) as the bound it is."""
+    return f'p {p:.2g}' if p > 0 else 'p < 1e-300'
+
+
+def _seed_pairs(comparison: dict, sep: str) -> str:
+    """Per seed pair: the success difference and McNemar's p."""
+    return sep.join(f's{p["seed"]}: {p["a"] - p["b"]:+.3f} ({_p_value(p["p"])})'
+                    for p in comparison['success']['pairs'])
+
+
 def comparisons_table(results: dict) -> str:
     rows = _rows(results)
     lines = ['Paired on the same held-out episodes. Success: difference of the seed means '
@@ -291,8 +302,7 @@ def comparisons_table(results: dict) -> str:
     for key, c in results['comparisons'].items():
         if c['b'] not in rows:
             continue  # against a baseline: below
-        pairs = '<br>'.join(f's{p["seed"]}: {p["a"] - p["b"]:+.3f} (p {p["p"]:.2g})'
-                            for p in c['success']['pairs'])
+        pairs = _seed_pairs(c, '<br>')
         lines.append(f'| {display(rows[c["a"]])} vs {display(rows[c["b"]])} | '
                      f'{_est(c["success"]["difference"])} | {pairs} | '
                      f'{_est(c.get("control_cost"), 1)} | {_est(c.get("distance_cost"), 1)} |')
@@ -301,8 +311,7 @@ def comparisons_table(results: dict) -> str:
         lines += ['', '| agent vs baseline | success A - B [95% t over seeds] | per seed '
                   '(McNemar p) |', '|---|---|---|']
         for key, c in base:
-            pairs = ', '.join(f's{p["seed"]}: {p["a"] - p["b"]:+.3f} (p {p["p"]:.2g})'
-                              for p in c['success']['pairs'])
+            pairs = _seed_pairs(c, ', ')
             lines.append(f'| {display(rows[c["a"]])} vs {c["b"]} | '
                          f'{_est(c["success"]["difference"])} | {pairs} |')
     return '\n'.join(lines) + '\n'

@@ -169,7 +169,9 @@ def mcnemar(success_a: np.ndarray, success_b: np.ndarray) -> dict:
     else:
         k = min(b, c)
         tail = sum(math.comb(n, i) for i in range(k + 1))
-        p = min(1.0, 2.0 * tail / 2 ** n)
+        # int / int: exact big-integer division rounded once (a float operand overflows
+        # past about 1,000 discordant episodes)
+        p = min(1.0, (2 * tail) / 2 ** n)
     z = (b - c) / math.sqrt(n) if n else 0.0
     return {'only_a': b, 'only_b': c, 'episodes': int(a.size),
             'difference': (b - c) / a.size if a.size else 0.0, 'p': p, 'z': z}
