@@ -190,6 +190,31 @@ def test_cli_rejects_bad_input(tmp_path):
     assert p.returncode == 2 and 'no such file' in out
 
 
+def test_eval_on_the_validation_set_is_the_set_training_validates_on(tmp_path):
+    """gyre eval --set validation: the episodes of RunConfig.eval_every's validation, so that
+    checkpoints are chosen without touching the test set."""
+    from gyre_agent.controllers import make_controller
+    from gyre_sim.episodes import heldout_episodes
+    out = tmp_path / 'val.json'
+    p = run_cli('eval', '--controller', 'flow_compensating', '--set', 'validation',
+                '--episodes', '6', '--no-progress', '--json', str(out))
+    text, _ = p.communicate(timeout=120)
+    assert p.returncode == 0, text
+    assert 'held-out set `validation`' in text
+    got = json.loads(out.read_text())[0]
+    assert got['set'] == 'heldout:validation'
+    actor = make_controller('flow_compensating')
+    want = evaluate(actor, 'paper', pinned=heldout_episodes(6, 'paper', name='validation'))
+    test = evaluate(actor, 'paper', 6)
+    assert got['mean_distance_cost'] == pytest.approx(want.summary()['mean_distance_cost'])
+    assert got['mean_distance_cost'] != pytest.approx(test.summary()['mean_distance_cost'])
+    for extra, msg in ((['--seed', '3'], 'give one of them'),
+                       (['--store'], 'held-out test set only')):
+        p = run_cli('eval', '--controller', 'straight', '--set', 'validation', *extra)
+        text, _ = p.communicate(timeout=60)
+        assert p.returncode == 2 and msg in text and 'Traceback' not in text, text
+
+
 def test_checkpoint_format_errors_and_dimension_check(tmp_path):
     other = tmp_path / 'other.pt'
     torch.save({'format': 'someone.else/3', 'weights': torch.zeros(2)}, other)

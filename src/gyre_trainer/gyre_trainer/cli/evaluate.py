@@ -32,8 +32,12 @@ def cmd_eval(args) -> int:
         output_file(args.json, '--json')
     if args.rerun:
         output_file(args.rerun, '--rerun', '.rrd')
-    if args.store and args.seed is not None:
-        raise CliError('--store records held-out results only (leave out --seed)')
+    if args.seed is not None and args.set != 'test':
+        raise CliError(f'--seed draws seeded episodes, --set {args.set} a held-out set: give '
+                       'one of them')
+    if args.store and (args.seed is not None or args.set != 'test'):
+        raise CliError('--store records results on the held-out test set only (leave out '
+                       '--seed and --set)')
     actors = _load_actors(args)
     from gyre_trainer.algo.device import resolve_device
     try:
@@ -44,19 +48,23 @@ def cmd_eval(args) -> int:
         _check_preset(actor, args.preset)
         if hasattr(actor, 'to'):
             actor.to(device)
-    where = 'held-out set' if args.seed is None else f'episodes seeded {args.seed}..'
+    from gyre_sim.episodes import heldout_episodes
+    pinned = heldout_episodes(args.episodes, args.preset, name=args.set) \
+        if args.seed is None else None
+    where = f'held-out set `{args.set}`' if args.seed is None else \
+        f'episodes seeded {args.seed}..'
     print(f'# {len(actors)} policies, {args.episodes} episodes of the {where}, '
           f'preset {args.preset}', flush=True)
     summaries, results = [], []
     for actor in actors:
         res = evaluate(actor, args.preset, args.episodes, args.seed,
                        name=getattr(actor, 'name', 'policy'), keep_trace=bool(args.rerun),
-                       progress=not args.no_progress)
+                       pinned=pinned, progress=not args.no_progress)
         summaries.append(res.summary())
         results.append(res)
     for s in summaries:
         s['preset'] = args.preset
-        s['set'] = 'heldout:test' if args.seed is None else f'seed:{args.seed}'
+        s['set'] = f'heldout:{args.set}' if args.seed is None else f'seed:{args.seed}'
     print(format_table(summaries))
     if args.store:
         from gyre_agent.policy import Policy, resolve_checkpoint
@@ -129,6 +137,9 @@ def add_parsers(sub, presets: list[str]) -> None:
     e.add_argument('--episodes', type=int_at_least(1), default=1000)
     e.add_argument('--seed', type=int_at_least(0), default=None,
                    help='evaluate on episodes of envs seeded seed+i instead of the held-out set')
+    e.add_argument('--set', choices=['test', 'validation'], default='test',
+                   help='held-out set: test (report figures) or validation (the set training '
+                   'validates on with --eval-every: choose checkpoints on it, never on test)')
     e.add_argument('--preset', choices=presets, default='paper')
     e.add_argument('--json', help='also write the summaries as JSON to this file')
     e.add_argument('--store', action='store_true',

@@ -357,7 +357,12 @@ def robustness_table(results: dict) -> str:
     if not groups:
         return ''
     conds = list(next(iter(groups.values()))[0])
-    lines = ['| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
+    n = results['budget_spec']['robust_episodes']
+    lines = [f'Deterministic success, mean over seeds, {n} episodes per condition: sensor noise '
+             f'and action delay on the first {n} episodes of the test set `test`, the flow '
+             f'parameters pinned (A, omega) on the first {n} of the set `robustness`, drawn '
+             'under the changed preset.', '',
+             '| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
     for key, runs in sorted(groups.items()):
         lines.append(f'| {key} | ' + ' | '.join(
             f'{np.mean([r[c]["success_rate"] for r in runs]):.3f}' for c in conds) + ' |')
