@@ -80,6 +80,16 @@ class Listener:
             time.sleep(0.05)
         return have
 
+    def wait_for_readers(self, publishers, timeout: float) -> list:
+        """Block until every publisher is matched with a subscription (DDS discovers each
+        topic on its own); returns the topics still unmatched at the deadline."""
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = [p.topic_name for p in publishers if p.get_subscription_count() < 1]
+            if not missing or time.monotonic() >= deadline:
+                return missing
+            time.sleep(0.05)
+
     def publisher(self, msg_type, topic):
         return self.node.create_publisher(msg_type, topic, READINGS_QOS)
 

@@ -53,11 +53,11 @@ def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factor
     goal_pose and episode (read by policy_node), all through the run: both nodes live, the
     episodes complete, the drops are counted."""
     _, env = ros_domain
-    listener = listener_factory()
+    listener = listener_factory(namespaces=())  # its one odom subscription is the gate below
     summary = tmp_path / 'summary.jsonl'
-    # wait_subscribers 2: the sim starts once it knows the listener (its odom subscription)
-    # as well as the policy, so the garbage publisher on cmd_vel/stamped is matched before the
-    # two short episodes (0.3 s on an idle machine) are over
+    # wait_subscribers 2: the policy and the gate. Each topic is discovered on its own, and the
+    # two short episodes (0.3 s on an idle machine) can end before a garbage publisher is
+    # matched, so the gate opens only once every garbage publisher has its reader.
     sim = node_command('gyre_sim.sim_node', params={'episodes': 2, 'horizon': 150, 'seed': 3,
                                                     'wait_subscribers': 2,
                                                     'summary_path': str(summary)})
@@ -77,6 +77,10 @@ def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factor
     with processes([pol, sim], env, tmp_path / 'logs') as procs:
         thread = threading.Thread(target=inject, daemon=True)
         thread.start()
+        unmatched = listener.wait_for_readers(pubs, 60)
+        assert not unmatched, f'no reader discovered for {unmatched}'
+        listener.node.create_subscription(topic_class(topics.ODOM), topics.ODOM,
+                                          lambda m: None, READINGS_QOS)
         rc = wait_exit(procs[1], 120)
         stop_flag.set()
         thread.join(2)

@@ -143,6 +143,9 @@ def test_realtime_rate_timeout_nan_and_saturation(tmp_path, ros_domain, listener
         'mode': 'realtime', 'real_time_factor': 4.0, 'cmd_timeout': 0.5})
     with processes([sim], env, tmp_path / 'logs') as procs:
         time.sleep(2.0)  # discovery, then the rate window
+        # the saturation check needs the sim to read this publisher from the first command on
+        assert not listener.wait_for_readers([pub], 15), 'sim_node never subscribed to cmd_vel'
+
         def send(u, seconds):
             msg = Twist()
             msg.linear.x, msg.linear.y = u
