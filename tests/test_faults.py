@@ -79,8 +79,9 @@ def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factor
         thread.start()
         unmatched = listener.wait_for_readers(pubs, 60)
         assert not unmatched, f'no reader discovered for {unmatched}'
+        # raw: the gate also receives the garbage on odom and must not deserialise it
         listener.node.create_subscription(topic_class(topics.ODOM), topics.ODOM,
-                                          lambda m: None, READINGS_QOS)
+                                          lambda m: None, READINGS_QOS, raw=True)
         rc = wait_exit(procs[1], 120)
         stop_flag.set()
         thread.join(2)
