@@ -13,8 +13,9 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from gyre_agent.policy import Policy, resolve_checkpoint
-from gyre_sim.episodes import heldout_episodes
+from gyre_agent.policy import CheckpointError, Policy, resolve_checkpoint
+from gyre_sim.episodes import PRESETS, heldout_episodes
+from gyre_trainer.cli.common import int_at_least
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.stats import mcnemar
 
@@ -25,25 +26,30 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('shipped', help='the shipped checkpoint (a path or a shipped name)')
     ap.add_argument('candidates', nargs='+', help='checkpoints that might replace it')
-    ap.add_argument('--episodes', type=int, default=1000, help='validation episodes')
-    ap.add_argument('--preset', default='paper')
+    ap.add_argument('--episodes', type=int_at_least(1), default=1000,
+                    help='validation episodes')
+    ap.add_argument('--preset', choices=sorted(PRESETS), default='paper')
     args = ap.parse_args()
     paths = [pathlib.Path(resolve_checkpoint(args.shipped))] + \
         [pathlib.Path(c) for c in args.candidates]
     for p in paths:
         if not p.is_file():
             ap.error(f'{p}: no such checkpoint')
+    try:
+        policies = [Policy.load(p) for p in paths]
+    except CheckpointError as e:
+        ap.error(str(e))
     episodes = heldout_episodes(args.episodes, args.preset, name='validation')
-    results = [evaluate(Policy.load(p), args.preset, pinned=episodes, name=p.name).success
-               for p in paths]
+    results = [evaluate(policy, args.preset, pinned=episodes, name=p.name).success
+               for policy, p in zip(policies, paths)]
     print(f'# validation set, first {args.episodes} episodes, preset {args.preset}')
     print(f'{"checkpoint":<60}{"success":>9}{"- shipped":>11}{"McNemar p":>11}')
     print(f'{str(paths[0]):<60}{results[0].mean():>9.3f}')
-    best = max(range(1, len(paths)), key=lambda i: results[i].mean())
-    for p, s in zip(paths[1:], results[1:]):
-        m = mcnemar(s, results[0])
+    tests = [mcnemar(s, results[0]) for s in results[1:]]
+    for p, s, m in zip(paths[1:], results[1:], tests):
         print(f'{str(p):<60}{s.mean():>9.3f}{m["difference"]:>+11.3f}{m["p"]:>11.2g}')
-    m = mcnemar(results[best], results[0])
+    best = max(range(1, len(paths)), key=lambda i: results[i].mean())
+    m = tests[best - 1]
     replace = m['difference'] > 0 and m['p'] < ALPHA
     print(f'# best candidate {paths[best]}: '
           + (f'replaces {paths[0].name}' if replace else f'{paths[0].name} stays')

@@ -27,6 +27,12 @@ def test_a_clearly_better_candidate_replaces_and_a_tie_keeps_the_shipped_file():
     assert 'velhist.pt stays (difference +0.000, McNemar p 1' in tie.stdout
 
 
-def test_a_missing_candidate_is_named():
+def test_bad_input_is_named(tmp_path):
     out = pick('checkpoints/velhist.pt', 'nowhere/x.pt', '--episodes', 5)
     assert out.returncode == 2 and 'nowhere/x.pt: no such checkpoint' in out.stderr
+    broken = tmp_path / 'broken.pt'
+    broken.write_bytes(b'not a checkpoint')
+    out = pick('checkpoints/velhist.pt', broken, '--episodes', 5)
+    assert out.returncode == 2 and 'broken.pt' in out.stderr and 'Traceback' not in out.stderr
+    out = pick('checkpoints/velhist.pt', 'checkpoints/naive.pt', '--episodes', 0)
+    assert out.returncode == 2 and '--episodes' in out.stderr and '>= 1' in out.stderr
