@@ -22,7 +22,7 @@ import numpy as np
 
 from gyre_agent.observations import ObservationSpec
 from gyre_trainer.algo.td3 import TD3Config
-from gyre_trainer.experiments.grid import trainer_finished
+from gyre_trainer.experiments.budgets import trainer_finished
 from gyre_trainer.training.agents import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
 

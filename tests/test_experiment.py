@@ -13,7 +13,7 @@ from gyre_agent.controllers import ReadingsController, make_controller
 from gyre_trainer.closed_loop import ros_env
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments import stats
-from gyre_trainer.experiments.grid import BUDGETS, grid_agents
+from gyre_trainer.experiments.budgets import BUDGETS, grid_agents
 from gyre_trainer.experiments.report import comparisons_table, judge_claims
 
 pytestmark = pytest.mark.slow
@@ -147,6 +147,16 @@ def test_estimate_projects_the_training_time(tmp_path):
     assert 'budget smoke: 12 agents' in r.stdout and 'of training' in r.stdout
     assert 'cpu: Ray, 12 groups by kind' in r.stdout and 'cpu: Ray, 1 groups by seed' in r.stdout
     assert not (tmp_path / 'x').exists()  # measuring writes nothing
+
+
+def test_train_estimate_projects_one_run_and_writes_nothing(tmp_path):
+    r = gyre('train', '--observation', 'naive', 'velocity', '--seeds', '1', '2', '--hidden',
+             '16', '--batch-size', '32', '--episodes', '64', '--warmup-episodes', '16', '--utd',
+             '1', '--eval-every', '32', '--out', tmp_path / 'x', '--estimate')
+    assert r.returncode == 0, r.stderr
+    assert '# 4 agents x 64 episodes, UTD 1' in r.stdout
+    assert 'training about' in r.stdout and 'total about' in r.stdout
+    assert not (tmp_path / 'x').exists()
 
 
 class Recording(ReadingsController):

@@ -9,7 +9,8 @@ from gyre_trainer.cli.common import CliError, add_device_flags, command_line, in
 
 def cmd_experiment(args) -> int:
     from gyre_agent.policy import CheckpointError
-    from gyre_trainer.experiments.grid import Experiment, estimate_wall_time
+    from gyre_trainer.experiments.estimate import estimate_wall_time
+    from gyre_trainer.experiments.grid import Experiment
     if args.estimate:
         import json
         from gyre_trainer.algo.device import resolve_device
@@ -102,7 +103,7 @@ def format_estimate(e: dict) -> str:
 
 
 def add_parsers(sub, presets: list[str]) -> None:
-    from gyre_trainer.experiments.grid import BUDGETS, GRIDS, GROUP_BY
+    from gyre_trainer.experiments.budgets import BUDGETS, GRIDS, GROUP_BY
     x = sub.add_parser('experiment', help="the paper's agent grid, baselines, robustness, "
                        'report (resumable)',
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -53,6 +53,8 @@ def cmd_train(args) -> int:
                         save_buffer=not args.no_buffer_in_state, threads=args.threads,
                         progress=not args.no_progress, tensorboard=args.tensorboard or '',
                         device=args.device, cuda_graph=not args.no_cuda_graph)
+        if args.estimate:
+            return _print_estimate(agents, cfg, run, args.slice_episodes)
         trainer = Trainer(agents, cfg, run, command_line())
     except ValueError as e:
         raise CliError(str(e)) from None
@@ -62,6 +64,24 @@ def cmd_train(args) -> int:
     except (OSError, ValueError) as e:  # a bad state or flag, a full disk: named
         raise CliError(str(e)) from None
     print(f'# done: {trainer.round * cfg.envs_per_agent} episodes per agent in {args.out}')
+    return 0
+
+
+def _print_estimate(agents, cfg, run, slice_episodes: int) -> int:
+    from gyre_trainer.experiments.estimate import estimate_run
+    e = estimate_run(agents, cfg, run, slice_episodes=slice_episodes)
+    print(f"# {len(agents)} agents x {cfg.episodes} episodes, UTD {cfg.updates_per_step:g}, "
+          f"{e['threads']} torch threads on {e['device']}: "
+          f"{e['ms_per_batched_update']:.1f} ms per batched update, "
+          f"{e['ms_per_env_step_all_agents']:.1f} ms per env step of all agents")
+    print(f"training about {e['training_hours']:.2f} h (from timed updates and steps)")
+    if 'slice' in e:
+        sl = e['slice']
+        print(f"training about {sl['training_hours']:.2f} h (from a {sl['episodes']}-episode "
+              f"slice trained in {sl['wall_s']:.0f} s: {sl['s_per_training_round']:.1f} s per "
+              'training round)')
+    print(f"validation about {e['validation_hours']:.2f} h; total about "
+          f"{e['total_hours']:.2f} h")
     return 0
 
 
@@ -155,6 +175,11 @@ def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
     again.add_argument('--restart', action='store_true', help='start the run in --out again '
                        'from scratch, deleting what it holds')
     t.add_argument('--out', required=True, help='run folder')
+    t.add_argument('--estimate', action='store_true', help='train nothing: time a few updates '
+                   'and env steps of this batch and print the projected wall time')
+    t.add_argument('--slice-episodes', type=int_at_least(0), default=0, metavar='N',
+                   help='--estimate: also train the batch for N episodes (half warm-up) in a '
+                   'scratch folder and project from its rounds')
     add_dataclass_flags(t, TD3Config, skip=TRAIN_ONLY, aliases={'updates_per_step': '--utd'},
                         title='TD3 hyperparameters (TD3Config; paper values by default)')
     t.set_defaults(func=cmd_train, config_parser=t)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import pathlib
 import shutil
@@ -33,135 +32,18 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_agent.controllers import make_controller
-from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
 from gyre_trainer.experiments import stats
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.progress import progress
 from gyre_trainer.algo.td3 import TD3Config
-from gyre_trainer.training.agents import AgentSpec, group_label
+from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, READ_AT,
+                                              TEST_SET, THRESHOLDS, grid_agents, group_of,
+                                              trainer_finished, training_groups)
+from gyre_trainer.training.agents import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
-
-CONTROLLERS = ('straight', 'flow_compensating')
-"""The baselines without flow knowledge: cheap, so they also run the robustness conditions and
-every agent is compared with them."""
-BASELINES = CONTROLLERS + ('oracle',)
-HISTORY = ('velocity_history', 'vorticity_history')
-GRIDS = ('paper', 'blind')
-TEST_SET = 'test'
-READ_AT = (3000, 8000)
-"""Episode counts at which the paper's training metric is read: velocity history's peak
-(about 3,000 episodes) and the end of its training (8,000)."""
-THRESHOLDS = (0.5, 0.7)
-"""Validation success levels whose first crossing measures learning speed."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Budget:
-    name: str
-    episodes: int
-    """Training episodes per agent."""
-    warmup_episodes: int
-    seeds: tuple[int, ...]
-    memories: tuple[int, ...]
-    """Memory sweep of the (blind) history agents; M = 10 is the grid's own."""
-    eval_episodes: int
-    """Held-out test episodes for agents, straight and flow_compensating."""
-    oracle_episodes: int
-    robust_episodes: int
-    hidden: int = 256
-    batch_size: int = 256
-    buffer_size: int = 1_000_000
-    utd: float = 0.25
-    bf16: bool = False
-    """bf16 updates: 2x faster on CPUs with AMX, many times slower on those without
-    (docs/performance.md), so fp32 unless a budget was trained in bf16."""
-    eval_every: int = 0
-    """Validation every this many training episodes (0: none); needed for actor = 'best'
-    and for the learning-speed figures."""
-    validation_episodes: int = 200
-    actor: str = 'final'
-    """Which actor of an agent is evaluated: 'final' (policy.pt) or 'best' (best.pt, the
-    best on the validation set: never chosen on the test set)."""
-    velocity_noise: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
-    vorticity_noise: tuple[float, ...] = (0.0, 0.1, 0.25, 0.5)
-    A_values: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7)
-    omega_ranges: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 2 * math.pi / 3),
-                                                     (2 * math.pi / 3, 3.5))
-
-    def __post_init__(self) -> None:
-        if self.actor not in ('final', 'best'):
-            raise ValueError(f"budget {self.name}: actor must be 'final' or 'best'")
-        if self.actor == 'best' and not self.eval_every:
-            raise ValueError(f'budget {self.name}: the best actor needs validation '
-                             '(eval_every > 0)')
-
-    def training(self) -> dict:
-        """The fields that decide what is trained (a resume must not change them)."""
-        keys = ('episodes', 'warmup_episodes', 'seeds', 'memories', 'hidden', 'batch_size',
-                'buffer_size', 'utd', 'bf16', 'eval_every', 'validation_episodes')
-        return json.loads(json.dumps({k: getattr(self, k) for k in keys}))
-
-
-BUDGETS = {
-    # The paper's budget: 8,000 episodes, UTD 1/4, the validation-best actor on 5,000 test
-    # episodes (enough to order agents 0.02 apart).
-    'paper': Budget('paper', 8000, 200, (1, 5, 10), (5, 10, 15), 5000, 5000, 500,
-                    eval_every=200, actor='best'),
-    # What fits a few hours here, all stages: a round of the 42-agent batch (8 episodes each;
-    # 800 batched updates at UTD 1/8) takes 130-190 s with --threads 2 on the 2-core machine,
-    # so 600 episodes train in about 2.2 h. Its final actors on the quick 1,000-episode set.
-    'cpu': Budget('cpu', 600, 200, (1, 5, 10), (5, 10, 15), 1000, 1000, 200,
-                  buffer_size=250_000, utd=0.125, bf16=True),
-    'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
-                    buffer_size=20_000, bf16=False, eval_every=8, validation_episodes=6,
-                    actor='best', velocity_noise=(0.0, 0.05), vorticity_noise=(0.0, 0.25),
-                    A_values=(0.1, 0.7), omega_ranges=((0.2, 0.5),)),
-}
-
-
-def grid_agents(budget: Budget, preset: str, grid: str = 'paper') -> list[AgentSpec]:
-    """`paper`: five kinds x {blind, with params} x seeds, plus the memory sweep (blind);
-    `blind`: five blind kinds x seeds."""
-    if grid not in GRIDS:
-        raise ValueError(f'grid {grid!r} is not one of {GRIDS}')
-    varied = get_preset(preset).varied
-    agents = []
-    for kind in KINDS:
-        for with_params in (False, True) if grid == 'paper' else (False,):
-            memory = 10 if kind in HISTORY else 1
-            agents += [AgentSpec(ObservationSpec(kind, memory, with_params, varied), s)
-                       for s in budget.seeds]
-    if grid == 'paper':
-        for kind in HISTORY:
-            for m in budget.memories:
-                if m != 10:
-                    agents += [AgentSpec(ObservationSpec(kind, m, False, varied), s)
-                               for s in budget.seeds]
-    return agents
-
-
-def group_of(a: AgentSpec) -> str:
-    """An agent's label without its seed: the seeds of one group are one agent kind."""
-    return group_label(a.label)
-
-
-GROUP_BY = ('kind', 'seed')
-
-
-def training_groups(agents: Sequence[AgentSpec], by: str) -> dict[str, list[AgentSpec]]:
-    """The grid split into separately trained batches: one per agent kind (its seeds) or one
-    per seed (every kind)."""
-    if by not in GROUP_BY:
-        raise ValueError(f'group by {by!r}: one of {GROUP_BY}')
-    groups: dict[str, list[AgentSpec]] = {}
-    for a in agents:
-        groups.setdefault(group_of(a) if by == 'kind' else f'seed{a.seed}', []).append(a)
-    return groups
-
 
 def _write_json(path: pathlib.Path, data: Any) -> None:
     tmp = path.with_name(path.name + '.tmp')
@@ -328,10 +210,7 @@ class Experiment:
             self.train_batch(self.agents, self.out / 'train')
 
     def td3_config(self) -> TD3Config:
-        b = self.budget
-        return TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes,
-                         hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.buffer_size,
-                         updates_per_step=b.utd, bf16=b.bf16)
+        return self.budget.td3_config()
 
     def train_batch(self, agents: Sequence[AgentSpec], out: pathlib.Path) -> None:
         """Train `agents` as one batch in the gyre train folder `out` (resumed when its
@@ -662,156 +541,3 @@ class Experiment:
         return out
 
 
-def measure_batch(agents: Sequence[AgentSpec], budget: Budget, preset: str, device: str,
-                  updates: int = 10, steps: int = 50) -> tuple[float, float]:
-    """Seconds per batched update and per env step (action and step of every env) of
-    `agents` trained as one batch on `device`, as the trainer runs them."""
-    b = budget
-    cfg = TD3Config(episodes=b.episodes, warmup_episodes=b.warmup_episodes, hidden=b.hidden,
-                    batch_size=b.batch_size, buffer_size=max(b.batch_size, 10_000),
-                    updates_per_step=b.utd, bf16=b.bf16)
-    tr = Trainer(agents, cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
-                                        progress=False, device=device))
-    sync = torch.cuda.synchronize if tr.device.type == 'cuda' else (lambda: None)
-    tr.buffer.size = tr.buffer.capacity  # zeros are as fast to learn from as data
-    idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, updates + 2)
-    noise = tr.td3.smoothing_noise(cfg.batch_size, updates + 2)
-    tr.update(idx[0], noise[0])  # warm-up of the kernels (and the captures of CUDA graphs)
-    tr.update(idx[1], noise[1])
-    sync()
-    t0 = time.perf_counter()
-    for u in range(2, updates + 2):
-        tr.update(idx[u], noise[u])
-    sync()
-    per_update = (time.perf_counter() - t0) / updates
-    tr.envs.reset([[a.seed] * cfg.envs_per_agent for a in agents])
-    obs = tr._normalise(tr.envs.observe())
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        with torch.no_grad():
-            acts = tr.td3.act(obs).cpu().numpy()
-        obs = tr._normalise(tr.envs.step(acts * U_MAX)[0])
-    per_step = (time.perf_counter() - t0) / steps
-    return per_update, per_step
-
-
-def training_hours(budget: Budget, per_update: float, per_step: float,
-                   envs_per_agent: int = 8) -> float:
-    """Training wall time of a batch from its seconds per update and per env step: every
-    round steps the envs HORIZON times; rounds after the warm-up add utd updates per
-    collected step of each env."""
-    rounds = budget.episodes // envs_per_agent
-    train_rounds = rounds - budget.warmup_episodes // envs_per_agent
-    return (rounds * HORIZON * per_step + train_rounds * HORIZON * envs_per_agent
-            * budget.utd * per_update) / 3600
-
-
-def makespan(hours: Sequence[float], workers: int) -> float:
-    """Wall time of independent tasks on `workers` equal workers, longest first to the
-    least loaded worker (what a scheduler that starts tasks as workers free up achieves)."""
-    loads = [0.0] * workers
-    for h in sorted(hours, reverse=True):
-        loads[loads.index(min(loads))] += h
-    return max(loads)
-
-
-def validation_hours(budget: Budget, agents: Sequence[AgentSpec], preset: str) -> float:
-    """Wall time of the periodic validation of a run: one agent's validation measured
-    (an untrained actor: the episodes run to the horizon either way), times the agents and
-    the validations of the budget."""
-    if not budget.eval_every:
-        return 0.0
-    b = budget
-    cfg = TD3Config(hidden=b.hidden, batch_size=b.batch_size, buffer_size=b.batch_size)
-    tr = Trainer(agents[:1], cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
-                                            progress=False))
-    t0 = time.perf_counter()
-    evaluate(tr.policy_of(0), preset, pinned=heldout_episodes(b.validation_episodes, preset,
-                                                              name='validation'))
-    return (time.perf_counter() - t0) * len(agents) * (b.episodes // b.eval_every) / 3600
-
-
-def measure_slice(agents: Sequence[AgentSpec], budget: Budget, preset: str, device: str,
-                  episodes: int) -> dict:
-    """Train the batch for real for `episodes` episodes (half of them warm-up) in a scratch
-    folder; median seconds of a warm-up round and of a training round, and the projection of
-    the budget's run from them."""
-    import tempfile  # noqa: PLC0415
-    b = budget
-    n = 8
-    episodes = max(2 * n, episodes - episodes % (2 * n))
-    cfg = TD3Config(episodes=episodes, warmup_episodes=episodes // 2, hidden=b.hidden,
-                    batch_size=b.batch_size, buffer_size=b.buffer_size, updates_per_step=b.utd,
-                    bf16=b.bf16, envs_per_agent=n)
-    with tempfile.TemporaryDirectory(prefix='gyre-slice-') as tmp:
-        tr = Trainer(agents, cfg, RunConfig(out=tmp, preset=preset, eval_every=0,
-                                            checkpoint_minutes=1e9, save_buffer=False,
-                                            progress=False, device=device))
-        t0 = time.perf_counter()
-        tr.train()
-        wall = time.perf_counter() - t0
-    warm = float(np.median([s for w, s in tr.round_seconds if w]))
-    train = float(np.median([s for w, s in tr.round_seconds if not w]))
-    rounds = b.episodes // n
-    warm_rounds = b.warmup_episodes // n
-    return {'episodes': episodes, 'wall_s': wall, 's_per_warmup_round': warm,
-            's_per_training_round': train,
-            'training_hours': (warm_rounds * warm + (rounds - warm_rounds) * train) / 3600}
-
-
-def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
-                       steps: int = 50, threads: int = 0, grid: str = 'paper',
-                       devices: Sequence[str] | None = None,
-                       workers: Sequence[int] | None = None,
-                       slice_episodes: int = 0) -> dict:
-    """Measure a few batched updates and env steps and project the training wall time: the
-    whole grid as one batch on each device (default: cpu, and cuda when torch sees one), and
-    the grid as Ray groups (by kind and by seed, each group measured as its own batch) on
-    clusters of `workers` workers, each as fast as this machine on that device. The
-    periodic validation (CPU) comes on top. slice_episodes > 0: also train the whole grid for
-    that many episodes for real and project from its measured rounds."""
-    if threads:
-        torch.set_num_threads(threads)
-    b = BUDGETS[budget]
-    agents = grid_agents(b, preset, grid)
-    if devices is None:
-        devices = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
-    out: dict[str, Any] = {'agents': len(agents), 'budget': b.name, 'grid': grid,
-                           'budget_eval_every': b.eval_every,
-                           'cuda_available': torch.cuda.is_available(),
-                           'threads': torch.get_num_threads(), 'devices': {}, 'ray': {},
-                           'validation_hours': validation_hours(b, agents, preset)}
-    for device in devices:
-        per_update, per_step = measure_batch(agents, b, preset, device, updates, steps)
-        out['devices'][device] = {
-            'ms_per_batched_update': 1e3 * per_update,
-            'ms_per_agent_update': 1e3 * per_update / len(agents),
-            'ms_per_env_step_all_agents': 1e3 * per_step,
-            'training_hours': training_hours(b, per_update, per_step)}
-        if slice_episodes:
-            out['devices'][device]['slice'] = measure_slice(agents, b, preset, device,
-                                                            slice_episodes)
-        for by in GROUP_BY:
-            groups = training_groups(agents, by)
-            hours = {g: training_hours(b, *measure_batch(m, b, preset, device, updates, steps))
-                     for g, m in groups.items()}
-            ns = sorted(set(workers or (1, 4, len(groups))))
-            out['ray'].setdefault(device, {})[by] = {
-                'groups': len(groups), 'group_hours': hours,
-                'workers': {n: makespan(list(hours.values()), n) for n in ns}}
-    return out
-
-
-def trainer_finished(run_dir: pathlib.Path, agents: Sequence[AgentSpec], episodes: int) -> bool:
-    """True when every agent's metrics reach the last episode (the run completed)."""
-    for a in agents:
-        path = run_dir / a.label / 'metrics.jsonl'
-        if not path.exists() or not (run_dir / a.label / 'policy.pt').exists():
-            return False
-        lines = path.read_text().splitlines()
-        try:
-            if not lines or json.loads(lines[-1])['episode'] != episodes - 1:
-                return False
-        except (json.JSONDecodeError, KeyError):
-            return False
-    return True
