@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import zlib
 from collections import defaultdict
 
 import pytest
@@ -100,10 +101,29 @@ class Listener:
         self.thread.join(timeout=2.0)
 
 
+_tests_run = 0
+
+
+@pytest.fixture(autouse=True)
+def test_domain(monkeypatch, request):
+    """A ROS domain of this test's own, exported as ROS_DOMAIN_ID (so every ros_env() and gyre
+    command of the test uses it): each pytest-xdist worker cycles through its own share of
+    1-100, offset per test run so that two runs side by side rarely meet."""
+    global _tests_run
+    _tests_run += 1
+    workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+    worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+    span = max(1, 100 // max(workers, 1))
+    run = getattr(request.config, 'workerinput', {}).get('testrunuid', str(os.getpid()))
+    base = zlib.crc32(run.encode())
+    domain = 1 + (base + worker * span + _tests_run % span) % 100
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    return domain
+
+
 @pytest.fixture
-def ros_domain():
-    env = ros_env()
-    return int(env['ROS_DOMAIN_ID']), env
+def ros_domain(test_domain):
+    return test_domain, ros_env()
 
 
 @pytest.fixture

@@ -21,12 +21,37 @@ class ClosedLoopError(RuntimeError):
     and its log)."""
 
 
+def domain_from_environment() -> int | None:
+    """The ROS_DOMAIN_ID the user exported (None when unset or empty); a value ROS would
+    refuse is named."""
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return None
+    try:
+        domain = int(text)
+    except ValueError:
+        raise ValueError(f'ROS_DOMAIN_ID={text!r} is not an integer') from None
+    check_domain(domain, 'ROS_DOMAIN_ID')
+    return domain
+
+
+def check_domain(domain: int, name: str = '--domain-id') -> int:
+    # 0-101 are the ids whose DDS ports stay clear of Linux's ephemeral range
+    if not 0 <= domain <= 101:
+        raise ValueError(f'{name} {domain}: a ROS 2 domain id is 0 to 101 on Linux')
+    return domain
+
+
 def ros_env(domain_id: int | None = None) -> dict[str, str]:
-    """Environment for ROS processes: loopback-only discovery and a domain of our own."""
+    """Environment for ROS processes: loopback-only discovery and a domain: `domain_id`, else
+    the ROS_DOMAIN_ID the user exported, else one of our own picked by process id."""
     global _domain_counter
+    if domain_id is None:
+        domain_id = domain_from_environment()
     if domain_id is None:
         _domain_counter += 1
         domain_id = 1 + (os.getpid() * 7 + _domain_counter * 13) % 100
+    check_domain(domain_id)
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['ROS_DOMAIN_ID'] = str(domain_id)
