@@ -16,11 +16,15 @@ $(STAMP): requirements.lock $(PKG_FILES)
 	$(BIN)/python -m pip install --quiet --no-deps -e src/gyre_agent -e src/gyre_sim -e src/gyre_trainer
 	touch $(STAMP)
 
+# pytest-xdist workers, each in a ROS domain range of its own (tests/conftest.py); the ROS
+# tests mostly wait on discovery and peers, so 4 workers keep 2 cores busy
+TEST_WORKERS ?= 4
+
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS)
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest -m unit
+	$(BIN)/python -m pytest -m unit -n 2
 
 demo: $(STAMP)
 	$(BIN)/gyre demo

@@ -21,9 +21,9 @@ import sys
 import numpy as np
 
 from gyre_agent.observations import ObservationSpec
-from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.configs import TD3Config
 from gyre_trainer.experiments.budgets import trainer_finished
-from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
 
 VARIANTS = {'standard': 1.0, 'v_x0.25': 0.25, 'v_x4': 4.0, 'position_only': 0.0}
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         factor = VARIANTS[name]
         batch = [AgentSpec(ObservationSpec('velocity'), s) for s in args.seeds]
         run = RunConfig(out=str(out / name), preset='paper', eval_every=200, eval_episodes=200,
-                        checkpoint_minutes=1e9, save_buffer=False, threads=args.threads,
+                        checkpoint_minutes=1e9, buffer_in_state=False, threads=args.threads,
                         progress=False, device='cpu')
         cfg = TD3Config(episodes=args.episodes, bf16=args.bf16)
         tr = Trainer(batch, cfg, run, ' '.join(sys.argv))

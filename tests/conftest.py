@@ -130,8 +130,8 @@ def ros_domain(test_domain):
 def listener_factory(ros_domain):
     made = []
 
-    def make(namespaces=('',)):
-        lst = Listener(ros_domain[0], namespaces)
+    def make(namespaces=('',), domain=None):
+        lst = Listener(ros_domain[0] if domain is None else domain, namespaces)
         made.append(lst)
         return lst
     yield make

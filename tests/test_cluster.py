@@ -1,4 +1,4 @@
-"""`gyre experiment --ray local`: the paper grid (smoke budget) as Ray tasks on a local
+"""`gyre experiment --ray local`: the blind grid (smoke budget) as Ray tasks on a local
 instance bound to 127.0.0.1 (dashboard and usage statistics off); its results have the form of
 a one-process run, and a group trained as a Ray task equals the same group trained alone."""
 from __future__ import annotations
@@ -28,21 +28,21 @@ def gyre(*args, timeout=900) -> subprocess.CompletedProcess:
 @pytest.fixture(scope='module')
 def ray_run(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp('ray') / 'smoke'
-    r = gyre('experiment', 'paper', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
+    r = gyre('experiment', 'blind', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
              '--out', out)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert 'train: 12 Ray tasks (groups by kind' in r.stdout
+    assert 'train: 5 Ray tasks (groups by kind' in r.stdout
     return out
 
 
 def test_the_grid_runs_as_ray_tasks(ray_run):
     results = json.loads((ray_run / 'results.json').read_text())
     assert RESULT_KEYS <= set(results)
-    assert len(results['per_agent']) == 12 and all(results['per_agent'].values())
-    assert len(results['ray_groups']) == 12
+    assert len(results['per_agent']) == 5 and all(results['per_agent'].values())
+    assert len(results['ray_groups']) == 5
     assert all((ray_run / 'train' / g / 'train_state.pt').exists()
                for g in results['ray_groups'])
-    assert len(list((ray_run / 'robustness').glob('*.json'))) == 14  # 12 agents + 2 baselines
+    assert len(list((ray_run / 'robustness').glob('*.json'))) == 7  # 5 agents + 2 baselines
     assert (ray_run / 'report.md').exists() and (ray_run / 'figures' / 'costs.png').exists()
 
 
@@ -67,10 +67,10 @@ def test_a_ray_group_equals_the_group_trained_alone(ray_run, tmp_path):
 
 def test_a_rerun_resumes_and_the_layout_is_kept(ray_run):
     (ray_run / 'eval' / 'naive_s1.json').unlink()
-    r = gyre('experiment', 'paper', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
+    r = gyre('experiment', 'blind', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
              '--out', ray_run)
     assert r.returncode == 0, r.stderr[-3000:]
     assert 'train naive: done before, skipped' in r.stdout + r.stderr
     assert '(1 evaluated now)' in r.stdout
-    one = gyre('experiment', 'paper', '--budget', 'smoke', '--out', ray_run)
+    one = gyre('experiment', 'blind', '--budget', 'smoke', '--out', ray_run)
     assert one.returncode == 2 and 'was trained as Ray groups by kind' in one.stderr

@@ -72,7 +72,7 @@ def test_smoke_grid_runs_every_stage_and_resumes(smoke_grid):
     assert 'test set `test`, 12 episodes' in report and 'paper (8,000 episodes)' in report
     assert 'lower bound on what full knowledge allows' in report
     assert 'Preset `paper-literal`: the oracle reaches' in report
-    assert '| policy | velocity_noise=0.0 |' in report  # the robustness table
+    assert '| policy | velocity_noise=0.05 |' in report  # the robustness table
     assert 'oracle' in (out / 'results.md').read_text()
     # resume: a lost output is redone, finished stages are skipped
     (out / 'eval' / f'{agents[0].label}.json').unlink()

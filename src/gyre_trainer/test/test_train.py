@@ -15,7 +15,7 @@ from gyre_trainer.cli import distinct_labels
 from gyre_trainer.evaluation import evaluate, format_table
 from gyre_trainer.experiments.rerun_export import entity_name
 from gyre_trainer.algo.td3 import TD3Config
-from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.online import REFILL_ROUNDS, RunConfig, Trainer, changed_settings
 
 
@@ -35,6 +35,7 @@ def tiny_cfg(**kw):
     return TD3Config(**base)
 
 
+@pytest.mark.slow  # trains
 def test_td3_beats_random_policy_on_heldout(tmp_path):
     spec = ObservationSpec('velocity')
     trainer = Trainer([AgentSpec(spec, 3)], tiny_cfg(),
@@ -52,6 +53,7 @@ def test_td3_beats_random_policy_on_heldout(tmp_path):
     assert policy.metadata['episodes'] == 40 and policy.spec == spec
 
 
+@pytest.mark.slow  # trains
 def test_agent_trained_in_batch_equals_agent_trained_alone(tmp_path):
     cfg = tiny_cfg(episodes=16, updates_per_step=0.125, envs_per_agent=4, warmup_episodes=4,
                    hidden=32, batch_size=32)
@@ -134,11 +136,12 @@ def test_a_signal_stops_training_with_a_message_not_a_traceback(tmp_path, signum
         json.loads(line)
 
 
+@pytest.mark.slow  # trains
 def test_resume_without_buffer_refills_before_updating(tmp_path):
     """A state saved without its replay buffer resumes with a refill of REFILL_ROUNDS
     collection rounds (not the whole warm-up), not with updates on the first few
     transitions."""
-    run = RunConfig(str(tmp_path / 'run'), eval_every=0, progress=False, save_buffer=False,
+    run = RunConfig(str(tmp_path / 'run'), eval_every=0, progress=False, buffer_in_state=False,
                     checkpoint_minutes=0)
     agent = AgentSpec(ObservationSpec('naive'), 3)
     sizes = {'warmup_episodes': 6, 'envs_per_agent': 2, 'hidden': 32, 'batch_size': 32}
@@ -190,6 +193,7 @@ def test_cli_rejects_bad_input(tmp_path):
     assert p.returncode == 2 and 'no such file' in out
 
 
+@pytest.mark.slow  # trains
 def test_eval_on_the_validation_set_is_the_set_training_validates_on(tmp_path):
     """gyre eval --set validation: the episodes of RunConfig.eval_every's validation, so that
     checkpoints are chosen without touching the test set."""

@@ -19,7 +19,6 @@ resumes across devices; state_dict() holds CPU tensors only.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 from typing import Sequence
@@ -28,67 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from gyre_trainer.algo.device import slow_bf16_reason
-
-
-@dataclasses.dataclass(frozen=True)
-class TD3Config:
-    """Hyperparameters; defaults are the paper's (Appendix, Table) where it gives them."""
-
-    hidden: int = 256
-    """Width of each of the 2 hidden ReLU layers of actor and critics."""
-    learning_rate: float = 3e-4
-    """Adam step size of actor and critics."""
-    batch_size: int = 256
-    """Transitions per gradient update (per agent)."""
-    gamma: float = 0.99
-    """Discount factor."""
-    tau: float = 0.005
-    """Polyak rate of the target networks."""
-    policy_noise: float = 0.2
-    """Std of the target policy smoothing noise (normalised action units)."""
-    noise_clip: float = 0.5
-    """Clip of the target policy smoothing noise (normalised action units)."""
-    policy_delay: int = 2
-    """Critic updates per actor (and target) update."""
-    exploration_noise: float = 0.2
-    """Std of the Gaussian exploration noise added to the actor (normalised units)."""
-    huber_delta: float = 1.0
-    """Threshold of the Huber TD loss of both critics."""
-    warmup_episodes: int = 200
-    """Episodes of uniform random actions before learning starts."""
-    episodes: int = 8000
-    """Training episodes per agent (warm-up included)."""
-    updates_per_step: float = 0.25
-    """Update-to-data ratio: gradient updates per collected env step (paper: not stated).
-    1/4 learned the most per CPU-second of 1, 1/4 and 1/8 (results/utd-study)."""
-    envs_per_agent: int = 8
-    """Episodes each agent collects in parallel (one vector env per agent)."""
-    buffer_size: int = 1_000_000
-    """Replay capacity per agent (transitions)."""
-    bf16: bool = False
-    """Run the networks in bf16 (AMX matmuls, fp32 accumulation) on bf16 copies of the fp32
-    weights; gradients, Adam and the Polyak averages stay fp32. Fast only where bf16 is native
-    (CUDA; CPUs with AVX512-BF16 or AMX): elsewhere a RuntimeWarning says it is slower."""
-    bc_alpha: float = 0.0
-    """TD3+BC (Fujimoto and Gu, 2021) when > 0 (their 2.5): the actor minimises
-    -alpha Q / mean|Q| + (pi(s) - a)^2, for learning from a fixed dataset."""
-
-    def __post_init__(self) -> None:
-        checks = {'hidden': self.hidden >= 1, 'learning_rate': self.learning_rate > 0,
-                  'batch_size': self.batch_size >= 1, 'gamma': 0 <= self.gamma < 1,
-                  'tau': 0 < self.tau <= 1, 'policy_noise': self.policy_noise >= 0,
-                  'noise_clip': self.noise_clip >= 0, 'policy_delay': self.policy_delay >= 1,
-                  'exploration_noise': self.exploration_noise >= 0,
-                  'huber_delta': self.huber_delta > 0,
-                  'warmup_episodes': self.warmup_episodes >= 0,
-                  'episodes': self.episodes >= 1,
-                  'updates_per_step': self.updates_per_step > 0,
-                  'envs_per_agent': self.envs_per_agent >= 1,
-                  'buffer_size': self.buffer_size >= self.batch_size,
-                  'bc_alpha': self.bc_alpha >= 0}
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f'TD3Config.{name}={getattr(self, name)!r} is out of range')
+from gyre_trainer.configs import TD3Config  # noqa: F401 - defined without torch, used here
 
 
 # ----------------------------------------------------------------------------- pure pieces

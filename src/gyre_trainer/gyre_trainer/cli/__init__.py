@@ -7,8 +7,17 @@ import os
 import signal
 import sys
 
-from gyre_trainer.cli.common import CliError, distinct_labels  # noqa: F401 - public
+from gyre_trainer.cli.common import CliError, distinct_labels  # noqa: F401 - public names
 from gyre_trainer.closed_loop import ClosedLoopError
+
+
+def version() -> str:
+    from importlib.metadata import PackageNotFoundError  # noqa: PLC0415
+    from importlib.metadata import version as dist_version  # noqa: PLC0415
+    try:
+        return dist_version('gyre_trainer')
+    except PackageNotFoundError:
+        return 'unknown (not installed)'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     presets = sorted(PRESETS)
     p = argparse.ArgumentParser(prog='gyre', description='Flow-aware navigation in a double '
                                 'gyre: train, evaluate, benchmark, demo.')
+    p.add_argument('--version', action='version', version=f'gyre {version()}')
     sub = p.add_subparsers(dest='cmd', required=True)
     evaluate.add_parsers(sub, presets)
     train.add_parsers(sub, presets, list(kinds()))
@@ -30,25 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
-    """Parse; a --config file (gyre train) sets the defaults of the flags it names, and the
-    command line is parsed again over them, so flags override the file."""
-    from gyre_trainer.cli.flags import load_config_file
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    sub = getattr(args, 'config_parser', None)
-    if sub is not None and args.config:
-        try:
-            values = load_config_file(args.config)
-        except ValueError as e:
-            parser.exit(2, f'gyre: error: {e}\n')
-        dests = {a.dest for a in sub._actions} - {'help', 'config', 'out', 'resume'}
-        unknown = sorted(set(values) - dests)
-        if unknown:
-            parser.exit(2, f'gyre: error: config file {args.config}: unknown settings '
-                        f'{unknown}\n')
-        sub.set_defaults(**values)
-        args = parser.parse_args(argv)
-    return args
+    """Parse; a --config file fills the flags it names, flags given override it."""
+    from gyre_trainer.cli.flags import parse_with_config
+    return parse_with_config(build_parser(), argv)
 
 
 class Terminated(KeyboardInterrupt):

@@ -2,14 +2,15 @@
 same process (docs/performance.md)."""
 from __future__ import annotations
 
-import argparse
 import os
 
 from gyre_trainer.algo.device import DEVICES
-from gyre_trainer.cli.common import CliError, float_at_least, int_at_least
+from gyre_trainer.cli.common import (CliError, HelpFormatter, add_domain_flag, float_at_least,
+                                     int_at_least, use_domain)
 
 
 def cmd_bench(args) -> int:
+    use_domain(args)
     if args.what == 'env':
         from gyre_trainer.bench.env import bench_agent_envs, bench_env
         if args.env_agents:
@@ -45,7 +46,7 @@ def cmd_bench(args) -> int:
 
 def add_parsers(sub) -> None:
     b = sub.add_parser('bench', help='benchmarks (ratios against a baseline in the same run)',
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     b.add_argument('what', choices=['env', 'td3', 'ros', 'bag'])
     b.add_argument('--ckpt', default='velhist.pt', help='policy (bench ros)')
     b.add_argument('--controller', help='controller instead of --ckpt (bench ros)')
@@ -70,4 +71,5 @@ def add_parsers(sub) -> None:
                    'whole benchmark, then 1000 and 2000)')
     b.add_argument('--seconds', type=float_at_least(0, strict=True), default=1.0,
                    help='length of each timed window')
+    add_domain_flag(b)
     b.set_defaults(func=cmd_bench)

@@ -7,6 +7,18 @@ import shlex
 import sys
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults in the help, except where there is none to show (None: not given; False: a
+    switch) or the help text gives it itself."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False or \
+                '%(default)' in (action.help or '') or \
+                action.default is argparse.SUPPRESS:
+            return action.help or ''
+        return super()._get_help_string(action)
+
+
 class CliError(Exception):
     """A bad command-line value or input file: printed as `gyre: error: ...`, exit 2."""
 
@@ -86,3 +98,22 @@ def add_device_flags(parser, graph: bool = True, default: str = 'auto',
         parser.add_argument('--no-cuda-graph', action='store_true',
                             help='on CUDA, run the update eagerly instead of replaying it as a '
                             'CUDA graph')
+
+
+def add_domain_flag(parser) -> None:
+    parser.add_argument('--domain-id', type=int_between(0, 101), metavar='N',
+                        help='ROS_DOMAIN_ID of the nodes it starts (default: the exported '
+                        'ROS_DOMAIN_ID, else one picked by process id); discovery stays on '
+                        'this machine either way')
+
+
+def use_domain(args) -> None:
+    """--domain-id for every node the command starts (exported, so ros_env takes it); an
+    exported ROS_DOMAIN_ID that ROS would refuse is named here, not deep in a node."""
+    from gyre_trainer.closed_loop import domain_from_environment  # noqa: PLC0415
+    if getattr(args, 'domain_id', None) is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    try:
+        domain_from_environment()
+    except ValueError as e:
+        raise CliError(str(e)) from None

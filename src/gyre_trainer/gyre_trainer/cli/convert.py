@@ -2,9 +2,9 @@
 checkpoint (policy_node and gyre eval then run it)."""
 from __future__ import annotations
 
-import argparse
 
-from gyre_trainer.cli.common import CliError, command_line, int_at_least, output_file
+from gyre_trainer.cli.common import (CliError, HelpFormatter, command_line, int_at_least,
+                                     output_file)
 
 
 def cmd_import(args) -> int:
@@ -29,7 +29,7 @@ def cmd_import(args) -> int:
 
 def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
     i = sub.add_parser('import', help='a Stable-Baselines3 TD3 / SAC model as a gyre checkpoint',
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     i.add_argument('source', choices=['sb3'])
     i.add_argument('model', help='the SB3 model .zip (model.save())')
     i.add_argument('--observation', choices=kinds, default='velocity_history',

@@ -2,10 +2,9 @@
 complete standard bag)."""
 from __future__ import annotations
 
-import argparse
 import os
 
-from gyre_trainer.cli.common import CliError, int_between, output_file
+from gyre_trainer.cli.common import CliError, HelpFormatter, int_between, output_file
 
 
 def cmd_viz(args) -> int:
@@ -49,14 +48,14 @@ def cmd_bag(args) -> int:
 
 def add_parsers(sub) -> None:
     bag = sub.add_parser('bag', help='recordings: repair a bag a killed recorder left',
-                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                         formatter_class=HelpFormatter)
     bag.add_argument('action', choices=['repair'])
     bag.add_argument('bag', help='the bag directory (or .mcap file) to repair')
     bag.add_argument('--out', required=True, help='the new bag directory to write')
     bag.set_defaults(func=cmd_bag)
 
     v = sub.add_parser('viz', help='replay recorded bags into a rerun .rrd',
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     v.add_argument('bags', nargs='+', help='rosbag2 directories or .mcap files')
     v.add_argument('--out', required=True, help='the .rrd file to write')
     v.add_argument('--namespace', action='append',

@@ -1,11 +1,11 @@
 """`gyre demo`: the main job, the ROS 2 closed loop of sim_node, policy_node and viz_node."""
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
-from gyre_trainer.cli.common import CliError, int_at_least, output_file
+from gyre_trainer.cli.common import (CliError, HelpFormatter, add_domain_flag, int_at_least,
+                                     output_file, use_domain)
 
 DEMO_CKPT = 'velhist.pt'
 
@@ -16,6 +16,7 @@ def cmd_demo(args) -> int:
     down with SIGINT."""
     from gyre_agent.policy import resolve_checkpoint
     from gyre_trainer.closed_loop import node_command, run_closed_loop
+    use_domain(args)
     if args.controller:
         policy_args, what = ['--controller', args.controller], args.controller
     else:
@@ -56,7 +57,7 @@ def cmd_demo(args) -> int:
 def add_parsers(sub, presets: list[str]) -> None:
     d = sub.add_parser('demo', help='the main job: ROS 2 closed loop of sim_node and '
                        'policy_node over DDS',
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     d.add_argument('--ckpt', default=DEMO_CKPT,
                    help='policy checkpoint: a path, or the name of a shipped checkpoint')
     d.add_argument('--controller', help='run a controller instead of --ckpt')
@@ -65,4 +66,5 @@ def add_parsers(sub, presets: list[str]) -> None:
     d.add_argument('--preset', choices=presets, default='paper')
     d.add_argument('--workdir', help='folder for the episode summary and node logs')
     d.add_argument('--rerun', default='runs/demo.rrd', help='rerun recording to write')
+    add_domain_flag(d)
     d.set_defaults(func=cmd_demo)

@@ -1,11 +1,10 @@
 """`gyre eval` and `gyre plot`."""
 from __future__ import annotations
 
-import argparse
 import json
 
-from gyre_trainer.cli.common import CliError, add_device_flags, command_line, distinct_labels, \
-    int_at_least, output_file
+from gyre_trainer.cli.common import (CliError, HelpFormatter, add_device_flags, command_line,
+                                     distinct_labels, int_at_least, output_file)
 
 
 def _load_actors(args) -> list:
@@ -126,7 +125,7 @@ def cmd_plot(args) -> int:
 
 
 def add_parsers(sub, presets: list[str]) -> None:
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
     e = sub.add_parser('eval', help='evaluate checkpoints and controllers on fixed episodes',
                        formatter_class=fmt)
     e.add_argument('--ckpt', action='append',

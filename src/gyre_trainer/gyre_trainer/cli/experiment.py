@@ -1,10 +1,10 @@
 """`gyre experiment {paper,blind}`: the paper's agent grid, baselines, robustness, report."""
 from __future__ import annotations
 
-import argparse
 import time
 
-from gyre_trainer.cli.common import CliError, add_device_flags, command_line, int_at_least
+from gyre_trainer.cli.common import (CliError, HelpFormatter, add_device_flags, command_line,
+                                     int_at_least)
 
 
 def cmd_experiment(args) -> int:
@@ -82,8 +82,8 @@ def format_estimate(e: dict) -> str:
                      f"about {_span(d['training_hours'])} of training")
         if 'slice' in d:
             sl = d['slice']
-            lines.append(f"{device}: a {sl['episodes']}-episode slice of the grid trained for real "
-                         f"in {sl['wall_s']:.0f} s: {sl['s_per_warmup_round']:.2f} s per warm-up "
+            lines.append(f"{device}: a {sl['episodes']}-episode slice of the grid trained for "
+                         f"real in {sl['wall_s']:.0f} s: {sl['s_per_warmup_round']:.2f} s per warm-up "
                          f"round, {sl['s_per_training_round']:.2f} s per training round -> "
                          f"about {_span(sl['training_hours'])} of training")
         for by, r in e['ray'].get(device, {}).items():
@@ -106,7 +106,7 @@ def add_parsers(sub, presets: list[str]) -> None:
     from gyre_trainer.experiments.budgets import BUDGETS, GRIDS, GROUP_BY
     x = sub.add_parser('experiment', help="the paper's agent grid, baselines, robustness, "
                        'report (resumable)',
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     x.add_argument('grid', choices=GRIDS,
                    help='paper: the whole study (42 agents at 3 seeds); blind: its five blind '
                    'kinds (15)')

@@ -1,60 +1,66 @@
-"""`gyre train`, `gyre train-offline`, `gyre loop`: the training commands. Every TD3Config
-hyperparameter is a flag (generated from the dataclass, with its default and docstring), a
---config file (YAML or TOML) can give them, and flags override the file."""
+"""`gyre train`, `gyre train-offline`, `gyre loop`: the training commands. Their settings are
+the dataclasses of gyre_trainer.configs (TD3Config for all three; RunConfig, OfflineConfig,
+LoopConfig), each field a flag and a --config key (cli/flags.py); flags override the file, and
+on --resume the run's recorded settings are the defaults."""
 from __future__ import annotations
 
-import argparse
-import dataclasses
+import json
+import pathlib
 
-from gyre_trainer.cli.common import (CliError, add_device_flags, command_line, float_at_least,
-                                     int_at_least)
-from gyre_trainer.cli.flags import add_dataclass_flags
+from gyre_trainer.cli.common import CliError, HelpFormatter, command_line, int_at_least
+from gyre_trainer.cli.flags import (add_config_flag, add_dataclass_flags,
+                                    add_observation_flags, build, observation_spec,
+                                    observation_specs)
 
 TRAIN_ONLY = ('bc_alpha',)
+"""TD3Config fields that online training does not take (TD3+BC learns from a fixed dataset)."""
+AGENT_FLAGS = ('observation', 'memory', 'with_params', 'seeds')
 
 
-def _agents_from(args) -> list:
+def recorded_run(out: str) -> dict:
+    """The settings a run folder recorded (run.json), for --resume."""
+    path = pathlib.Path(out) / 'run.json'
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CliError(f'--resume: {path} does not exist (no run in --out {out}); --restart '
+                       'or a new --out starts one') from None
+    except (OSError, json.JSONDecodeError) as e:
+        raise CliError(f'--resume: {path} is not readable: {e}') from None
+
+
+def agents_from(args, preset: str, recorded: dict | None) -> list:
+    """Every combination of the observation flags and --seeds; on --resume with none of them
+    given, the agents the run recorded."""
     from gyre_agent.observations import ObservationSpec
-    from gyre_sim.episodes import get_preset
-    from gyre_trainer.training.agents import AgentSpec
-    varied = get_preset(args.preset).varied
+    from gyre_trainer.labels import AgentSpec
+    if recorded is not None and all(getattr(args, f) is None for f in AGENT_FLAGS):
+        return [AgentSpec(ObservationSpec.from_dict(a['spec']), a['seed'])
+                for a in recorded['agents']]
     agents = []
-    for kind in args.observation:
-        for memory in args.memory:
-            for with_params in ([False, True] if args.with_params == 'both'
-                                else [args.with_params == 'yes']):
-                spec = ObservationSpec(kind, memory, with_params, varied)
-                for seed in args.seeds:
-                    a = AgentSpec(spec, seed)
-                    if a not in agents:
-                        agents.append(a)
+    for spec in observation_specs(args, preset):
+        for seed in args.seeds or [1]:
+            a = AgentSpec(spec, seed)
+            if a not in agents:
+                agents.append(a)
     return agents
 
 
-def td3_config(args):
-    """TD3Config from the flags (a flag not given and not in the --config file keeps the
-    dataclass default)."""
-    from gyre_trainer.algo.td3 import TD3Config
-    return TD3Config(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TD3Config)
-                        if f.name not in TRAIN_ONLY and getattr(args, f.name) is not None})
-
-
 def cmd_train(args) -> int:
-    from gyre_trainer.training.online import RunConfig, Trainer
+    from gyre_trainer.configs import RunConfig, TD3Config
+    recorded = recorded_run(args.out) if args.resume else None
+    known_run = {f for f in RunConfig.__dataclass_fields__ if f != 'out'}
+    cfg = build(TD3Config, args, defaults=(recorded or {}).get('config'))
+    run = build(RunConfig, args, out=args.out, defaults={
+        k: v for k, v in ((recorded or {}).get('run') or {}).items() if k in known_run})
+    if cfg.warmup_episodes >= cfg.episodes:
+        raise CliError(f'--warmup-episodes {cfg.warmup_episodes} >= --episodes '
+                       f'{cfg.episodes}: the run would end before its first update')
     try:
-        agents = _agents_from(args)
-        cfg = td3_config(args)
-        if cfg.warmup_episodes >= cfg.episodes:
-            raise CliError(f'--warmup-episodes {cfg.warmup_episodes} >= --episodes '
-                           f'{cfg.episodes}: the run would end before its first update')
-        run = RunConfig(out=args.out, preset=args.preset, eval_every=args.eval_every,
-                        eval_episodes=args.eval_episodes,
-                        checkpoint_minutes=args.checkpoint_minutes,
-                        save_buffer=not args.no_buffer_in_state, threads=args.threads,
-                        progress=not args.no_progress, tensorboard=args.tensorboard or '',
-                        device=args.device, cuda_graph=not args.no_cuda_graph)
+        agents = agents_from(args, run.preset, recorded)
         if args.estimate:
             return _print_estimate(agents, cfg, run, args.slice_episodes)
+        from gyre_trainer.training.online import Trainer
         trainer = Trainer(agents, cfg, run, command_line())
     except ValueError as e:
         raise CliError(str(e)) from None
@@ -85,138 +91,98 @@ def _print_estimate(agents, cfg, run, slice_episodes: int) -> int:
     return 0
 
 
-def _spec_of(args):
-    """The one observation spec of --observation/--memory/--with-params under --preset."""
-    from gyre_agent.observations import ObservationSpec
-    from gyre_sim.episodes import get_preset
-    return ObservationSpec(args.observation, args.memory, args.with_params,
-                           get_preset(args.preset).varied)
-
-
 def cmd_train_offline(args) -> int:
-    from gyre_trainer.algo.td3 import TD3Config
     from gyre_trainer.cli.common import output_file
+    from gyre_trainer.configs import OfflineConfig, TD3Config
     from gyre_trainer.data.mcap import BagError
-    from gyre_trainer.training.offline import load_transitions, train_offline
-    output_file(args.out, '--out', '.pt')
+    off = build(OfflineConfig, args, out=args.out)
+    output_file(off.out, '--out', '.pt')
+    bc = {'bc_alpha': 2.5 if off.algo == 'td3bc' else 0.0} if args.bc_alpha is None else {}
+    cfg = build(TD3Config, args, **bc)
+    if off.algo == 'td3' and cfg.bc_alpha:
+        raise CliError(f'--algo td3 with --bc-alpha {cfg.bc_alpha}: TD3+BC is --algo td3bc')
     try:
-        spec = _spec_of(args)
-        cfg = TD3Config(hidden=args.hidden, batch_size=args.batch_size,
-                        bc_alpha=2.5 if args.algo == 'td3bc' else 0.0)
-        data, report = load_transitions(args.bags, spec, args.namespace)
+        from gyre_trainer.training.offline import load_transitions, train_offline
+        spec = observation_spec(args, off.preset)
+        data, report = load_transitions(args.bags, spec, off.namespace)
     except (BagError, ValueError) as e:
         raise CliError(str(e)) from None
     print(f'# {len(data)} transitions from {report["episodes_complete"]} episodes '
-          f'({len(report["skipped"])} skipped); {args.algo}, {args.updates} updates', flush=True)
+          f'({len(report["skipped"])} skipped); {off.algo}, {off.updates} updates', flush=True)
     try:
-        policy = train_offline(data, cfg, args.updates, args.seed, args.preset,
+        policy = train_offline(data, cfg, off.updates, off.seed, off.preset,
                                {'command': command_line(), 'bags': list(args.bags)},
-                               progress=not args.no_progress, device=args.device,
-                               cuda_graph=not args.no_cuda_graph)
-        policy.save(args.out)
+                               progress=off.progress, device=off.device,
+                               cuda_graph=off.cuda_graph)
+        policy.save(off.out)
     except ValueError as e:
         raise CliError(str(e)) from None
-    print(f'# wrote {args.out}; evaluate with: gyre eval --ckpt {args.out}')
+    print(f'# wrote {off.out}; evaluate with: gyre eval --ckpt {off.out}')
     return 0
 
 
 def cmd_loop(args) -> int:
-    from gyre_trainer.algo.td3 import TD3Config
-    from gyre_trainer.training.loop import LoopConfig, run_loop
+    from gyre_trainer.configs import LoopConfig, TD3Config
+    from gyre_trainer.training.loop import run_loop
+    cfg = build(LoopConfig, args, out=args.out)
+    td3 = build(TD3Config, args)
     try:
-        spec = _spec_of(args)
-        cfg = LoopConfig(args.out, args.iterations, args.episodes_per_iteration, spec,
-                         args.updates, args.noise_std, args.eval_episodes, args.seed,
-                         args.preset)
+        spec = observation_spec(args, cfg.preset)
     except ValueError as e:
         raise CliError(str(e)) from None
-    run_loop(cfg, TD3Config(hidden=args.hidden, batch_size=args.batch_size))
+    run_loop(cfg, spec, td3)
     print(f'# per-iteration results in {args.out}/loop.json')
     return 0
 
 
+TD3_TITLE = 'TD3 hyperparameters (TD3Config; paper values by default)'
+
+
 def add_parsers(sub, presets: list[str], kinds: list[str]) -> None:
-    from gyre_trainer.algo.td3 import TD3Config
-    from gyre_trainer.training.online import RunConfig
-    fmt = argparse.ArgumentDefaultsHelpFormatter
-    run = {f.name: f.default for f in dataclasses.fields(RunConfig)}
+    from gyre_trainer.configs import LoopConfig, OfflineConfig, RunConfig, TD3Config
+    fmt = HelpFormatter
     t = sub.add_parser('train', help='train TD3 agents (all given combinations, one batch)',
                        formatter_class=fmt,
                        description='Train TD3 agents online, every combination of '
-                       '--observation, --memory, --with-params and --seeds as one batch.')
-    t.add_argument('--observation', nargs='+', choices=kinds, default=['velocity_history'])
-    t.add_argument('--memory', nargs='+', type=int_at_least(1), default=[10],
-                   help='memory M of the history kinds')
-    t.add_argument('--with-params', nargs='?', const='yes', default='no',
-                   choices=['yes', 'no', 'both'], help='append the global flow parameters')
-    t.add_argument('--seeds', nargs='+', type=int_at_least(0), default=[1])
-    t.add_argument('--preset', choices=presets, default=run['preset'])
-    t.add_argument('--config', metavar='FILE', help='YAML or TOML file of settings (field '
-                   'names of TD3Config and of the run options); flags override it')
-    t.add_argument('--eval-every', type=int_at_least(0), default=run['eval_every'],
-                   help='validation every this many episodes per agent (0: never)')
-    t.add_argument('--eval-episodes', type=int_at_least(1), default=run['eval_episodes'],
-                   help='episodes of the validation set')
-    t.add_argument('--checkpoint-minutes', type=float_at_least(0), default=run[
-        'checkpoint_minutes'], help='save train_state.pt at the first round boundary this long '
-                   'after the last save (0: every round); always at the end')
-    t.add_argument('--no-buffer-in-state', action='store_true',
-                   help='leave the replay buffer out of train_state.pt (smaller, inexact resume)')
-    t.add_argument('--threads', type=int_at_least(0), default=run['threads'],
-                   help='torch intra-op threads (0: torch default)')
-    t.add_argument('--no-progress', action='store_true', help='no progress bar or lines')
-    add_device_flags(t)
-    t.add_argument('--tensorboard', metavar='DIR', help='TensorBoard scalars under DIR, one run '
-                   'per agent: training return, success and its moving average, validation, '
-                   'critic and actor losses, Q estimates, updates/s')
+                       '--observation, --memory, --with-params and --seeds as one batch. On '
+                       '--resume the run\'s recorded settings are the defaults: give only what '
+                       'changes (more --episodes).')
+    add_observation_flags(t, many=True)
+    t.add_argument('--seeds', nargs='+', type=int_at_least(0), default=None,
+                   help='one agent per seed (default: 1)')
+    add_config_flag(t)
     again = t.add_mutually_exclusive_group()
-    again.add_argument('--resume', action='store_true', help='continue the run in --out '
-                       '(more --episodes extend it; other changed settings are refused)')
+    again.add_argument('--resume', action='store_true', help='continue the run in --out with '
+                       'its recorded settings (more --episodes extend it; other changed '
+                       'settings are refused by name)')
     again.add_argument('--restart', action='store_true', help='start the run in --out again '
                        'from scratch, deleting what it holds')
-    t.add_argument('--out', required=True, help='run folder')
     t.add_argument('--estimate', action='store_true', help='train nothing: time a few updates '
                    'and env steps of this batch and print the projected wall time')
     t.add_argument('--slice-episodes', type=int_at_least(0), default=0, metavar='N',
                    help='--estimate: also train the batch for N episodes (half warm-up) in a '
                    'scratch folder and project from its rounds')
+    add_dataclass_flags(t, RunConfig, required=('out',),
+                        title='run (RunConfig: folder, preset, validation, state, devices)')
     add_dataclass_flags(t, TD3Config, skip=TRAIN_ONLY, aliases={'updates_per_step': '--utd'},
-                        title='TD3 hyperparameters (TD3Config; paper values by default)')
-    t.set_defaults(func=cmd_train, config_parser=t)
+                        title=TD3_TITLE)
+    t.set_defaults(func=cmd_train)
 
     o = sub.add_parser('train-offline', help='TD3 / TD3+BC from recorded bags',
                        formatter_class=fmt)
     o.add_argument('--bags', nargs='+', required=True, help='bag dirs or .mcap files')
-    o.add_argument('--observation', choices=kinds, default='velocity_history')
-    o.add_argument('--memory', type=int_at_least(1), default=10)
-    o.add_argument('--with-params', action='store_true')
-    o.add_argument('--algo', choices=['td3', 'td3bc'], default='td3bc')
-    o.add_argument('--updates', type=int_at_least(1), default=50000)
-    o.add_argument('--hidden', type=int_at_least(1), default=TD3Config.hidden)
-    o.add_argument('--batch-size', type=int_at_least(1), default=TD3Config.batch_size)
-    o.add_argument('--seed', type=int_at_least(0), default=0)
-    o.add_argument('--namespace', default='', help='robot namespace inside the bags')
-    o.add_argument('--preset', choices=presets, default='paper')
-    o.add_argument('--no-progress', action='store_true', help='no progress bar or lines')
-    add_device_flags(o)
-    o.add_argument('--out', required=True, help='checkpoint to write (.pt)')
+    add_observation_flags(o, many=False)
+    add_config_flag(o)
+    add_dataclass_flags(o, OfflineConfig, required=('out',),
+                        title='offline training (OfflineConfig)')
+    add_dataclass_flags(o, TD3Config, aliases={'updates_per_step': '--utd'}, title=TD3_TITLE)
     o.set_defaults(func=cmd_train_offline)
 
     lp = sub.add_parser('loop', help='collect (ROS) -> train on recordings -> redeploy',
                         formatter_class=fmt)
-    lp.add_argument('--iterations', type=int_at_least(1), default=3)
-    lp.add_argument('--episodes-per-iteration', type=int_at_least(1), default=10)
-    lp.add_argument('--observation', choices=kinds, default='velocity_history')
-    lp.add_argument('--memory', type=int_at_least(1), default=10)
-    lp.add_argument('--with-params', action='store_true')
-    lp.add_argument('--updates', type=int_at_least(1), default=20000,
-                    help='offline updates per iteration')
-    lp.add_argument('--noise-std', type=float_at_least(0), default=0.04,
-                    help='exploration noise, m/s')
-    lp.add_argument('--eval-episodes', type=int_at_least(1), default=200)
-    lp.add_argument('--hidden', type=int_at_least(1), default=TD3Config.hidden)
-    lp.add_argument('--batch-size', type=int_at_least(1), default=TD3Config.batch_size)
-    lp.add_argument('--seed', type=int_at_least(0), default=0)
-    lp.add_argument('--preset', choices=presets, default='paper')
-    lp.add_argument('--out', required=True)
+    add_observation_flags(lp, many=False)
+    add_config_flag(lp)
+    add_dataclass_flags(lp, LoopConfig, required=('out',),
+                        title='the loop (LoopConfig)')
+    add_dataclass_flags(lp, TD3Config, aliases={'updates_per_step': '--utd'}, title=TD3_TITLE)
     lp.set_defaults(func=cmd_loop)

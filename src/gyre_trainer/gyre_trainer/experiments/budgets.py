@@ -10,8 +10,8 @@ from typing import Any, Sequence
 
 from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_sim.episodes import get_preset
-from gyre_trainer.algo.td3 import TD3Config
-from gyre_trainer.training.agents import AgentSpec, group_label
+from gyre_trainer.configs import TD3Config
+from gyre_trainer.labels import AgentSpec
 
 CONTROLLERS = ('straight', 'flow_compensating')
 """The baselines without flow knowledge: cheap, so they also run the robustness conditions and
@@ -95,8 +95,8 @@ BUDGETS = {
                   buffer_size=250_000, utd=0.125, bf16=True),
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
                     buffer_size=20_000, bf16=False, eval_every=8, validation_episodes=6,
-                    actor='best', velocity_noise=(0.0, 0.05), vorticity_noise=(0.0, 0.25),
-                    A_values=(0.1, 0.7), omega_ranges=((0.2, 0.5),)),
+                    actor='best', velocity_noise=(0.05,), vorticity_noise=(0.25,),
+                    A_values=(0.7,), omega_ranges=((0.2, 0.5),)),
 }
 
 
@@ -123,7 +123,7 @@ def grid_agents(budget: Budget, preset: str, grid: str = 'paper') -> list[AgentS
 
 def group_of(a: AgentSpec) -> str:
     """An agent's label without its seed: the seeds of one group are one agent kind."""
-    return group_label(a.label)
+    return a.group
 
 
 GROUP_BY = ('kind', 'seed')

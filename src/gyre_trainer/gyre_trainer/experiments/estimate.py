@@ -14,10 +14,10 @@ import torch
 from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_sim.episodes import heldout_episodes
 from gyre_trainer.algo.device import resolve_device
-from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.configs import TD3Config
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.budgets import BUDGETS, GROUP_BY, grid_agents, training_groups
-from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
 
 
@@ -97,7 +97,7 @@ def measure_slice(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, devi
     part = dataclasses.replace(cfg, episodes=episodes, warmup_episodes=episodes // 2)
     with tempfile.TemporaryDirectory(prefix='gyre-slice-') as tmp:
         tr = Trainer(agents, part, RunConfig(out=tmp, preset=preset, eval_every=0,
-                                             checkpoint_minutes=1e9, save_buffer=False,
+                                             checkpoint_minutes=1e9, buffer_in_state=False,
                                              progress=False, device=device))
         t0 = time.perf_counter()
         tr.train()

@@ -38,11 +38,11 @@ from gyre_sim.episodes import get_preset, heldout_episodes
 from gyre_trainer.experiments import stats
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.progress import progress
-from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.configs import TD3Config
 from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, READ_AT,
                                               TEST_SET, THRESHOLDS, grid_agents, group_of,
                                               trainer_finished, training_groups)
-from gyre_trainer.training.agents import AgentSpec
+from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
 
 def _write_json(path: pathlib.Path, data: Any) -> None:
@@ -217,7 +217,7 @@ class Experiment:
         train_state.pt is there)."""
         b = self.budget
         run = RunConfig(out=str(out), preset=self.preset, eval_every=b.eval_every,
-                        eval_episodes=b.validation_episodes, save_buffer=False,
+                        eval_episodes=b.validation_episodes, buffer_in_state=False,
                         threads=self.threads, progress=False, device=self.device)
         # a finished run is skipped even without its state (results folders leave it out)
         if trainer_finished(out, agents, b.episodes):
@@ -273,8 +273,25 @@ class Experiment:
                 f'{k} {h!r} (budget {self.budget.name}: {w!r})' for k, w, h in diffs))
 
     def policy_path(self, a: AgentSpec) -> pathlib.Path:
+        """The agent's actor in its training folder (best.pt or policy.pt by budget)."""
         name = 'best.pt' if self.budget.actor == 'best' else 'policy.pt'
         return self.agent_dir(a) / name
+
+    def kept_policy(self, a: AgentSpec) -> pathlib.Path:
+        return self.out / 'policies' / f'{a.label}.pt'
+
+    def actor_of(self, a: AgentSpec) -> tuple[pathlib.Path, str]:
+        """The file to load for agent a and the sha256 of its training actor. A committed
+        results folder keeps the evaluated actors in policies/ and not the training folders'
+        copies: then policies/<label>.pt, with the sha its evaluation recorded."""
+        ckpt = self.policy_path(a)
+        if ckpt.exists():
+            return ckpt, _sha256(ckpt)
+        record = _read_json(self.out / 'eval' / f'{a.label}.json') or {}
+        if self.kept_policy(a).exists() and record.get('policy_sha256'):
+            return self.kept_policy(a), record['policy_sha256']
+        raise FileNotFoundError(f'{ckpt}: the agent has no {ckpt.name} to evaluate (and no '
+                                f'evaluated copy in {self.kept_policy(a)})')
 
     def trained_episodes(self, a: AgentSpec) -> int:
         rows = _jsonl(self.agent_dir(a) / 'metrics.jsonl')
@@ -299,9 +316,7 @@ class Experiment:
         (self.out / 'eval').mkdir(exist_ok=True)
         (self.out / 'policies').mkdir(exist_ok=True)
         for a in self.agents:
-            ckpt = self.policy_path(a)
-            if not ckpt.exists():
-                raise FileNotFoundError(f'{ckpt}: the agent has no {ckpt.name} to evaluate')
+            self.actor_of(a)  # every agent's actor is there before any is evaluated
         done = sum(self._map('evaluate_agent', [a.label for a in self.agents]))
         _log(f'eval: {len(self.agents)} agents on {self.budget.eval_episodes} held-out '
              f'episodes ({done} evaluated now)')
@@ -312,11 +327,10 @@ class Experiment:
         a = next(x for x in self.agents if x.label == label)
         n = self.budget.eval_episodes
         path = self.out / 'eval' / f'{a.label}.json'
-        ckpt = self.policy_path(a)
-        sha = _sha256(ckpt)
+        ckpt, sha = self.actor_of(a)
         old = _read_json(path)
         if old and old.get('policy_sha256') == sha and old.get('episodes') == n and \
-                'success_bits' in old and (self.out / 'policies' / f'{a.label}.pt').exists():
+                'success_bits' in old and self.kept_policy(a).exists():
             return False
         policy = Policy.load(ckpt)
         res = evaluate(policy, self.preset, n, name=a.label)
@@ -334,7 +348,7 @@ class Experiment:
         policy.metadata['trained_episodes'] = rec['trained_episodes']
         policy.metadata['evaluation'] = {'heldout_test': res.summary(),
                                          'set': rec['set'], 'command': self.command}
-        policy.save(self.out / 'policies' / f'{a.label}.pt')
+        policy.save(self.kept_policy(a))
         return True
 
     def baseline(self, job: tuple[str, str]) -> None:
@@ -406,9 +420,8 @@ class Experiment:
         """Every robustness condition for agent or controller `label`, unless its result is
         there for this actor file."""
         agent = next((a for a in self.agents if a.label == label), None)
-        ckpt = self.policy_path(agent) if agent is not None else None
+        ckpt, sha = self.actor_of(agent) if agent is not None else (None, None)
         path = self.out / 'robustness' / f'{label}.json'
-        sha = _sha256(ckpt) if ckpt is not None else None
         old = _read_json(path)
         if old is not None and old.get('policy_sha256') == sha:  # None: a controller
             return

@@ -19,7 +19,7 @@ from gyre_sim.flow import sample_grid
 from gyre_sim.reward import DELTA
 from gyre_sim.render import vorticity_limit
 from gyre_trainer.evaluation import EvalResult
-from gyre_trainer.training.agents import group_label
+from gyre_trainer.labels import group_label
 
 DPI = 100
 TRAJECTORY_SIZE = (10.0, 5.6)  # inches: 1000 x 560 px

@@ -17,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from gyre_trainer.experiments import plots, stats
-from gyre_trainer.training.agents import group_label
+from gyre_trainer.labels import group_label, spec_label
 
 LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
           'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}
@@ -30,11 +30,11 @@ NOT_JUDGED = 'not judged'
 
 
 def group_name(kind: str, memory: int | None = None, params: bool = False) -> str:
-    """The group key of experiment.group_of: label without seed."""
-    if memory is None:
-        memory = 10 if kind.endswith('_history') else 1
-    mem = f'_m{memory}' if kind.endswith('_history') else ''
-    return f'{kind}{mem}{"_params" if params else ""}'
+    """The group label of an agent kind (labels.spec_label; history kinds at M = 10 unless
+    memory is given)."""
+    from gyre_agent.observations import ObservationSpec  # noqa: PLC0415
+    memory = memory or (10 if kind.endswith('_history') else 1)
+    return spec_label(ObservationSpec(kind, memory, params))
 
 
 def display(row: dict) -> str:
@@ -552,7 +552,7 @@ def write_outputs(exp: Any, results: dict) -> None:
         plot_robustness(figs / f'robustness_{name}.png', results, prefix, label)
     first = {a.spec.kind: a for a in reversed(exp.agents) if not a.spec.with_params
              and (not a.spec.is_history or a.spec.memory == 10)}
-    traj = [evaluate(Policy.load(exp.policy_path(first[k])), exp.preset, 1,
+    traj = [evaluate(Policy.load(exp.actor_of(first[k])[0]), exp.preset, 1,
                      name=first[k].label, keep_trace=True)
             for k in ('velocity_history', 'naive') if k in first]
     plots.plot_trajectories(figs / 'trajectory_velhist_vs_naive.png', traj, 0)

@@ -2,8 +2,6 @@
 normalisation, the padded batch of observations, and the export of one agent as a Policy."""
 from __future__ import annotations
 
-import dataclasses
-import re
 from typing import Sequence
 
 import numpy as np
@@ -13,33 +11,6 @@ from gyre_agent.contract.constants import U_MAX
 from gyre_agent.observations import ObservationSpec
 from gyre_agent.policy import ActorMLP, Policy, normalisation
 from gyre_trainer.algo.td3 import BatchedTD3
-
-
-SEEDED_LABEL = re.compile(r'^(?P<group>.+)_s(?P<seed>\d+)$')
-"""An agent label (AgentSpec.label: kind, memory, params, then _s<seed>)."""
-
-
-def group_label(label: str) -> str:
-    """An agent label without its seed suffix (`velocity_history_m10_s5` ->
-    `velocity_history_m10`), which the seeds of one agent kind share; a label without a seed
-    suffix is returned as it is."""
-    m = SEEDED_LABEL.match(label)
-    return m['group'] if m else label
-
-
-@dataclasses.dataclass(frozen=True)
-class AgentSpec:
-    """One learner of a batch: what it observes and its seed."""
-
-    spec: ObservationSpec
-    seed: int
-
-    @property
-    def label(self) -> str:
-        s = self.spec
-        mem = f'_m{s.memory}' if s.is_history else ''
-        par = '_params' if s.with_params else ''
-        return f'{s.kind}{mem}{par}_s{self.seed}'
 
 
 def agent_normalisation(specs, preset) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,6 @@ every bag recorded so far; held-out evaluation; the new checkpoint is deployed n
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import pathlib
 import time
@@ -15,25 +14,11 @@ from gyre_agent.observations import ObservationSpec
 from gyre_sim.episodes import get_preset
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 from gyre_trainer.evaluation import evaluate
-from gyre_trainer.algo.td3 import TD3Config
+from gyre_trainer.configs import LoopConfig, TD3Config
 from gyre_trainer.training.offline import load_transitions, train_offline
 
 
-@dataclasses.dataclass(frozen=True)
-class LoopConfig:
-    out: str
-    iterations: int = 3
-    episodes_per_iteration: int = 10
-    spec: ObservationSpec = ObservationSpec('velocity_history', 10)
-    updates: int = 20000
-    noise_std: float = 0.04
-    """Exploration noise (m/s) of the deployed policy while collecting."""
-    eval_episodes: int = 200
-    seed: int = 0
-    preset: str = 'paper'
-
-
-def run_loop(cfg: LoopConfig, td3: TD3Config) -> list[dict]:
+def run_loop(cfg: LoopConfig, spec: ObservationSpec, td3: TD3Config) -> list[dict]:
     out = pathlib.Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / 'loop.json'
@@ -55,10 +40,11 @@ def run_loop(cfg: LoopConfig, td3: TD3Config) -> list[dict]:
             policy_args, cfg.episodes_per_iteration, cfg.seed + 1000 * it,
             sim_params={'preset': cfg.preset, 'wait_subscribers': 2}, workdir=str(d),
             extra=[node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)])],
-            timeout=60 + 30 * cfg.episodes_per_iteration)
+            timeout=60 + 30 * cfg.episodes_per_iteration,
+            domain_id=None if cfg.domain_id < 0 else cfg.domain_id)
         collect_s = time.perf_counter() - t0
         bags.append(str(bag))
-        data, report = load_transitions(bags, cfg.spec)
+        data, report = load_transitions(bags, spec)
         t0 = time.perf_counter()
         policy = train_offline(data, td3, cfg.updates, cfg.seed, cfg.preset,
                                {'iteration': it, 'bags': list(bags)})

@@ -38,11 +38,12 @@ from gyre_sim.reward import is_success
 from gyre_trainer.algo.device import resolve_device
 from gyre_trainer.algo.graphs import UpdateStep
 from gyre_trainer.algo.replay import ReplayBuffer
-from gyre_trainer.algo.td3 import BatchedTD3, TD3Config, scale_action
+from gyre_trainer.algo.td3 import BatchedTD3, scale_action
+from gyre_trainer.configs import RunConfig, TD3Config
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.progress import progress
-from gyre_trainer.training.agents import (AgentSpec, agent_normalisation, env_seeds,
-                                          export_policy, normalise)
+from gyre_trainer.labels import AgentSpec
+from gyre_trainer.training.agents import agent_normalisation, env_seeds, export_policy, normalise
 
 STATE_FORMAT = 'gyre.train_state/1'
 MA_WINDOW = 200
@@ -69,31 +70,6 @@ def changed_settings(recorded: dict, wanted: dict) -> list[tuple[str, Any, Any]]
         diffs += [(k, now[k], was[k]) for k in (names or now)
                   if k != 'episodes' and k in now and k in was and now[k] != was[k]]
     return diffs
-
-
-@dataclasses.dataclass(frozen=True)
-class RunConfig:
-    """Everything besides TD3's hyperparameters that a training run needs."""
-
-    out: str
-    preset: str = 'paper'
-    eval_every: int = 400
-    """Evaluate on the validation set every this many episodes per agent (0: never)."""
-    eval_episodes: int = 200
-    checkpoint_minutes: float = 10.0
-    """Save train_state.pt at the first round boundary this long after the last save (0:
-    every round); always at the end."""
-    save_buffer: bool = True
-    threads: int = 0
-    """torch intra-op threads (0: leave torch's default)."""
-    progress: bool = True
-    tensorboard: str = ''
-    """Write TensorBoard scalars under this folder, one run per agent ('': none)."""
-    device: str = 'cpu'
-    """Where the networks, replay rings and updates live: cpu, cuda[:N] or auto. The envs
-    step in numpy on the CPU either way."""
-    cuda_graph: bool = True
-    """On CUDA, replay the update as a CUDA graph (gyre_trainer.algo.graphs)."""
 
 
 class Trainer:
@@ -166,7 +142,7 @@ class Trainer:
                 'env_steps': self.env_steps, 'update_credit': self.update_credit,
                 'best': self.best, 'recent': [list(r) for r in self.recent],
                 'td3': self.td3.state_dict(), 'envs': envs,
-                'buffer': self.buffer.state_dict() if self.run.save_buffer else None,
+                'buffer': self.buffer.state_dict() if self.run.buffer_in_state else None,
                 'run': {k: getattr(self.run, k) for k in RUN_FIXED},
                 'torch_rng': torch.get_rng_state()}
 
