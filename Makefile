@@ -10,8 +10,14 @@ export RERUN_TELEMETRY_ENABLED := false
 
 setup: $(STAMP)
 
+# A machine without a GPU can take torch's CPU build first, as docker/Dockerfile does:
+#   make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu
+# (the lock's torch==2.13.0 is then satisfied by 2.13.0+cpu; empty: PyPI's, a CUDA build)
+TORCH_INDEX ?=
+
 $(STAMP): requirements.lock $(PKG_FILES)
 	$(PYTHON) -m venv $(VENV)
+	$(if $(TORCH_INDEX),$(BIN)/python -m pip install --quiet --index-url $(TORCH_INDEX) torch==2.13.0)
 	$(BIN)/python -m pip install --quiet -r requirements.lock
 	$(BIN)/python -m pip install --quiet --no-deps -e src/gyre_agent -e src/gyre_sim -e src/gyre_trainer
 	touch $(STAMP)

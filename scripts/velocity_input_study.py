@@ -23,6 +23,7 @@ import numpy as np
 from gyre_agent.observations import ObservationSpec
 from gyre_trainer.configs import TD3Config
 from gyre_trainer.experiments.budgets import trainer_finished
+from gyre_trainer.jsonl import read_records
 from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
 
@@ -61,9 +62,8 @@ def main(argv: list[str] | None = None) -> int:
             # a variant without its state (a lost machine) starts again from scratch
             resume = (out / name / 'train_state.pt').exists()
             tr.train(resume=resume, restart=not resume)
-        results[name] = {a.label: [json.loads(line) for line in
-                                   (out / name / a.label / 'evals.jsonl').read_text()
-                                   .splitlines()] for a in batch}
+        results[name] = {a.label: read_records(out / name / a.label / 'evals.jsonl')
+                         for a in batch}
         print(f'# {name} done', flush=True)
     table = {name: {label: [(r['train_episodes'], r['success_rate']) for r in rows]
                     for label, rows in per.items()} for name, per in results.items()}

@@ -14,7 +14,8 @@ from gyre_trainer.closed_loop import ros_env
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments import stats
 from gyre_trainer.experiments.budgets import BUDGETS, grid_agents
-from gyre_trainer.experiments.report import comparisons_table, judge_claims
+from gyre_trainer.experiments.claims import judge_claims
+from gyre_trainer.experiments.report import comparisons_table
 
 pytestmark = pytest.mark.slow
 
@@ -55,7 +56,8 @@ def test_smoke_grid_runs_every_stage_and_resumes(smoke_grid):
     oracle = json.loads((out / 'baselines' / 'oracle.json').read_text())
     assert oracle['config']['substeps'] == 5
     walls = json.loads((out / 'stage_wall_s.json').read_text())
-    assert set(walls) == {'train', 'evaluate_agents', 'baselines', 'other_preset', 'robustness'}
+    assert set(walls) == {'train', 'evaluate_agents', 'baselines', 'other_preset', 'robustness',
+                          'trajectory'}
     for f in FIGURES:
         assert (out / 'figures' / f).stat().st_size > 10_000, f
     results = json.loads((out / 'results.json').read_text())
@@ -92,6 +94,25 @@ def test_smoke_grid_runs_every_stage_and_resumes(smoke_grid):
     assert other.returncode == 2 and 'another grid, budget' in other.stderr
 
 
+def test_report_only_renders_a_committed_folder_the_same_without_evaluating(smoke_grid,
+                                                                           tmp_path):
+    out = tmp_path / 'committed'
+    shutil.copytree(smoke_grid, out)
+    for f in [*(out / 'train').glob('*/*.pt'), *(out / 'train').glob('*.pt')]:
+        f.unlink()  # as results/ keeps it: the evaluated actors in policies/ only
+    before = (out / 'report.md').read_text()
+    (out / 'report.md').unlink()
+    stamps = {p: p.stat().st_mtime_ns for p in (out / 'eval').iterdir()}
+    r = gyre('experiment', 'paper', '--budget', 'smoke', '--out', out, '--report-only')
+    assert r.returncode == 0, r.stderr
+    assert (out / 'report.md').read_text() == before
+    assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())  # nothing evaluated
+    assert not list((out / 'train').glob('*/*.pt'))  # nothing trained
+    (out / 'eval' / 'naive_s1.json').unlink()
+    missing = gyre('experiment', 'paper', '--budget', 'smoke', '--out', out, '--report-only')
+    assert missing.returncode == 2 and 'naive_s1.json' in missing.stderr
+
+
 def test_blind_grid_from_a_run_trained_elsewhere(smoke_grid, tmp_path):
     out = tmp_path / 'blind'
     # the stages that need no agent first, as while the grid still trains
@@ -112,7 +133,8 @@ def test_blind_grid_from_a_run_trained_elsewhere(smoke_grid, tmp_path):
         assert path.stat().st_mtime_ns == written, f'{path.name} was written again'
     assert (out / 'robustness' / 'naive_s1.json').exists()
     walls = json.loads((out / 'stage_wall_s.json').read_text())
-    assert set(walls) == {'train', 'evaluate_agents', 'baselines', 'other_preset', 'robustness'}
+    assert set(walls) == {'train', 'evaluate_agents', 'baselines', 'other_preset', 'robustness',
+                          'trajectory'}
     assert 'train: copied 5 agents' in r.stdout
     labels = sorted(p.name for p in (out / 'train').iterdir() if p.is_dir())
     assert labels == ['naive_s1', 'velocity_history_m10_s1', 'velocity_s1',

@@ -200,7 +200,7 @@ def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     run = lambda cmd: subprocess.run(cmd, env=env, capture_output=True, text=True,  # noqa
                                      timeout=60)
     r = run(node_command('gyre_sim.sim_node', params={'mode': 'fast'}))
-    assert r.returncode == 2 and "mode 'fast' is not one of" in r.stderr
+    assert r.returncode == 2 and "mode = 'fast' is not one of" in r.stderr
     r = run(node_command('gyre_sim.sim_node', params={'ranges.A': [0.5, 0.1]}))
     assert r.returncode == 2 and 'empty' in r.stderr
     r = subprocess.run(node_command('gyre_sim.sim_node'), env={**env, 'GYRE_ROS_EXECUTOR': 'x'},
@@ -208,7 +208,7 @@ def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     assert r.returncode == 2 and "GYRE_ROS_EXECUTOR = 'x' is not one of" in r.stderr
     r = run(node_command('gyre_agent.policy_node', ['--controller', 'straight'],
                          params={'busy_poll': -0.001}))
-    assert r.returncode == 2 and 'busy_poll = -0.001 must be in [0, 0.1] s' in r.stderr
+    assert r.returncode == 2 and 'busy_poll out of range Min: 0.0, Max: 0.1' in r.stderr
     r = run(node_command('gyre_agent.policy_node', ['--controller', 'straight',
                                                     '--torch-threads', '0']))
     assert r.returncode == 2 and 'torch_threads' in r.stderr and 'Traceback' not in r.stderr
@@ -217,6 +217,46 @@ def test_bad_parameters_and_checkpoints_are_refused(tmp_path, ros_domain):
     (tmp_path / 'junk.pt').write_text('junk')
     r = run(node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'junk.pt')]))
     assert r.returncode == 2 and 'junk.pt' in r.stderr and 'Traceback' not in r.stderr
+
+
+@pytest.mark.parametrize('module, args, params, said', [
+    ('gyre_sim.sim_node', ['--bogus-flag'], {}, "unknown argument '--bogus-flag' (it takes no "
+     'flags'),
+    ('gyre_sim.sim_node', [], {'epsiodes': 3}, 'epsiodes is not a parameter of sim_node; did '
+     'you mean episodes?'),
+    ('gyre_sim.sim_node', [], {'A': 1e308}, 'parameter A = 1e+308 is outside [0.0, 10.0]'),
+    ('gyre_sim.sim_node', [], {'ranges.omega': [0.5, float('inf')]}, 'ranges.omega'),
+    ('gyre_agent.policy_node', ['--controller', 'straight', '--noise-stdd', '0.1'], {},
+     "unknown argument '--noise-stdd'; did you mean --noise-std?"),
+    ('gyre_sim.viz_node', [], {'sinc': 'save'}, 'sinc is not a parameter of viz_node; did you '
+     'mean sink?'),
+    ('gyre_trainer.data.recorder_node', ['--out', 'x', '--split-size-mb', 'nan'], {},
+     'split_size_mb'),
+    ('gyre_trainer.data.recorder_node', ['--out', 'x', '--split-size-mb', '-1'], {},
+     'split_size_mb out of range'),
+    ('gyre_trainer.data.recorder_node', [], {}, 'parameter out (--out): the bag directory'),
+])
+def test_unknown_and_out_of_range_settings_are_refused_at_start(tmp_path, ros_domain, module,
+                                                                 args, params, said):
+    r = subprocess.run(node_command(module, args, params=params), env=ros_domain[1],
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 2 and said in r.stderr and 'Traceback' not in r.stderr, r.stderr
+    assert not (tmp_path / 'x').exists()  # a refused recorder writes nothing
+
+
+def test_recorder_takes_ros_parameters_from_a_params_file(tmp_path, ros_domain):
+    params = tmp_path / 'rec.yaml'
+    params.write_text(f'recorder_node:\n  ros__parameters:\n    out: {tmp_path / "bag"}\n'
+                      '    topics: [odom, episode]\n    poll_period: 0.02\n')
+    cmd = node_command('gyre_trainer.data.recorder_node', ros_args=['--params-file',
+                                                                    str(params)])
+    with processes([cmd], ros_domain[1], tmp_path / 'logs') as procs:
+        deadline = time.monotonic() + 30
+        while not (tmp_path / 'bag').exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert (tmp_path / 'bag').exists() and procs[0].poll() is None
+        assert stop(procs[0]) == 0
+    assert (tmp_path / 'bag' / 'metadata.yaml').exists()
 
 
 def test_runtime_parameter_validation_and_sigint(tmp_path, ros_domain, listener_factory):
@@ -255,7 +295,7 @@ def test_runtime_parameter_validation_and_sigint(tmp_path, ros_domain, listener_
         good = set_param('noise.velocity_std', 0.01, ParameterType.PARAMETER_DOUBLE)
         assert good.successful
         bad = set_param('busy_poll', 0.5, ParameterType.PARAMETER_DOUBLE)
-        assert not bad.successful and 'busy_poll = 0.5 must be in [0, 0.1] s' in bad.reason
+        assert not bad.successful and 'busy_poll out of range Min: 0.0, Max: 0.1' in bad.reason
         assert set_param('busy_poll', 0.0, ParameterType.PARAMETER_DOUBLE).successful
         time.sleep(1.0)
         codes = [stop(p) for p in reversed(procs)]

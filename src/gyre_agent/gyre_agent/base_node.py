@@ -16,10 +16,19 @@ rclpy's EventsExecutor unless GYRE_ROS_EXECUTOR=single (make_executor).
 GyreNode adds what several nodes need: the contract's QoS profiles, per-step topics read
 straight from their CDR bytes, polled subscriptions (one batch per timer tick instead of one
 executor dispatch per message), wall-clock timers, and the busy poll of a lockstep loop.
+
+Every node declares its parameters from one table of Param rows (name, type, default,
+description, read-only, range or choices, and whether a command-line flag aliases it):
+declared with descriptors that `ros2 param describe` shows, checked at start and at every
+runtime set, printed by `--help`, and parsed from flags. A parameter or flag the table does not
+have is refused at start (exit 2) with the nearest declared name.
 """
 from __future__ import annotations
 
+import argparse
 import collections
+import dataclasses
+import difflib
 import importlib
 import math
 import os
@@ -27,16 +36,18 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Iterable, TypeVar
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -48,6 +59,148 @@ from gyre_agent.contract.constants import BUSY_POLL
 from gyre_agent.contract.episode import EpisodeInfo
 
 N = TypeVar('N', bound='GyreNode')
+
+KINDS = {'float': float, 'int': int, 'str': str, 'bool': bool, 'floats': float, 'strs': str}
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One declared parameter: its type (KINDS: 'float', 'int', 'str', 'bool', 'floats',
+    'strs'), default, description, whether only the start may set it, its range [low, high]
+    or its choices, whether a command-line flag (--name-with-dashes) aliases it, and whether
+    NaN means 'unset'. Floats are finite unless NaN is allowed."""
+
+    name: str
+    kind: str
+    default: Any
+    description: str
+    read_only: bool = False
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+    flag: bool = False
+    nan: bool = False
+    """A float that may be NaN ('unset': drawn, not pinned); otherwise it must be finite."""
+
+    @property
+    def flag_name(self) -> str:
+        return '--' + self.name.replace('_', '-').replace('.', '-')
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.choices:
+            d.additional_constraints = f'one of {list(self.choices)}'
+        if self.kind == 'float':
+            d.dynamic_typing = True  # -p dt:=1 is an integer on the command line
+            # rclpy would refuse a NaN ('unset') against a declared range: typed() checks it
+            if self.low is not None and not self.nan:
+                d.floating_point_range = [FloatingPointRange(from_value=float(self.low),
+                                                             to_value=float(self.high))]
+        elif self.kind == 'int' and self.low is not None:
+            d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high),
+                                            step=1)]
+        return d
+
+    def typed(self, value: Any) -> Any:
+        """value as this parameter's type, inside its range and choices, or a ValueError
+        naming the parameter."""
+        bad = ValueError(f'parameter {self.name} must be {self.kind}, got {value!r}')
+        if self.kind == 'float':
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise bad
+            value = float(value)
+        elif self.kind in ('int', 'str', 'bool'):
+            if isinstance(value, bool) != (self.kind == 'bool') or \
+                    not isinstance(value, KINDS[self.kind]):
+                raise bad
+        else:  # a list
+            try:
+                if isinstance(value, (str, bytes)):
+                    raise TypeError
+                value = [KINDS[self.kind](x) for x in value]
+            except (TypeError, ValueError):
+                raise bad from None
+        floats = [value] if self.kind == 'float' else value if self.kind == 'floats' else []
+        for x in floats:
+            if math.isnan(x) and not self.nan:
+                raise ValueError(f'parameter {self.name} = {value}: NaN is not allowed')
+            if math.isinf(x):
+                raise ValueError(f'parameter {self.name} = {value}: must be finite')
+        if self.low is not None and self.kind in ('float', 'int') and not \
+                (self.kind == 'float' and math.isnan(value)) and \
+                not self.low <= value <= self.high:
+            raise ValueError(f'parameter {self.name} = {value} is outside '
+                             f'[{self.low}, {self.high}]')
+        items = value if isinstance(value, list) else [value]
+        if self.choices and any(x not in self.choices for x in items):
+            raise ValueError(f'parameter {self.name} = {value!r} is not one of '
+                             f'{list(self.choices)}')
+        return value
+
+
+class ParamTable:
+    """A node's parameters: the rows, their checks, their flags and their help."""
+
+    def __init__(self, rows: list[Param]) -> None:
+        self.rows = list(rows)
+        self.by_name = {p.name: p for p in self.rows}
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def typed(self, name: str, value: Any) -> Any:
+        return self.by_name[name].typed(value)
+
+    def help_rows(self) -> list[tuple]:
+        return [(p.name, p.kind, p.default, p.description, p.read_only) for p in self.rows]
+
+    def flag_overrides(self, prog: str, argv: list[str]) -> list[Parameter]:
+        """The node's own flags (the arguments before --ros-args) as parameter overrides
+        (they win over -p of the same name); an unknown flag exits 2 naming the nearest."""
+        flags = [p for p in self.rows if p.flag]
+        parser = argparse.ArgumentParser(prog=prog, add_help=False)
+        for p in flags:
+            many = p.kind in ('floats', 'strs')
+            parser.add_argument(p.flag_name, dest=p.name, nargs='+' if many else None,
+                                type=_flag_parser(p))
+        opts, unknown = parser.parse_known_args(argv)
+        if unknown:
+            known = [p.flag_name for p in flags] + ['--help']
+            word = unknown[0].split('=')[0]
+            near = difflib.get_close_matches(word, known, n=1)
+            hint = f'; did you mean {near[0]}?' if near else (
+                f'; its flags are {known}' if flags else
+                ' (it takes no flags: give parameters as --ros-args -p NAME:=VALUE)')
+            print(f'{prog}: unknown argument {unknown[0]!r}{hint}', file=sys.stderr)
+            raise SystemExit(2)
+        return [Parameter(p.name, value=getattr(opts, p.name)) for p in flags
+                if getattr(opts, p.name) is not None]
+
+
+def _flag_parser(p: Param) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        kind = KINDS[p.kind]
+        if kind is bool:
+            if text.lower() not in ('true', 'false'):
+                raise argparse.ArgumentTypeError(f'{text!r} is not true or false')
+            return text.lower() == 'true'
+        try:
+            return kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a {p.kind}') from None
+    return parse
+
+
+IMPLICIT_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+"""Parameters rclpy declares on every node."""
+
+
+def undeclared_overrides(node: Node) -> list[str]:
+    """Parameters given at start (-p, a params file) that the node does not declare: a typo
+    that would otherwise be ignored silently. qos_overrides.* are rclpy's own."""
+    given = set(getattr(node, '_parameter_overrides', {}) or {})
+    return sorted(n for n in given if not node.has_parameter(n)
+                  and n not in IMPLICIT_PARAMETERS and not n.startswith('qos_overrides.'))
 
 def warn_discovery_range(node: Node) -> None:
     """Once per process: a node started without ROS_AUTOMATIC_DISCOVERY_RANGE discovers
@@ -103,14 +256,18 @@ class GyreNode(Node):
         warn_discovery_range(self)
 
     # ---------------------------------------------------------------- faults of peers
-    def publishers_of(self, topic: str) -> str:
-        """The nodes publishing on a topic, for log lines about its messages (the message
-        info of rclpy's raw subscriptions does not name the sender)."""
+    def publisher_names(self, topic: str) -> list[str]:
+        """The nodes (namespace/name) that the graph says publish on a topic."""
         try:
             endpoints = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
         except Exception:  # noqa: BLE001 - a graph query during shutdown
-            endpoints = []
-        names = sorted(f'{ep.node_namespace.rstrip("/")}/{ep.node_name}' for ep in endpoints)
+            return []
+        return sorted(f'{ep.node_namespace.rstrip("/")}/{ep.node_name}' for ep in endpoints)
+
+    def publishers_of(self, topic: str) -> str:
+        """The nodes publishing on a topic, for log lines about its messages (the message
+        info of rclpy's raw subscriptions does not name the sender)."""
+        names = self.publisher_names(topic)
         return f'one of the publishers {names}' if names else 'an unknown publisher'
 
     def dropped_message(self, topic: str, why: str) -> None:
@@ -234,28 +391,47 @@ class GyreNode(Node):
         self.steady_timer(poll_period, drain)
         return drain
 
-    def declare_busy_poll(self) -> float:
-        """Declare the node's busy_poll parameter (await_reply uses it), validated at start
-        (ValueError) and when set at runtime."""
-        def check(value: float) -> str:
-            return '' if 0 <= value <= 0.1 else f'busy_poll = {value} must be in [0, 0.1] s'
+    def declare_table(self, table: ParamTable, later: Iterable[str] = ()) -> dict[str, Any]:
+        """Declare every parameter of the table, check the values given at start
+        (ValueError naming the parameter: spin_node exits 2) and at every runtime set
+        (refused with the reason); returns the values. A parameter given at start that
+        neither the table nor `later` (what the node declares itself afterwards) has is
+        refused, naming the nearest declared one."""
+        for p in table:
+            self.declare_parameter(p.name, p.default, p.descriptor())
+        unknown = [n for n in undeclared_overrides(self) if n not in later]
+        if unknown:
+            names = sorted([*table.by_name, *later])
+            near = difflib.get_close_matches(unknown[0], names, n=1)
+            raise ValueError(f'{unknown[0]} is not a parameter of {self.get_name()}'
+                             + (f'; did you mean {near[0]}?' if near else f'; it has {names}'))
+        values = {p.name: table.typed(p.name, self.get_parameter(p.name).value)
+                  for p in table}
+
+        def on_set(params) -> SetParametersResult:
+            for q in params:
+                if q.name in table.by_name:
+                    try:
+                        table.typed(q.name, q.value)
+                    except ValueError as e:
+                        return SetParametersResult(successful=False, reason=str(e))
+            return SetParametersResult(successful=True)
+
+        self.add_on_set_parameters_callback(on_set)
+        return values
+
+    def use_busy_poll(self, value: float) -> None:
+        """The busy_poll parameter's value (a row of the node's table, BUSY_POLL), followed
+        at runtime."""
+        self.busy_poll = value
 
         def on_set(params) -> SetParametersResult:
             for p in params:
                 if p.name == 'busy_poll':
-                    if reason := check(p.value):
-                        return SetParametersResult(successful=False, reason=reason)
-                    self.busy_poll = p.value
+                    self.busy_poll = float(p.value)
             return SetParametersResult(successful=True)
 
-        value = self.declare_parameter(
-            'busy_poll', BUSY_POLL, ParameterDescriptor(description=BUSY_POLL_DESCRIPTION)
-        ).value
-        if reason := check(value):
-            raise ValueError(reason)
-        self.busy_poll = value
         self.add_on_set_parameters_callback(on_set)
-        return value
 
     def await_reply(self) -> None:
         """The node has published what another node answers within about a millisecond:
@@ -316,10 +492,11 @@ def make_executor():
 YIELD_TAKEN = 50e-6
 """A sched_yield that returns later than this ran another thread: the CPU is contended."""
 sched_yield = getattr(os, 'sched_yield', lambda: time.sleep(0))  # not on macOS
-BUSY_POLL_DESCRIPTION = (
-    'wall seconds to poll for the answer to what the node just published (lockstep) before '
-    'sleeping: polling keeps the CPU awake, so the answer is taken at once instead of '
-    'after the wake-up of an idle CPU (0: always sleep)')
+BUSY_POLL_PARAM = Param(
+    'busy_poll', 'float', BUSY_POLL, 'wall seconds to poll for the answer to what the node '
+    'just published (lockstep) before sleeping: polling keeps the CPU awake, so the answer is '
+    'taken at once instead of after the wake-up of an idle CPU (0: always sleep)',
+    low=0.0, high=0.1)
 
 
 def print_help(prog: str, doc: str | None, params: list[tuple], argv: list[str]) -> bool:

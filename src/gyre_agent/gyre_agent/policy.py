@@ -1,4 +1,4 @@
-"""TD3 actor checkpoints (DESIGN.md, Checkpoint format) and the public loader Policy.load.
+"""TD3 actor checkpoints (docs/design.md, Checkpoint format) and the public loader Policy.load.
 
 A checkpoint is a plain dict read with torch.load(path, weights_only=True):
   format            'gyre.policy/1'
@@ -251,5 +251,7 @@ class Policy:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> 'Policy':
-        path = pathlib.Path(path)
+        """A checkpoint file, or the bare name of a shipped one (velhist.pt), as every
+        command takes it (resolve_checkpoint)."""
+        path = resolve_checkpoint(path)
         return cls.from_checkpoint(load_torch_file(path, 'checkpoint'), str(path))

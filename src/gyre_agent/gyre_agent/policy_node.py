@@ -18,17 +18,15 @@ cut short by a reset) are dropped and counted, never waited for.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
-from gyre_agent.base_node import (LATCHED_QOS, READINGS_QOS, GyreNode, print_help, spin_node,
-                                  topic_class)
+from gyre_agent.base_node import (BUSY_POLL_PARAM, LATCHED_QOS, READINGS_QOS, GyreNode, Param,
+                                  ParamTable, print_help, spin_node, topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
@@ -36,36 +34,22 @@ from gyre_agent.controllers import controller_names, make_controller, uses_readi
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import Policy, resolve_checkpoint
 
-PARAMETERS = [
-    # name, default, description, read-only
-    ('ckpt', '', 'policy checkpoint: a path, or the name of a shipped one (velhist.pt)', True),
-    ('controller', '', 'a registered controller instead of a checkpoint: '
-     + ' | '.join(controller_names()), True),
-    ('noise_std', 0.0, 'std (m/s) of Gaussian noise added to each command component (data '
-     'collection); saturated after', False),
-    ('noise_seed', 0, 'seed of that noise', True),
-    ('torch_threads', 1, 'torch intra-op threads of the actor (one observation at a time gains '
-     'nothing from more, and they take CPU from the other nodes)', True),
-    ('frame_id', codec.FRAME_ID, 'frame of cmd_vel/stamped: the odometry frame', True),
-]
-
-
-def descriptor(name: str, default, description: str, read_only: bool) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, read_only=read_only)
-    if name == 'noise_std':
-        d.dynamic_typing = True
-        d.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=U_MAX)]
-    elif name == 'torch_threads':
-        d.integer_range = [IntegerRange(from_value=1, to_value=256, step=1)]
-    return d
-
-
-def check_noise(value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-            not 0.0 <= float(value) <= U_MAX:
-        raise ValueError(f'parameter noise_std must be a number in [0, {U_MAX}] m/s, got '
-                         f'{value!r}')
-    return float(value)
+TABLE = ParamTable([
+    Param('ckpt', 'str', '', 'policy checkpoint: a path, or the name of a shipped one '
+          '(velhist.pt)', read_only=True, flag=True),
+    Param('controller', 'str', '', 'a registered controller instead of a checkpoint: '
+          + ' | '.join(controller_names()), read_only=True, flag=True),
+    Param('noise_std', 'float', 0.0, 'std (m/s) of Gaussian noise added to each command '
+          'component (data collection); saturated after', low=0.0, high=U_MAX, flag=True),
+    Param('noise_seed', 'int', 0, 'seed of that noise', read_only=True, low=0,
+          high=2**63 - 1, flag=True),
+    Param('torch_threads', 'int', 1, 'torch intra-op threads of the actor (one observation at '
+          'a time gains nothing from more, and they take CPU from the other nodes)',
+          read_only=True, low=1, high=256, flag=True),
+    Param('frame_id', 'str', codec.FRAME_ID, 'frame of cmd_vel/stamped: the odometry frame',
+          read_only=True),
+    BUSY_POLL_PARAM,
+])
 
 
 def load_actor(ckpt: str, controller: str, torch_threads: int):
@@ -89,14 +73,10 @@ class PolicyNode(GyreNode):
         # use_sim_time: true unless the user set it (the readings' stamps are sim time)
         if 'use_sim_time' not in self._parameter_overrides:
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        for name, default, description, read_only in PARAMETERS:
-            self.declare_parameter(name, default,
-                                   descriptor(name, default, description, read_only))
-        get = (lambda name: self.get_parameter(name).value)
-        self.declare_busy_poll()  # ValueError: reported by spin_node
-        self.noise_std = check_noise(get('noise_std'))
-        if not isinstance(get('torch_threads'), int) or get('torch_threads') < 1:
-            raise ValueError(f'parameter torch_threads must be >= 1, got {get("torch_threads")}')
+        values = self.declare_table(TABLE, later=('checkpoint_path',))  # ValueError: exit 2
+        get = values.__getitem__
+        self.use_busy_poll(values['busy_poll'])
+        self.noise_std = values['noise_std']
         actor, path = load_actor(get('ckpt'), get('controller'), get('torch_threads'))
         self.declare_parameter('checkpoint_path', path, ParameterDescriptor(
             description='the checkpoint file this node runs (empty: a controller)',
@@ -133,12 +113,9 @@ class PolicyNode(GyreNode):
                                f'with_params={s.with_params}; reads {sorted(needs)}')
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for p in params:
+        for p in params:  # checked by the table before this runs
             if p.name == 'noise_std':
-                try:
-                    self.noise_std = check_noise(p.value)
-                except ValueError as e:
-                    return SetParametersResult(successful=False, reason=str(e))
+                self.noise_std = float(p.value)
         return SetParametersResult(successful=True)
 
     def _on_params(self, msg) -> None:
@@ -213,34 +190,12 @@ class PolicyNode(GyreNode):
         self.await_reply()
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    """The flags, aliases of the ROS parameters (they win over -p of the same name)."""
-    p = argparse.ArgumentParser(prog='policy_node', description=__doc__.split('\n')[0])
-    p.add_argument('--ckpt', help='policy checkpoint: a path or a shipped name')
-    p.add_argument('--controller', help='controller instead of a checkpoint: '
-                   + ', '.join(controller_names()))
-    p.add_argument('--noise-std', type=float, help='Gaussian exploration noise on commands, m/s')
-    p.add_argument('--noise-seed', type=int)
-    p.add_argument('--torch-threads', type=int, help='torch intra-op threads of the actor')
-    return p.parse_args(argv)
-
-
-def overrides_from(opts: argparse.Namespace) -> list[Parameter]:
-    out = []
-    for name in ('ckpt', 'controller', 'noise_std', 'noise_seed', 'torch_threads'):
-        value = getattr(opts, name)
-        if value is not None:
-            out.append(Parameter(name, value=value))
-    return out
-
-
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
-    if print_help('policy_node', __doc__, [(n, type(d).__name__, d, desc, ro)
-                                            for n, d, desc, ro in PARAMETERS], argv):
+    if print_help('policy_node', __doc__, TABLE.help_rows(), argv):
         return 0
-    opts = parse_args(remove_ros_args(argv)[1:])
-    return spin_node('policy_node', lambda: PolicyNode(overrides_from(opts)), args)
+    overrides = TABLE.flag_overrides('policy_node', remove_ros_args(argv)[1:])
+    return spin_node('policy_node', lambda: PolicyNode(overrides), args)
 
 
 if __name__ == '__main__':

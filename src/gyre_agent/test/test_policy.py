@@ -1,8 +1,9 @@
 import numpy as np
+import pytest
 import torch
 
 from gyre_agent.observations import ObservationSpec
-from gyre_agent.policy import ActorMLP, Policy
+from gyre_agent.policy import ActorMLP, CheckpointError, Policy
 
 
 def make_policy(seed: int = 0) -> Policy:
@@ -44,3 +45,11 @@ def test_numpy_path_sees_the_modules_weights_not_a_copy():
     after = policy.act(obs)
     assert not np.allclose(before, after)
     np.testing.assert_allclose(after, torch_act(policy, obs), rtol=0, atol=1e-7)
+
+
+def test_policy_load_takes_a_shipped_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no velhist.pt here: the shipped one is found
+    policy = Policy.load('velhist.pt')
+    assert policy.spec.kind == 'velocity_history' and policy.spec.memory == 10
+    with pytest.raises(CheckpointError, match='nope.pt.*no such file'):
+        Policy.load('nope.pt')

@@ -1,4 +1,4 @@
-"""Robot kinematics in the flow: dx/dt = v(x, t) + u (DESIGN.md, Physics).
+"""Robot kinematics in the flow: dx/dt = v(x, t) + u (docs/design.md, Physics).
 
 One control step integrates over dt with u held constant (zero-order hold), by classic RK4
 (default) or forward Euler, then clamps the position to the closed domain. Commands are

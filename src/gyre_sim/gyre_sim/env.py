@@ -1,4 +1,4 @@
-"""gymnasium environments of the double-gyre navigation task (DESIGN.md).
+"""gymnasium environments of the double-gyre navigation task (docs/design.md).
 
 NavigationCore steps N episodes together as arrays; DoubleGyreNavEnv (one episode) and
 DoubleGyreNavVectorEnv (N episodes, same-step autoreset) are thin gymnasium faces over it,
@@ -18,7 +18,7 @@ from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import sensor_of_feature
 from gyre_agent.observations import ObservationBuilder, ObservationSpec, normalisation
 from gyre_sim import dynamics
-from gyre_sim.episodes import PIN_KEYS, Episodes, Preset, draw_episode, get_preset
+from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, Episodes, Preset, draw_episode, get_preset
 from gyre_sim.flow import fields
 from gyre_sim.reward import ALPHA, DELTA, is_success, reward_terms
 from gyre_sim.sensors import BOUNDS, add_sensor_noise, check_noise, noise_rng, read_sensors
@@ -318,13 +318,12 @@ def _preset(preset: str | Preset, ranges: Mapping[str, tuple[float, float]] | No
         return base
     if not isinstance(ranges, Mapping):
         raise TypeError(f'ranges must map range names to (low, high), got {ranges!r}')
-    unknown = sorted(set(ranges) - set(RANGE_NAMES))
+    unknown = sorted(set(ranges) - set(RANGE_KEYS))
     if unknown:
-        raise TypeError(f'unknown ranges {unknown}; the preset has {list(RANGE_NAMES)}')
+        raise TypeError(f'unknown ranges {unknown}; the preset has {list(RANGE_KEYS)}')
     return base.with_ranges(**ranges)
 
 
-RANGE_NAMES = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
 
 
 class DoubleGyreNavVectorEnv(VectorEnv):

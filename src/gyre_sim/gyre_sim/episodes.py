@@ -1,4 +1,4 @@
-"""Episode draws: start, goal and flow parameters under a preset (DESIGN.md, Physics).
+"""Episode draws: start, goal and flow parameters under a preset (docs/design.md, Physics).
 
 A preset fixes the ranges; every draw comes from a numpy Generator, so a seed reproduces the
 same episodes in any process. Held-out evaluation sets live in a seed space of their own (a
@@ -19,6 +19,15 @@ from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
 HELDOUT_TAG = 0x67797265  # 'gyre': first entropy word of every held-out episode stream
 
 
+A_MAX = 10.0
+"""The largest flow amplitude an episode may draw (m^2/s: a top speed of 31 m/s, 150x the
+robot's), so that every reading stays finite."""
+OMEGA_MAX = 100.0
+"""The largest angular frequency (rad/s) an episode may draw."""
+RANGE_KEYS = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
+"""The drawn quantities of an episode, each a (low, high) range of a Preset."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Preset:
     """Ranges of one episode distribution; each range is (low, high), low == high pins it."""
@@ -37,7 +46,7 @@ class Preset:
     def __post_init__(self) -> None:
         bounds = {'start_x': DOMAIN_X, 'goal_x': DOMAIN_X, 'start_y': DOMAIN_Y,
                   'goal_y': DOMAIN_Y}
-        for name in ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega'):
+        for name in RANGE_KEYS:
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi)):
                 raise ValueError(f'preset {self.name!r}: range {name}={lo, hi} is not finite')
@@ -46,13 +55,15 @@ class Preset:
             if name in bounds and (lo < 0.0 or hi > bounds[name]):
                 raise ValueError(f'preset {self.name!r}: range {name}={lo, hi} leaves the '
                                  f'domain [0, {bounds[name]}]')
-        if self.A[0] < 0.0:
-            raise ValueError(f'preset {self.name!r}: A must be >= 0, got range {self.A}')
+        if self.A[0] < 0.0 or self.A[1] > A_MAX:
+            raise ValueError(f'preset {self.name!r}: A must lie in [0, {A_MAX}], got range '
+                             f'{self.A}')
         if self.eps[0] < 0.0 or self.eps[1] > 0.5:
             # f(x) = a x^2 + (1 - 2a) x maps [0, 2] onto itself only for |a| <= 1/2.
             raise ValueError(f'preset {self.name!r}: eps must lie in [0, 0.5], got {self.eps}')
-        if self.omega[0] < 0.0:
-            raise ValueError(f'preset {self.name!r}: omega must be >= 0, got {self.omega}')
+        if self.omega[0] < 0.0 or self.omega[1] > OMEGA_MAX:
+            raise ValueError(f'preset {self.name!r}: omega must lie in [0, {OMEGA_MAX}], got '
+                             f'{self.omega}')
         if self.varied not in ('A', 'eps'):
             raise ValueError(f"preset {self.name!r}: varied must be 'A' or 'eps'")
 

@@ -1,4 +1,4 @@
-"""Parametric double-gyre flow in closed form (DESIGN.md, Physics).
+"""Parametric double-gyre flow in closed form (docs/design.md, Physics).
 
 psi(x, y, t) = A sin(pi f) sin(pi y),  f = a x^2 + b x,  a = eps sin(omega t),  b = 1 - 2a.
 

@@ -1,4 +1,4 @@
-"""The paper's per-step reward (DESIGN.md, Physics); one implementation for env and datasets.
+"""The paper's per-step reward (docs/design.md, Physics); one implementation for env and datasets.
 
 r_k = -|x_{k+1} - g|^2 - alpha |a_k|^2 + [|x_{k+1} - g| < delta]
 """

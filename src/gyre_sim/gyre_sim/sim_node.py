@@ -17,74 +17,64 @@ commands rejected, several answering publishers named, an unwritable summary fil
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
 import sys
 import time
-from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
 
-from gyre_agent.base_node import (COMMANDS_QOS, LATCHED_QOS, READINGS_QOS, GyreNode,
-                                  print_help, spin_node, topic_class)
+from gyre_agent.base_node import (BUSY_POLL_PARAM, COMMANDS_QOS, LATCHED_QOS, READINGS_QOS,
+                                  GyreNode, Param, ParamTable, print_help, spin_node,
+                                  topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import DT, HORIZON
 from gyre_agent.contract.sensors import SENSORS
 from gyre_sim.dynamics import INTEGRATORS
-from gyre_sim.episodes import PRESETS
-from gyre_sim.simulator import MODES, RANGE_KEYS, SimConfig, Simulator
+from gyre_sim.episodes import PRESETS, RANGE_KEYS
+from gyre_sim.simulator import MODES, SimConfig, Simulator
 
 NAN = float('nan')
 
 
-@dataclasses.dataclass(frozen=True)
-class Param:
-    """One declared parameter: its type ('float', 'int', 'str', 'bool', 'floats'), default,
-    description, whether only the command line may set it, and its range."""
-
-    name: str
-    kind: str
-    default: Any
-    description: str
-    read_only: bool = False
-    low: float | None = None
-    high: float | None = None
-
-
-PARAMETERS = [
+TABLE = ParamTable([
     Param('mode', 'str', 'lockstep', f'{" | ".join(MODES)}: wait for the command of each step, '
-          'or step on a wall timer', read_only=True),
+          'or step on a wall timer', read_only=True, choices=MODES),
     Param('real_time_factor', 'float', 1.0, 'realtime mode: simulated seconds per wall second',
           low=1e-3, high=1e3),
     Param('seed', 'int', 0, 'seed of the episode sequence (the draws of '
           'DoubleGyreNavEnv.reset(seed))', read_only=True, low=0, high=2**63 - 1),
     Param('episodes', 'int', 0, 'episodes to run, then exit; 0 runs forever', low=0,
           high=2**31 - 1),
-    Param('preset', 'str', 'paper', 'flow preset: ' + ' | '.join(sorted(PRESETS))),
-    Param('start', 'floats', [NAN], 'pinned start [x, y] in m; [nan] draws it'),
-    Param('goal', 'floats', [NAN], 'pinned goal [x, y] in m; [nan] draws it'),
-    Param('A', 'float', NAN, 'pinned flow amplitude A; nan draws it'),
-    Param('eps', 'float', NAN, 'pinned oscillation amplitude eps; nan draws it'),
-    Param('omega', 'float', NAN, 'pinned angular frequency omega (rad/s); nan draws it'),
+    Param('preset', 'str', 'paper', 'flow preset: ' + ' | '.join(sorted(PRESETS)),
+          choices=tuple(sorted(PRESETS))),
+    Param('start', 'floats', [NAN], 'pinned start [x, y] in m; [nan] draws it', nan=True),
+    Param('goal', 'floats', [NAN], 'pinned goal [x, y] in m; [nan] draws it', nan=True),
+    Param('A', 'float', NAN, 'pinned flow amplitude A (m^2/s); nan draws it', low=0.0,
+          high=10.0, nan=True),
+    Param('eps', 'float', NAN, 'pinned oscillation amplitude eps; nan draws it', low=0.0,
+          high=0.5, nan=True),
+    Param('omega', 'float', NAN, 'pinned angular frequency omega (rad/s); nan draws it',
+          low=0.0, high=100.0, nan=True),
     *[Param(f'ranges.{k}', 'floats', [NAN], f"range [low, high] of {k}; [nan] keeps the "
-            "preset's") for k in RANGE_KEYS],
+            "preset's", nan=True) for k in RANGE_KEYS],
     Param('dt', 'float', DT, 'control step in s', low=1e-6, high=10.0),
     Param('horizon', 'int', HORIZON, 'steps per episode', low=1, high=10**7),
-    Param('integrator', 'str', 'rk4', ' | '.join(INTEGRATORS)),
+    Param('integrator', 'str', 'rk4', ' | '.join(INTEGRATORS), choices=tuple(INTEGRATORS)),
     *[Param(s.noise_parameter, 'float', 0.0, f'std ({s.unit}) of Gaussian noise on '
             f'{s.topic} readings', low=0.0, high=1e3) for s in SENSORS.values()],
     Param('cmd_timeout', 'float', 0.5, 'realtime: wall seconds without cmd_vel after which '
           'u = 0', low=1e-3, high=1e6),
     Param('lockstep_source', 'str', 'stamped', 'lockstep answers: stamped (cmd_vel/stamped) '
-          'or cmd_vel (plain Twist, for third-party controllers)', read_only=True),
+          'or cmd_vel (plain Twist, for third-party controllers)', read_only=True,
+          choices=('stamped', 'cmd_vel')),
     Param('lockstep_resend', 'float', 1.0, 'lockstep: resend the readings after this many '
           'wall seconds without an answer', low=1e-3, high=1e6),
     Param('lockstep_timeout', 'float', 0.0, 'lockstep: end the episode as aborted after this '
@@ -92,8 +82,9 @@ PARAMETERS = [
           high=1e9),
     Param('summary_path', 'str', '', 'append one JSON line per finished episode to this file '
           '(its folder must exist)'),
-    Param('wait_subscribers', 'int', 1, 'start once odom has this many subscriptions (both '
-          'modes; 0: at once)', low=0, high=1000),
+    Param('wait_subscribers', 'int', 1, 'start once odom has this many subscriptions and, in '
+          'lockstep, a node publishes the commands (0: at once, nobody waited for)', low=0,
+          high=1000),
     Param('start_delay', 'float', 1.0, 'wall seconds to wait after that (both modes), so the '
           'other nodes (a recorder) finish discovering each other', low=0.0, high=3600.0),
     Param('publish_clock', 'bool', True, 'publish the global /clock (false for a second '
@@ -103,55 +94,15 @@ PARAMETERS = [
           'commands (REP 105: odom)', read_only=True),
     Param('base_frame', 'str', codec.CHILD_FRAME_ID, "the robot's frame, odom's "
           'child_frame_id (REP 105: base_link)', read_only=True),
-]
-BY_NAME = {p.name: p for p in PARAMETERS}
-
-
-def descriptor(p: Param) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=p.description, read_only=p.read_only)
-    if p.kind == 'float':
-        d.dynamic_typing = True  # -p dt:=1 is an integer on the command line
-        if p.low is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(p.low),
-                                                         to_value=float(p.high))]
-    elif p.kind == 'int' and p.low is not None:
-        d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
-    return d
-
-
-def typed(name: str, value: Any) -> Any:
-    """A parameter value as its declared type, or a ValueError naming the parameter."""
-    p = BY_NAME[name]
-    bad = ValueError(f'parameter {name} must be {p.kind}, got {value!r}')
-    if p.kind == 'float':
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad
-        value = float(value)
-    elif p.kind == 'int':
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad
-    elif p.kind == 'str' and not isinstance(value, str):
-        raise bad
-    elif p.kind == 'bool' and not isinstance(value, bool):
-        raise bad
-    elif p.kind == 'floats':
-        try:
-            value = [float(x) for x in value]
-        except (TypeError, ValueError):
-            raise bad from None
-    if p.low is not None and p.kind in ('float', 'int') and not math.isnan(value) and \
-            not p.low <= value <= p.high:
-        raise ValueError(f'parameter {name} = {value} is outside [{p.low}, {p.high}]')
-    return value
-
-
+    BUSY_POLL_PARAM,
+])
 def _nan_list(v) -> bool:
     return len(v) == 0 or all(isinstance(x, float) and math.isnan(x) for x in v)
 
 
 def config_from(raw: dict) -> SimConfig:
     """ROS parameter values -> validated SimConfig (ValueError names the bad parameter)."""
-    values = {name: typed(name, v) for name, v in raw.items() if name in BY_NAME}
+    values = {name: TABLE.typed(name, v) for name, v in raw.items() if name in TABLE.by_name}
     pinned = []
     for key in ('start', 'goal'):
         v = values[key]
@@ -169,9 +120,6 @@ def config_from(raw: dict) -> SimConfig:
             if len(v) != 2:
                 raise ValueError(f'parameter ranges.{key} must be [low, high], got {v}')
             ranges.append((key, (v[0], v[1])))
-    if values['lockstep_source'] not in ('stamped', 'cmd_vel'):
-        raise ValueError(f"parameter lockstep_source must be 'stamped' or 'cmd_vel', got "
-                         f"{values['lockstep_source']!r}")
     check_summary_path(values['summary_path'])
     return SimConfig(
         mode=values['mode'], real_time_factor=values['real_time_factor'],
@@ -198,12 +146,9 @@ EPISODE_COUNTS = ('rejected_nonfinite', 'stale', 'duplicate', 'resent')
 class SimNode(GyreNode):
     def __init__(self) -> None:
         super().__init__('sim_node')
-        for p in PARAMETERS:
-            self.declare_parameter(p.name, p.default, descriptor(p))
-        self.values = {p.name: self.get_parameter(p.name).value for p in PARAMETERS}
-        self.cfg = config_from(self.values)  # raises ValueError: reported by main()
-        self.values = {name: typed(name, v) for name, v in self.values.items()}
-        self.declare_busy_poll()
+        self.values = self.declare_table(TABLE)  # ValueError: reported by spin_node
+        self.cfg = config_from(self.values)
+        self.use_busy_poll(self.values['busy_poll'])
         self.sim = Simulator(self.cfg)
         self.encoder = codec.Encoder(self.values['odom_frame'], self.values['base_frame'])
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -259,11 +204,11 @@ class SimNode(GyreNode):
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = dict(self.values)
         for p in params:
-            if p.name in BY_NAME:
+            if p.name in TABLE.by_name:
                 values[p.name] = p.value
         try:
             cfg = config_from(values)
-            values = {name: typed(name, v) for name, v in values.items()}
+            values = {name: TABLE.typed(name, v) for name, v in values.items()}
         except (ValueError, TypeError) as e:
             return SetParametersResult(successful=False, reason=str(e))
         self.values, self.cfg = values, cfg
@@ -313,7 +258,7 @@ class SimNode(GyreNode):
     def _summary(self, base: dict) -> dict:
         s = dict(base, **self.counts)
         s['wall_s'] = time.monotonic() - self.episode_wall
-        s['command_publishers'] = self._peer_names(self.command_topic)
+        s['command_publishers'] = self.publisher_names(self.command_topic)
         s['undecodable'] = dict(self.undecodable)
         if self.latencies:
             lat = np.array(self.latencies)
@@ -372,19 +317,12 @@ class SimNode(GyreNode):
                     f'within {timeout_s:g} s')
 
     # ------------------------------------------------------------------ peers
-    def _peer_names(self, topic: str) -> list[str]:
-        try:
-            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
-        except Exception:  # noqa: BLE001 - a graph query during shutdown
-            return []
-        return sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
-
     def _check_answerers(self) -> None:
         """Warn when more than one node publishes the commands the loop steps on: their
         answers would mix."""
         if self.cfg.mode != 'lockstep':
             return
-        names = self._peer_names(self.command_topic)
+        names = self.publisher_names(self.command_topic)
         if len(names) > 1:
             self.get_logger().warning(
                 f'{len(names)} publishers on {self.command_topic} ({", ".join(names)}): the '
@@ -392,17 +330,19 @@ class SimNode(GyreNode):
                 throttle_duration_sec=30.0)
 
     def _peers_ready(self) -> bool:
-        have = self.pub_odom.get_subscription_count()
         want = self.values['wait_subscribers']
+        if want == 0:
+            return True  # at once, whoever listens or answers
+        have = self.pub_odom.get_subscription_count()
         answers = self.cfg.mode == 'realtime' or \
             self.count_publishers(self.resolve_topic_name(self.command_topic)) > 0
         if have < want or not answers:
             waited = time.monotonic() - self.created
             if waited > 5.0:
-                self.get_logger().warning(
-                    f'waiting {waited:.0f} s to start: odom has {have} of {want} subscribers'
-                    + ('' if answers else f', nobody publishes {self.command_topic}'),
-                    throttle_duration_sec=10.0)
+                missing = ([f'odom has {have} of {want} subscribers'] if have < want else []) \
+                    + ([] if answers else [f'nobody publishes {self.command_topic}'])
+                self.get_logger().warning(f'waiting {waited:.0f} s to start: '
+                                          + ', '.join(missing), throttle_duration_sec=10.0)
             return False
         return True
 
@@ -444,7 +384,7 @@ class SimNode(GyreNode):
         if now - self.last_sent > self.values['lockstep_resend']:
             self.counts['resent'] += 1
             self._publish_readings_again()
-            names = self._peer_names(self.command_topic)
+            names = self.publisher_names(self.command_topic)
             self.get_logger().warning(
                 f'waiting {waited:.0f} s for the answer on {self.command_topic} to stamp '
                 f'{self.sim.stamp_ns} (episode {self.sim.episode_index}, step {self.sim.k}); '
@@ -480,7 +420,7 @@ class SimNode(GyreNode):
             self.counts[key] += 1
             if key == 'duplicate' and self.counts['duplicate'] > self.counts['resent'] + 1:
                 # more answers to a step than the step was sent: a second policy answers
-                names = self._peer_names(self.command_topic)
+                names = self.publisher_names(self.command_topic)
                 self.get_logger().warning(
                     f'{self.counts["duplicate"]} duplicate answers in this episode: more than '
                     f'one node answers the readings on {self.command_topic} '
@@ -541,9 +481,9 @@ class SimNode(GyreNode):
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
-    if print_help('sim_node', __doc__, [(p.name, p.kind, p.default, p.description,
-                                         p.read_only) for p in PARAMETERS], argv):
+    if print_help('sim_node', __doc__, TABLE.help_rows(), argv):
         return 0
+    TABLE.flag_overrides('sim_node', remove_ros_args(argv)[1:])  # it has none: refuses any
     return spin_node('sim_node', SimNode, args, until=lambda node: node.done)
 
 

@@ -21,11 +21,10 @@ from gyre_agent.contract.readings import Readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.env import NavigationCore, check_actions
-from gyre_sim.episodes import PIN_KEYS, draw_episode, get_preset
+from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, draw_episode, get_preset
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
 MODES = ('lockstep', 'realtime')
-RANGE_KEYS = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,16 +173,19 @@ class Simulator:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""
         return self.core.last_readings.velocity[0] + self.last_applied
 
+    def summary(self, steps: int, hits: int, success: bool) -> dict[str, Any]:
+        """The record of the running episode after `steps` steps (sim_node's summary line)."""
+        return {'episode': self.episode_index, 'steps': steps,
+                'return': float(self.totals[0]), 'distance_cost': float(self.totals[1]),
+                'control_cost': float(self.totals[2]), 'hits': hits, 'success': success,
+                'start': list(self.info.start), 'goal': list(self.info.goal),
+                'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega}
+
     def abort(self, reason: str, counts: bool = True) -> dict[str, Any]:
         """End the running episode before its horizon; its summary says why and how far it
         got (not a success, whatever its hits). counts: it takes one of the `episodes` (a
         timeout does; an episode a reset replaced does not)."""
-        summary = {'episode': self.episode_index, 'steps': self.k,
-                   'return': float(self.totals[0]), 'distance_cost': float(self.totals[1]),
-                   'control_cost': float(self.totals[2]),
-                   'hits': int(self.core.hits[0]), 'success': False, 'aborted': reason,
-                   'start': list(self.info.start), 'goal': list(self.info.goal),
-                   'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega}
+        summary = {**self.summary(self.k, int(self.core.hits[0]), False), 'aborted': reason}
         if counts:
             self.finished.append(summary)
         return summary
@@ -197,12 +199,6 @@ class Simulator:
         self.totals += terms
         done = self.k >= self.info.horizon
         if done:
-            hits = int(info['hits'][0])
-            self.finished.append({
-                'episode': self.episode_index, 'steps': self.info.horizon,
-                'return': float(self.totals[0]),
-                'distance_cost': float(self.totals[1]), 'control_cost': float(self.totals[2]),
-                'hits': hits, 'success': bool(info['is_success'][0]),
-                'start': list(self.info.start), 'goal': list(self.info.goal),
-                'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega})
+            self.finished.append(self.summary(self.info.horizon, int(info['hits'][0]),
+                                              bool(info['is_success'][0])))
         return StepResult(*terms, self.last_applied, done)

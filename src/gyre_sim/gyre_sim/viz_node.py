@@ -16,15 +16,16 @@ is no display).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 import time
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.serialization import deserialize_message
+from rclpy.utilities import remove_ros_args
 
-from gyre_agent.base_node import (READINGS_QOS, GyreNode, print_help, qos_profile, spin_node,
-                                  topic_class)
+from gyre_agent.base_node import (READINGS_QOS, GyreNode, Param, ParamTable, print_help,
+                                  qos_profile, spin_node, topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_sim import viz
@@ -32,29 +33,37 @@ from gyre_sim import viz
 POLL_PERIOD = 0.1
 BEST_EFFORT_READINGS_QOS = qos_profile(dataclasses.replace(topics.READINGS, reliable=False))
 
-PARAMETERS = [
-    # name, default, description
-    ('sink', 'auto', 'rerun sink: auto (spawn with a display, else save), save, spawn, '
-                     'connect, serve'),
-    ('target', '', 'save: the .rrd path (empty: gyre_viz.rrd); connect: the viewer url (empty: '
-                   'the default one); serve: the gRPC port (empty: 9876; web page on 9090)'),
-    ('field_nx', viz.VizConfig.field_nx, 'columns of the vorticity image'),
-    ('field_period', viz.VizConfig.field_period, 'sim seconds between field refreshes'),
-    ('arrows_nx', viz.VizConfig.arrows_nx, 'flow arrows per row'),
-    ('flush_every', viz.VizConfig.flush_every, 'most steps buffered before they are sent'),
-    ('flush_seconds', viz.VizConfig.flush_seconds, 'wall seconds after which they are sent'),
-    ('arrow_seconds', viz.VizConfig.arrow_seconds, 'arrows: velocity times this many seconds'),
-    ('blueprint_tabs', viz.VizConfig.blueprint_tabs, 'most recent episodes with a tab in the '
-                                                      'blueprint (older ones stay recorded)'),
-    ('field_max_hz', 10.0, 'most field refreshes per wall second (0: every field_period)'),
-    ('bind', '127.0.0.1', 'serve: the interface the data server listens on (0.0.0.0: all, '
-                          'for viewers on other machines; there is no authentication)'),
-    ('web_viewer', True, 'serve: also host the web viewer app on port 9090'),
-    ('reliable', False, 'odom QoS: reliable (every step, also when the viewer falls behind; '
-                        'the loop pays for the acknowledgements) or best effort (default)'),
-    ('poll_period', POLL_PERIOD, 'wall seconds between takes of the queued odom messages '
-                                 '(0: one callback per message, which costs the loop more CPU)'),
-]
+C = viz.VizConfig
+# every parameter is read when the node starts (a later change would have no effect)
+Start = functools.partial(Param, read_only=True)
+TABLE = ParamTable([
+    Start('sink', 'str', 'auto', 'rerun sink: auto (spawn with a display, else save), save, '
+          'spawn, connect, serve', choices=viz.SINKS),
+    Start('target', 'str', '', 'save: the .rrd path (empty: gyre_viz.rrd); connect: the viewer '
+          'url (empty: the default one); serve: the gRPC port (empty: 9876; web page on 9090)'),
+    Start('field_nx', 'int', C.field_nx, 'columns of the vorticity image', low=2, high=2000),
+    Start('field_period', 'float', C.field_period, 'sim seconds between field refreshes',
+          low=1e-3, high=1e6),
+    Start('arrows_nx', 'int', C.arrows_nx, 'flow arrows per row', low=2, high=200),
+    Start('flush_every', 'int', C.flush_every, 'most steps buffered before they are sent',
+          low=1, high=10**6),
+    Start('flush_seconds', 'float', C.flush_seconds, 'wall seconds after which they are sent',
+          low=0.0, high=3600.0),
+    Start('arrow_seconds', 'float', C.arrow_seconds, 'arrows: velocity times this many seconds',
+          low=0.0, high=1e3),
+    Start('blueprint_tabs', 'int', C.blueprint_tabs, 'most recent episodes with a tab in the '
+          'blueprint (older ones stay recorded)', low=1, high=1000),
+    Start('field_max_hz', 'float', 10.0, 'most field refreshes per wall second (0: every '
+          'field_period)', low=0.0, high=1e3),
+    Start('bind', 'str', '127.0.0.1', 'serve: the interface the data server listens on '
+          '(0.0.0.0: all, for viewers on other machines; there is no authentication)'),
+    Start('web_viewer', 'bool', True, 'serve: also host the web viewer app on port 9090'),
+    Start('reliable', 'bool', False, 'odom QoS: reliable (every step, also when the viewer '
+          'falls behind; the loop pays for the acknowledgements) or best effort (default)'),
+    Start('poll_period', 'float', POLL_PERIOD, 'wall seconds between takes of the queued odom '
+          'messages (0: one callback per message, which costs the loop more CPU)', low=0.0,
+          high=1.0),
+])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,9 +80,7 @@ class VizNodeConfig:
 class VizNode(GyreNode):
     def __init__(self) -> None:
         super().__init__('viz_node')
-        for name, default, description in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        self.config = self._read_config()
+        self.config = self._read_config(self.declare_table(TABLE))  # ValueError: exit 2
         ns = self.get_namespace().strip('/')
         self.namespace = ns
         self.rec = viz.open_recording('gyre', self.config.sink, self.config.target,
@@ -113,10 +120,7 @@ class VizNode(GyreNode):
         where = self.config.target if self.config.sink in ('auto', 'save') else ''
         self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
 
-    def _read_config(self) -> VizNodeConfig:
-        p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
-        if p['sink'] not in viz.SINKS:
-            raise ValueError(f"sink = {p['sink']!r} is not one of {viz.SINKS}")
+    def _read_config(self, p: dict) -> VizNodeConfig:
         cfg = viz.VizConfig(field_nx=int(p['field_nx']), field_period=float(p['field_period']),
                             arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
                             flush_seconds=float(p['flush_seconds']),
@@ -124,11 +128,8 @@ class VizNode(GyreNode):
                             blueprint_tabs=int(p['blueprint_tabs']),
                             field_max_hz=float(p['field_max_hz']))
         target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
-        poll = float(p['poll_period'])
-        if not 0 <= poll <= 1:
-            raise ValueError(f'poll_period = {poll} must be in [0, 1] s')
-        return VizNodeConfig(p['sink'], target, cfg, poll, bool(p['reliable']), str(p['bind']),
-                             bool(p['web_viewer']))
+        return VizNodeConfig(p['sink'], target, cfg, p['poll_period'], p['reliable'], p['bind'],
+                             p['web_viewer'])
 
     # ---------------------------------------------------------------- topics
     def _on_odom(self, data: bytes) -> None:
@@ -176,9 +177,9 @@ class VizNode(GyreNode):
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
-    if print_help('viz_node', __doc__, [(n, type(d).__name__, d, desc, False)
-                                         for n, d, desc in PARAMETERS], argv):
+    if print_help('viz_node', __doc__, TABLE.help_rows(), argv):
         return 0
+    TABLE.flag_overrides('viz_node', remove_ros_args(argv)[1:])  # it has none: refuses any
     viz.disable_analytics()
     return spin_node('viz_node', VizNode, args, on_exit=lambda node: node.close())
 

@@ -3,7 +3,6 @@ the tests and `gyre bench ros`), under the localhost rule with a domain of their
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import pathlib
 import signal
@@ -12,6 +11,8 @@ import sys
 import tempfile
 import time
 from typing import Iterator, Sequence
+
+from gyre_trainer.jsonl import read_records
 
 _domain_counter = 0
 
@@ -168,4 +169,4 @@ def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0
                                           log_path(work / 'logs', len(cmds) - 1, sim)))
         if extra:
             time.sleep(1.0)  # let a recorder take in the last messages still in flight
-    return [json.loads(line) for line in summary.read_text().splitlines()]
+    return read_records(summary)

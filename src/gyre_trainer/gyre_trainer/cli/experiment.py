@@ -37,7 +37,7 @@ def cmd_experiment(args) -> int:
                          ray=args.ray, group_by=args.group_by,
                          cpus_per_task=args.cpus_per_task, ray_cpus=args.ray_cpus)
         t0 = time.perf_counter()
-        results = exp.run(baselines_only=args.baselines_only)
+        results = exp.run(baselines_only=args.baselines_only, report_only=args.report_only)
     except (CheckpointError, FileNotFoundError, ValueError) as e:
         raise CliError(str(e)) from None
     finally:
@@ -83,8 +83,9 @@ def format_estimate(e: dict) -> str:
         if 'slice' in d:
             sl = d['slice']
             lines.append(f"{device}: a {sl['episodes']}-episode slice of the grid trained for "
-                         f"real in {sl['wall_s']:.0f} s: {sl['s_per_warmup_round']:.2f} s per warm-up "
-                         f"round, {sl['s_per_training_round']:.2f} s per training round -> "
+                         f"real in {sl['wall_s']:.0f} s: {sl['s_per_warmup_round']:.2f} s per "
+                         f"warm-up round, {sl['s_per_training_round']:.2f} s per training round "
+                         "-> "
                          f"about {_span(sl['training_hours'])} of training")
         for by, r in e['ray'].get(device, {}).items():
             hours = sorted(r['group_hours'].values())
@@ -126,6 +127,10 @@ def add_parsers(sub, presets: list[str]) -> None:
                    help='run only the stages that need no agent: straight, flow_compensating '
                    'and the oracle on the test set under both presets, and the controllers\' '
                    'robustness (e.g. while the grid still trains); the full run reuses them')
+    x.add_argument('--report-only', action='store_true',
+                   help='train and evaluate nothing: render results.json, results.md, report.md '
+                   'and the figures again from the records in --out (a committed results '
+                   'folder keeps its evaluated actors in policies/ only)')
     add_device_flags(x, graph=False)
     ray = x.add_argument_group('Ray (gyre_trainer.experiments.cluster; docs/training.md)')
     ray.add_argument('--ray', nargs='?', const='local', metavar='ADDRESS',

@@ -12,19 +12,22 @@ by the header stamps, not by the log time. The output is one standard rosbag2 di
 ...). At every episode end
 start the current MCAP chunk is closed and flushed, and so is whatever arrived before a pause
 of 0.5 s: after a SIGKILL mid-stream the episodes before the last one or two are on disk, after
-the stream stopped everything is. SIGINT or SIGTERM closes the bag cleanly.
+the stream stopped everything is. SIGINT or SIGTERM closes the bag cleanly. Every flag is
+also a ROS parameter (out, split_size_mb, split_duration, topics, poll_period: -p, a params
+file, a launch file's parameters=).
 """
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 import time
 
+from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import Writer
 
-from gyre_agent.base_node import LATCHED_QOS, READINGS_QOS, GyreNode, spin_node, topic_class
+from gyre_agent.base_node import (LATCHED_QOS, READINGS_QOS, GyreNode, Param, ParamTable,
+                                  print_help, spin_node, topic_class)
 from gyre_agent.contract import topics
 from gyre_trainer.data.mcap import open_writer, typestore
 
@@ -96,10 +99,41 @@ class BagSink:
             self.writer = None
 
 
+TABLE = ParamTable([
+    Param('out', 'str', '', 'the bag directory to create (never overwritten)', read_only=True,
+          flag=True),
+    Param('split_size_mb', 'float', 0.0, 'start a new part at this size in MiB (0: never)',
+          low=0.0, high=1e6, read_only=True, flag=True),
+    Param('split_duration', 'float', 0.0, 'start a new part after this many wall seconds (0: '
+          'never)', low=0.0, high=1e9, read_only=True, flag=True),
+    Param('topics', 'strs', topics.recorded(), 'contract topics to record (default: all)',
+          read_only=True, choices=tuple(topics.recorded()), flag=True),
+    Param('poll_period', 'float', 0.05, 'wall seconds between takes of the queued messages '
+          '(0: a callback per message, which costs more CPU)', low=0.0, high=1.0,
+          read_only=True, flag=True),
+])
+
+
 class RecorderNode(GyreNode):
-    def __init__(self, sink: BagSink, names: list[str], poll_period: float = 0.05) -> None:
-        super().__init__('recorder_node')
-        self.sink = sink
+    def __init__(self, overrides: list[Parameter] | None = None) -> None:
+        super().__init__('recorder_node', parameter_overrides=overrides or [])
+        values = self.declare_table(TABLE)  # ValueError: exit 2, before anything is written
+        if not values['out']:
+            raise ValueError('parameter out (--out): the bag directory to create is needed')
+        names, poll_period = values['topics'], values['poll_period']
+        try:
+            self.sink = BagSink(pathlib.Path(values['out']),
+                                int(values['split_size_mb'] * 2**20), values['split_duration'])
+        except OSError as e:  # it exists, or its folder cannot be written
+            raise ValueError(f'parameter out = {values["out"]!r}: {e}') from None
+        try:
+            self._subscribe(names, poll_period)
+        except BaseException:
+            self.sink.close()
+            raise
+
+    def _subscribe(self, names: list[str], poll_period: float) -> None:
+        sink = self.sink
         self.latched_cache: dict[str, tuple[str, bytes]] = {}
         self._checkpoint_in = 0
         self._checkpoint_due = False
@@ -176,34 +210,12 @@ class RecorderNode(GyreNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = remove_ros_args(args if args is not None else sys.argv)[1:]
-    p = argparse.ArgumentParser(prog='recorder_node', description=__doc__.split('\n')[0])
-    p.add_argument('--out', required=True, help='bag directory to create')
-    p.add_argument('--split-size-mb', type=float, default=0.0, help='split at this size')
-    p.add_argument('--split-duration', type=float, default=0.0, help='split after seconds')
-    p.add_argument('--topics', nargs='+', default=topics.recorded(), choices=topics.recorded(),
-                   help='contract topics to record (default: all)')
-    p.add_argument('--poll-period', type=float, default=0.05,
-                   help='wall seconds between takes of the queued messages (0: a callback per '
-                        'message, which costs more CPU)')
-    opts = p.parse_args(argv)
-    if not 0 <= opts.poll_period <= 1:
-        p.error(f'--poll-period {opts.poll_period}: must be in [0, 1] s')
-    try:
-        sink = BagSink(pathlib.Path(opts.out), int(opts.split_size_mb * 2**20),
-                       opts.split_duration)
-    except (FileExistsError, OSError) as e:
-        print(f'recorder_node: {e}', file=sys.stderr)
-        return 2
-
-    def make_node() -> RecorderNode:
-        try:
-            return RecorderNode(sink, opts.topics, opts.poll_period)
-        except BaseException:
-            sink.close()
-            raise
-
-    return spin_node('recorder_node', make_node, args, on_exit=lambda node: node.close())
+    argv = sys.argv if args is None else args
+    if print_help('recorder_node', __doc__, TABLE.help_rows(), argv):
+        return 0
+    overrides = TABLE.flag_overrides('recorder_node', remove_ros_args(argv)[1:])
+    return spin_node('recorder_node', lambda: RecorderNode(overrides), args,
+                     on_exit=lambda node: node.close())
 
 
 if __name__ == '__main__':

@@ -11,6 +11,7 @@ from typing import Any, Sequence
 from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_sim.episodes import get_preset
 from gyre_trainer.configs import TD3Config
+from gyre_trainer.jsonl import read_records
 from gyre_trainer.labels import AgentSpec
 
 CONTROLLERS = ('straight', 'flow_compensating')
@@ -146,10 +147,10 @@ def trainer_finished(run_dir: pathlib.Path, agents: Sequence[AgentSpec], episode
         path = run_dir / a.label / 'metrics.jsonl'
         if not path.exists() or not (run_dir / a.label / 'policy.pt').exists():
             return False
-        lines = path.read_text().splitlines()
         try:
-            if not lines or json.loads(lines[-1])['episode'] != episodes - 1:
-                return False
-        except (json.JSONDecodeError, KeyError):
+            rows = read_records(path)
+        except ValueError:
+            return False
+        if not rows or rows[-1].get('episode') != episodes - 1:
             return False
     return True

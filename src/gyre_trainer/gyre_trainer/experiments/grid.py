@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
-import os
 import pathlib
 import shutil
 import time
@@ -35,27 +33,15 @@ import torch
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
-from gyre_trainer.experiments import stats
-from gyre_trainer.evaluation import evaluate
-from gyre_trainer.progress import progress
 from gyre_trainer.configs import TD3Config
-from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, READ_AT,
-                                              TEST_SET, THRESHOLDS, grid_agents, group_of,
-                                              trainer_finished, training_groups)
+from gyre_trainer.evaluation import evaluate
+from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, TEST_SET,
+                                              grid_agents, trainer_finished, training_groups)
+from gyre_trainer.experiments.results import collect_results, read_json, write_json
+from gyre_trainer.jsonl import read_records, write_records
 from gyre_trainer.labels import AgentSpec
+from gyre_trainer.progress import progress
 from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
-
-def _write_json(path: pathlib.Path, data: Any) -> None:
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(data, indent=2) + '\n')
-    os.replace(tmp, path)
-
-
-def _read_json(path: pathlib.Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return None
 
 
 def _sha256(path: pathlib.Path) -> str:
@@ -66,27 +52,8 @@ def _bits(success: np.ndarray) -> str:
     return ''.join('1' if s else '0' for s in np.asarray(success, bool))
 
 
-def success_of(record: dict) -> np.ndarray:
-    """Per-episode successes of an eval or baseline record."""
-    return np.frombuffer(record['success_bits'].encode(), np.uint8) == ord('1')
-
-
 def _log(msg: str) -> None:
     print(f'# {time.strftime("%H:%M:%S")} {msg}', flush=True)
-
-
-def _jsonl(path: pathlib.Path) -> list[dict]:
-    """The complete JSON lines of a file (a torn last line of a running trainer is left
-    out)."""
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-    return out
 
 
 class Experiment:
@@ -142,7 +109,7 @@ class Experiment:
         return self.run_dir(a) / a.label
 
     # ---------------------------------------------------------------- stages
-    def run(self, baselines_only: bool = False) -> dict | None:
+    def run(self, baselines_only: bool = False, report_only: bool = False) -> dict | None:
         """Every stage, each skipped where its outputs are there, then the results and
         the report. baselines_only: only the stages that need no agent (the baselines
         under both presets, the controllers' robustness), e.g. while the grid still
@@ -152,7 +119,7 @@ class Experiment:
         meta = self.out / 'experiment.json'
         spec = {'grid': self.grid, 'budget': self.budget.training(), 'preset': self.preset,
                 'agents': [a.label for a in self.agents]}
-        old = _read_json(meta)
+        old = read_json(meta)
         layout = {'ray_groups': self.group_by}
         if old is not None and old.get('ray_groups') != self.group_by:
             was, now = old.get('ray_groups'), self.group_by
@@ -171,20 +138,38 @@ class Experiment:
                 raise ValueError(f'{self.out} holds an experiment with another grid, budget, '
                                  'preset or agents; choose another --out')
             old['budget_spec'] = dataclasses.asdict(self.budget)
-            _write_json(meta, old)
+            write_json(meta, old)
         else:
-            _write_json(meta, {**spec, **layout,
+            write_json(meta, {**spec, **layout,
                                'budget_spec': dataclasses.asdict(self.budget),
                                'command': self.command,
                                'train_from': str(self.train_from) if self.train_from else None})
         # wall time spent in each stage, summed over resumed invocations (a skipped stage adds
         # 0; an interrupted one adds what it ran)
         timings_path = self.out / 'stage_wall_s.json'
-        self.timings = _read_json(timings_path) or {}
+        self.timings = read_json(timings_path) or {}
+        if report_only:  # a committed results folder: its records, rendered again
+            missing = [str(p) for a in self.agents for p in (
+                self.out / 'eval' / f'{a.label}.json', self.agent_dir(a) / 'metrics.jsonl')
+                if not p.exists()]
+            if missing:
+                raise FileNotFoundError(f'--report-only: {self.out} lacks {missing[:3]}'
+                                        f'{" and more" if len(missing) > 3 else ""}')
+            # the report describes the run that made the records, not this rendering of them
+            made = read_json(self.out / 'results.json') or old
+            if made is not None:
+                self.command = made.get('command', self.command)
+                self.train_from = pathlib.Path(made['train_from']) if made.get('train_from') \
+                    else None
+            results = self.collect()
+            from gyre_trainer.experiments.report import write_outputs  # noqa: PLC0415
+            write_outputs(self, results)
+            return results
         stages = [('baselines', self.baselines), ('other_preset', self.other_preset),
                   ('robustness', lambda: self.robustness(with_agents=not baselines_only))]
         if not baselines_only:
             stages[:0] = [('train', self.train), ('evaluate_agents', self.evaluate_agents)]
+            stages.append(('trajectory', self.trajectory))
         for name, stage in stages:
             t0 = time.perf_counter()
             try:
@@ -192,7 +177,7 @@ class Experiment:
             finally:
                 self.timings[name] = round(self.timings.get(name, 0.0)
                                            + time.perf_counter() - t0, 1)
-                _write_json(timings_path, self.timings)
+                write_json(timings_path, self.timings)
         if baselines_only:
             return None
         results = self.collect()
@@ -250,18 +235,17 @@ class Experiment:
         for a in self.agents:
             (dst / a.label).mkdir(exist_ok=True)
             for name in ('metrics.jsonl', 'evals.jsonl'):
-                rows = _jsonl(src / a.label / name)
-                (dst / a.label / name).write_text(''.join(json.dumps(r) + '\n' for r in rows))
+                write_records(dst / a.label / name, read_records(src / a.label / name))
             for name in ('policy.pt', 'best.pt'):
                 if (src / a.label / name).exists():
                     shutil.copyfile(src / a.label / name, dst / a.label / name)
-        done = min(len(_jsonl(dst / a.label / 'metrics.jsonl')) for a in self.agents)
+        done = min(len(read_records(dst / a.label / 'metrics.jsonl')) for a in self.agents)
         _log(f'train: copied {len(self.agents)} agents from {src} ({done} episodes each)')
 
     def _check_trained_as_budget(self, src: pathlib.Path) -> None:
         """--train-from: the run must have been trained with this budget's TD3 settings,
         preset and validation, or the report would describe another training."""
-        meta = _read_json(src / 'run.json')
+        meta = read_json(src / 'run.json')
         if meta is None:
             return  # a folder of actors and logs only: nothing to check against
         diffs = changed_settings(meta, {
@@ -287,14 +271,14 @@ class Experiment:
         ckpt = self.policy_path(a)
         if ckpt.exists():
             return ckpt, _sha256(ckpt)
-        record = _read_json(self.out / 'eval' / f'{a.label}.json') or {}
+        record = read_json(self.out / 'eval' / f'{a.label}.json') or {}
         if self.kept_policy(a).exists() and record.get('policy_sha256'):
             return self.kept_policy(a), record['policy_sha256']
         raise FileNotFoundError(f'{ckpt}: the agent has no {ckpt.name} to evaluate (and no '
                                 f'evaluated copy in {self.kept_policy(a)})')
 
     def trained_episodes(self, a: AgentSpec) -> int:
-        rows = _jsonl(self.agent_dir(a) / 'metrics.jsonl')
+        rows = read_records(self.agent_dir(a) / 'metrics.jsonl')
         return rows[-1]['episode'] + 1 if rows else 0
 
     def _map(self, method: str, items: Sequence) -> list:
@@ -328,7 +312,7 @@ class Experiment:
         n = self.budget.eval_episodes
         path = self.out / 'eval' / f'{a.label}.json'
         ckpt, sha = self.actor_of(a)
-        old = _read_json(path)
+        old = read_json(path)
         if old and old.get('policy_sha256') == sha and old.get('episodes') == n and \
                 'success_bits' in old and self.kept_policy(a).exists():
             return False
@@ -344,7 +328,7 @@ class Experiment:
                 abs(old['success_rate'] - rec['success_rate']) > 1e-12:
             _log(f'eval: {a.label} now {rec["success_rate"]:.4f}, was '
                  f'{old["success_rate"]:.4f} (same actor file and set)')
-        _write_json(path, rec)
+        write_json(path, rec)
         policy.metadata['trained_episodes'] = rec['trained_episodes']
         policy.metadata['evaluation'] = {'heldout_test': res.summary(),
                                          'set': rec['set'], 'command': self.command}
@@ -361,13 +345,13 @@ class Experiment:
         n = self.budget.oracle_episodes if name == 'oracle' else self.budget.eval_episodes
         actor = make_controller(name)
         config = dataclasses.asdict(actor.cfg) if name == 'oracle' else {}
-        old = _read_json(path)
+        old = read_json(path)
         if old and old.get('episodes') == n and old.get('config', {}) == config and \
                 'success_bits' in old:
             return
         t0 = time.perf_counter()
         res = evaluate(actor, preset, n, name=name)
-        _write_json(path, {**res.summary(), 'preset': preset, 'config': config,
+        write_json(path, {**res.summary(), 'preset': preset, 'config': config,
                            'set': {'name': TEST_SET, 'episodes': n},
                            'wall_s': round(time.perf_counter() - t0, 1),
                            'success_bits': _bits(res.success)})
@@ -422,7 +406,7 @@ class Experiment:
         agent = next((a for a in self.agents if a.label == label), None)
         ckpt, sha = self.actor_of(agent) if agent is not None else (None, None)
         path = self.out / 'robustness' / f'{label}.json'
-        old = _read_json(path)
+        old = read_json(path)
         if old is not None and old.get('policy_sha256') == sha:  # None: a controller
             return
         actor = Policy.load(ckpt) if ckpt is not None else make_controller(label)
@@ -432,125 +416,29 @@ class Experiment:
             res[cond] = evaluate(actor, name=label, **kw).summary()
         if sha is not None:
             res['policy_sha256'] = sha
-        _write_json(path, res)
+        write_json(path, res)
 
-    # ---------------------------------------------------------------- results
+    def trajectory(self) -> None:
+        """figures/trajectory_velhist_vs_naive.png: the first test episode of the first
+        velocity-history and naive agents (blind, M = 10) over the flow, unless it is there
+        for these actors."""
+        first = {a.spec.kind: a for a in reversed(self.agents) if not a.spec.with_params
+                 and (not a.spec.is_history or a.spec.memory == 10)}
+        shown = [first[k] for k in ('velocity_history', 'naive') if k in first]
+        if not shown:
+            return
+        (self.out / 'figures').mkdir(exist_ok=True)
+        figure = self.out / 'figures' / 'trajectory_velhist_vs_naive.png'
+        stamp = self.out / 'figures' / 'trajectory.json'
+        shas = {a.label: self.actor_of(a)[1] for a in shown}
+        if figure.exists() and read_json(stamp) == shas:
+            return
+        from gyre_trainer.experiments import plots  # noqa: PLC0415 - matplotlib
+        traces = [evaluate(Policy.load(self.actor_of(a)[0]), self.preset, 1, name=a.label,
+                           keep_trace=True) for a in shown]
+        plots.plot_trajectories(figure, traces, 0)
+        write_json(stamp, shas)
+
     def collect(self) -> dict:
-        """results.json: per agent group the held-out statistics over seeds, the paper's
-        training metric, learning speed; the comparisons the claims rest on; baselines."""
-        evals = {a.label: _read_json(self.out / 'eval' / f'{a.label}.json') for a in self.agents}
-        groups: dict[str, list[AgentSpec]] = {}
-        for a in self.agents:
-            groups.setdefault(group_of(a), []).append(a)
-        rows = {g: self._group_row(g, members, evals) for g, members in groups.items()}
-        baselines = {n: _read_json(self.out / 'baselines' / f'{n}.json') for n in BASELINES}
-        other = {n: _read_json(self.out / 'baselines' / f'{n}@{self.other}.json')
-                 for n in BASELINES}
-        comparisons = self._comparisons(groups, evals, rows, baselines)
-        robust = {p.stem: json.loads(p.read_text())
-                  for p in sorted((self.out / 'robustness').glob('*.json'))}
-        strip = (lambda r: {k: v for k, v in r.items() if k != 'success_bits'})
-        b = self.budget
-        results = {
-            'grid': self.grid, 'budget': b.name, 'preset': self.preset,
-            'test_set': {'name': TEST_SET, 'episodes': b.eval_episodes},
-            'validation': ({'name': 'validation', 'episodes': b.validation_episodes,
-                            'every': b.eval_every} if b.eval_every else None),
-            'actor': b.actor, 'equivalence_margin': stats.EQUIVALENCE_MARGIN,
-            'agents': list(rows.values()), 'per_agent': {k: strip(v) for k, v in evals.items()},
-            'comparisons': comparisons,
-            'baselines': {k: strip(v) for k, v in baselines.items()},
-            'other_preset': {'preset': self.other,
-                             'baselines': {k: strip(v) for k, v in other.items()}},
-            'robustness': robust, 'budget_spec': dataclasses.asdict(b),
-            'stage_wall_s': self.timings, 'command': self.command,
-            'train_from': str(self.train_from) if self.train_from else None,
-            'train_command': (_read_json(self.run_dir(self.agents[0]) / 'run.json')
-                              or {}).get('command'),
-            'ray_groups': ({g: [a.label for a in m] for g, m in self.groups.items()}
-                           if self.groups is not None else None),
-        }
-        from gyre_trainer.experiments.report import judge_claims  # noqa: PLC0415 - its figures
-        # need matplotlib, judge_claims does not
-        results['claims'] = judge_claims(results)
-        _write_json(self.out / 'results.json', results)
-        return results
-
-    def _group_row(self, group: str, members: Sequence[AgentSpec], evals: dict) -> dict:
-        spec = members[0].spec
-        seeds = [a.seed for a in members]
-        ev = [evals[a.label] for a in members]
-        per_seed_cost = {k: [float(e[f'mean_{k}']) for e in ev]
-                         for k in ('distance_cost', 'control_cost', 'return')}
-        metrics = [_jsonl(self.agent_dir(a) / 'metrics.jsonl') for a in members]
-        valid = [_jsonl(self.agent_dir(a) / 'evals.jsonl') for a in members]
-        trained = [len(m) for m in metrics]
-        ma200: dict[str, dict] = {}
-        for at in [*READ_AT, 'end']:
-            e = min(trained) if at == 'end' else at
-            if e == 0 or e > min(trained):
-                continue
-            vals = [float(m[e - 1]['success_ma200']) for m in metrics]
-            ma200[str(at)] = {'episode': e, 'per_seed': vals,
-                              'mean': stats.t_interval(vals).to_dict()}
-        learning = {}
-        if all(valid):
-            for th in THRESHOLDS:
-                reach = [stats.episodes_to_reach(v, th) for v in valid]
-                learning[str(th)] = {'per_seed': reach, 'censored_at': trained,
-                                     'mean': (stats.t_interval(reach).to_dict()
-                                              if None not in reach else None)}
-        return {'group': group, 'kind': spec.kind, 'memory': spec.memory,
-                'with_params': spec.with_params, 'seeds': seeds,
-                'labels': [a.label for a in members], 'trained_episodes': trained,
-                'actor_episodes': [e.get('actor_episodes') for e in ev],
-                'heldout': stats.seed_summary(seeds, [success_of(e) for e in ev]),
-                **{k: {'per_seed': v, 'mean': stats.t_interval(v).to_dict()}
-                   for k, v in per_seed_cost.items()},
-                'training_ma200': ma200, 'learning': learning}
-
-    def _comparisons(self, groups: dict[str, list[AgentSpec]], evals: dict, rows: dict,
-                     baselines: dict) -> dict:
-        """Every pair of groups of the same kind family that a claim can ask about: all pairs
-        of blind M = 10 kinds, each kind blind against with params, the memory sweep against
-        M = 10; success (paired on episodes), costs and learning speed."""
-        main = [g for g, m in groups.items() if not m[0].spec.with_params and
-                (not m[0].spec.is_history or m[0].spec.memory == 10)]
-        pairs = [(a, b) for i, a in enumerate(main) for b in main[i + 1:]]
-        for g, m in groups.items():
-            s = m[0].spec
-            if s.with_params:
-                blind = group_of(AgentSpec(dataclasses.replace(s, with_params=False), 0))
-                if blind in groups:
-                    pairs.append((g, blind))
-            elif s.is_history and s.memory != 10:
-                ten = group_of(AgentSpec(dataclasses.replace(s, memory=10), 0))
-                if ten in groups:
-                    pairs.append((ten, g))
-        out = {}
-        for a, b in pairs:
-            ma, mb = groups[a], groups[b]
-            sa, sb = [x.seed for x in ma], [x.seed for x in mb]
-            entry = {'a': a, 'b': b, 'success': stats.compare(
-                sa, [success_of(evals[x.label]) for x in ma],
-                sb, [success_of(evals[x.label]) for x in mb])}
-            for k in ('distance_cost', 'control_cost'):
-                entry[k] = stats.difference_of_means(sa, rows[a][k]['per_seed'],
-                                                     sb, rows[b][k]['per_seed']).to_dict()
-            for th, la in rows[a]['learning'].items():
-                lb = rows[b]['learning'].get(th)
-                if lb is not None:
-                    entry[f'episodes_to_{th}'] = stats.episodes_difference(
-                        sa, la['per_seed'], la['censored_at'],
-                        sb, lb['per_seed'], lb['censored_at'])
-            out[f'{a} vs {b}'] = entry
-        for g, m in groups.items():  # every group against the two classical baselines
-            for name in CONTROLLERS:
-                if baselines.get(name):
-                    succ = success_of(baselines[name])
-                    out[f'{g} vs {name}'] = {'a': g, 'b': name, 'success': stats.compare(
-                        [x.seed for x in m], [success_of(evals[x.label]) for x in m],
-                        [x.seed for x in m], [succ] * len(m))}
-        return out
-
-
+        """results.json from the stages' records (experiments.results)."""
+        return collect_results(self)

@@ -8,7 +8,6 @@
 """
 from __future__ import annotations
 
-import json
 import pathlib
 from typing import Sequence
 
@@ -19,6 +18,7 @@ from gyre_sim.flow import sample_grid
 from gyre_sim.reward import DELTA
 from gyre_sim.render import vorticity_limit
 from gyre_trainer.evaluation import EvalResult
+from gyre_trainer.jsonl import read_records
 from gyre_trainer.labels import group_label
 
 DPI = 100
@@ -85,12 +85,7 @@ def read_metrics(path: str | pathlib.Path) -> dict[str, np.ndarray]:
         path = path / 'metrics.jsonl'
     if not path.exists():
         raise FileNotFoundError(f'{path}: no such metrics file')
-    rows = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise ValueError(f'{path}:{n}: not a JSON line') from None
+    rows = read_records(path)
     if not rows:
         raise ValueError(f'{path}: no episodes recorded')
     keys = ('episode', 'return', 'distance_cost', 'control_cost', 'success_ma200')

@@ -1,217 +1,45 @@
-"""Tables, figures, the paper's claims judged, and the markdown report of an experiment grid.
+"""Tables, figures and the markdown report of an experiment grid, from its results.json
+alone: nothing here evaluates a policy (the grid's stages did). report.md is
+report_template.md with its fields filled; the claims are judged in experiments.claims.
 
 Two metrics, never in one column:
 - held-out success: deterministic actor on the test set (its name and size in every table);
   the statistics of gyre_trainer.stats with the seed as the unit;
 - the paper's metric: success as a moving average over 200 *training* episodes (exploration
   noise on), read at the paper's episode counts; the paper's numbers stand beside it only.
-
-judge_claims() needs no matplotlib; the figures import it lazily (gyre_trainer.plots).
 """
 from __future__ import annotations
 
+import importlib.resources
 import math
 import pathlib
+import string
 from typing import Any, Callable
 
 import numpy as np
 
-from gyre_trainer.experiments import plots, stats
-from gyre_trainer.labels import group_label, spec_label
+from gyre_trainer.experiments import plots
+from gyre_trainer.experiments.claims import LABELS, claims_markdown, display
+from gyre_trainer.experiments.claims import estimate_text as _est
+from gyre_trainer.labels import group_label
 
-LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
-          'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}
 # The paper's success rates (its training metric: moving average of 200 training episodes at
 # the end of 8,000), by (kind, with_params); history agents at M = 10.
 PAPER_SUCCESS = {('naive', False): 0.49, ('velocity', False): 0.60, ('vorticity', False): 0.58,
                  ('velocity_history', False): 0.71, ('vorticity_history', False): 0.60,
                  ('naive', True): 0.49, ('velocity', True): 0.49, ('vorticity', True): 0.54}
-NOT_JUDGED = 'not judged'
-
-
-def group_name(kind: str, memory: int | None = None, params: bool = False) -> str:
-    """The group label of an agent kind (labels.spec_label; history kinds at M = 10 unless
-    memory is given)."""
-    from gyre_agent.observations import ObservationSpec  # noqa: PLC0415
-    memory = memory or (10 if kind.endswith('_history') else 1)
-    return spec_label(ObservationSpec(kind, memory, params))
-
-
-def display(row: dict) -> str:
-    mem = f' M={row["memory"]}' if 'history' in row['kind'] else ''
-    return f'{LABELS[row["kind"]]}{mem}{" + params" if row["with_params"] else ""}'
+TEMPLATE = 'report_template.md'
+"""report.md's text, with ${name} fields filled by write_outputs (string.Template)."""
 
 
 def _rows(results: dict) -> dict[str, dict]:
     return {r['group']: r for r in results['agents']}
 
 
-def _num(x: float, digits: int) -> str:
-    return f'{x + 0.0:.{digits}f}'.replace('-0.' + '0' * digits, '0.' + '0' * digits) \
-        if digits else f'{x + 0.0:.0f}'.replace('-0', '0')
-
-
-def _est(d: dict | None, digits: int = 3) -> str:
-    if d is None:
-        return ''
-    if not math.isfinite(d['lo']):
-        return f'{_num(d["mean"], digits)} (one seed: no interval)'
-    return f'{_num(d["mean"], digits)} [{_num(d["lo"], digits)}, {_num(d["hi"], digits)}]'
-
-
 def _sorted_rows(results: dict) -> list[dict]:
     order = {k: i for i, k in enumerate(LABELS)}
     return sorted(results['agents'], key=lambda r: (r['with_params'], order[r['kind']],
                                                     r['memory']))
-
-
-# ----------------------------------------------------------------------------- claims
-def _difference(results: dict, a: str, b: str, metric: str) -> dict | None:
-    """Estimate dict of metric(A) - metric(B) from the comparisons, either orientation."""
-    cmp = results['comparisons']
-    if f'{a} vs {b}' in cmp:
-        entry = cmp[f'{a} vs {b}']
-        d = entry['success']['difference'] if metric == 'success' else entry.get(metric)
-        return d
-    if f'{b} vs {a}' in cmp:
-        entry = cmp[f'{b} vs {a}']
-        d = entry['success']['difference'] if metric == 'success' else entry.get(metric)
-        if d is None:
-            return None
-        if d.get('censored'):
-            return {**d, 'mean': None if d['mean'] is None else -d['mean'],
-                    'bound': {'at most': 'at least', 'at least': 'at most'}.get(d['bound']),
-                    'never_reached_a': d['never_reached_b'],
-                    'never_reached_b': d['never_reached_a'],
-                    'budget_a': d['budget_b'], 'budget_b': d['budget_a']}
-        return {**d, 'mean': -d['mean'], 'lo': -d['hi'], 'hi': -d['lo']}
-    return None
-
-
-def _censored_evidence(d: dict, a: str, b: str, metric: str) -> str:
-    """What a censored learning-speed difference says: who never reached the level, and the
-    one-sided bound on the difference where there is one."""
-    level = metric.removeprefix('episodes_to_')
-    never = [f'{name} seeds {", ".join(map(str, d[f"never_reached_{x}"]))} never reached '
-             f'{level} in {d[f"budget_{x}"]:,} episodes'
-             for x, name in (('a', a), ('b', b)) if d[f'never_reached_{x}']]
-    bound = (f'{a} - {b}: {METRIC_TEXT[metric]} {d["bound"]} {d["mean"]:+,.0f} (a censored '
-             f'seed counted at its budget; a bound, not an interval)'
-             if d['bound'] else f'{a} - {b}: no bound (censored on both sides)')
-    return f'{bound}; {"; ".join(never)}'
-
-
-METRIC_TEXT = {'success': 'held-out success', 'control_cost': 'control cost',
-               'distance_cost': 'distance cost', 'episodes_to_0.5': 'episodes to 0.5 validation',
-               'episodes_to_0.7': 'episodes to 0.7 validation'}
-
-
-def _test(results: dict, test: str, a: str, b: str, metric: str) -> tuple[str, str]:
-    """(verdict, evidence) of one pairwise test: 'beats' (higher success, or lower cost or
-    episodes) or 'equivalent' (success within the margin)."""
-    rows = _rows(results)
-    absent = [x for x in (a, b) if x not in rows]
-    if absent:
-        return NOT_JUDGED, f'{" and ".join(absent)} not in this grid'
-    d = _difference(results, a, b, metric)
-    if d is None:
-        why = 'no validation curve' if metric.startswith('episodes') else 'no comparison'
-        return NOT_JUDGED, f'{display(rows[a])} vs {display(rows[b])}: {why}'
-    if d.get('censored'):
-        return stats.UNRESOLVED, _censored_evidence(d, display(rows[a]), display(rows[b]),
-                                                     metric)
-    lower_better = metric != 'success'
-    if test == 'beats':
-        verdict = stats.superiority(d, higher_is_better=not lower_better)
-    else:
-        verdict = stats.equivalence(d, results.get('equivalence_margin',
-                                                   stats.EQUIVALENCE_MARGIN))
-    digits = {'success': 3, 'control_cost': 1, 'distance_cost': 1}.get(metric, 0)
-    return verdict, (f'{display(rows[a])} - {display(rows[b])}: {METRIC_TEXT[metric]} '
-                     f'{_est(d, digits)} ({d["method"]})')
-
-
-def _combine(verdicts: list[str]) -> str:
-    """All parts confirmed: confirmed; any contradicted: contradicted; else not resolved
-    (not judged when no part could be judged)."""
-    judged = [v for v in verdicts if v != NOT_JUDGED]
-    if not judged:
-        return NOT_JUDGED
-    if stats.CONTRADICTED in judged:
-        return stats.CONTRADICTED
-    if len(judged) == len(verdicts) and all(v == stats.CONFIRMED for v in judged):
-        return stats.CONFIRMED
-    return stats.UNRESOLVED
-
-
-def judge_claims(results: dict) -> list[dict]:
-    """The paper's claims (and one of ours), each judged from the comparisons: superiority
-    claims by stats.superiority, 'no difference' claims by stats.equivalence."""
-    g = group_name
-    vh, zh, v, z, n = (g('velocity_history'), g('vorticity_history'), g('velocity'),
-                       g('vorticity'), g('naive'))
-    blind = [vh, zh, v, z, n]
-    claims: list[tuple[str, list[tuple[str, str, str, str]]]] = [
-        ('Velocity history beats every other blind agent (paper: 0.71 against 0.49-0.60)',
-         [('beats', vh, o, 'success') for o in blind if o != vh]),
-        ('Memory helps velocity sensing: velocity history beats velocity (0.71 vs 0.60)',
-         [('beats', vh, v, 'success')]),
-        ('Memory gives vorticity sensing no edge: vorticity history and vorticity are '
-         'equivalent (0.60 vs 0.58)', [('equivalent', zh, z, 'success')]),
-        ('Vorticity and velocity agents succeed comparably (0.58 vs 0.60)',
-         [('equivalent', z, v, 'success')]),
-        ('The naive agent is the worst blind agent (0.49)',
-         [('beats', o, n, 'success') for o in blind if o != n]),
-        ('Sensing the flow beats the naive agent: velocity history beats naive',
-         [('beats', vh, n, 'success')]),
-        ('Velocity sensing is more energy-efficient: lower control cost than vorticity '
-         'sensing (velocity vs vorticity, velocity history vs vorticity history)',
-         [('beats', v, z, 'control_cost'), ('beats', vh, zh, 'control_cost')]),
-        ('Vorticity sensing gets closer to the target: lower distance cost than velocity '
-         'sensing (vorticity vs velocity, vorticity history vs velocity history)',
-         [('beats', z, v, 'distance_cost'), ('beats', zh, vh, 'distance_cost')]),
-        ('Global parameters leave the naive agent unaffected (0.49 both)',
-         [('equivalent', g('naive', params=True), n, 'success')]),
-        ('Global parameters decrease the velocity agent\'s success (0.60 -> 0.49)',
-         [('beats', v, g('velocity', params=True), 'success')]),
-        ('Global parameters decrease the vorticity agent\'s success (0.58 -> 0.54)',
-         [('beats', z, g('vorticity', params=True), 'success')]),
-        ('Global parameters decrease the history agents\' success',
-         [('beats', vh, g('velocity_history', params=True), 'success'),
-          ('beats', zh, g('vorticity_history', params=True), 'success')]),
-        ('M = 10 is the best memory of velocity history (against M = 5 and 15)',
-         [('beats', vh, g('velocity_history', 5), 'success'),
-          ('beats', vh, g('velocity_history', 15), 'success')]),
-        ('M = 10 is the best memory of vorticity history (against M = 5 and 15)',
-         [('beats', zh, g('vorticity_history', 5), 'success'),
-          ('beats', zh, g('vorticity_history', 15), 'success')]),
-        ('Vorticity learns faster than velocity (fewer episodes to 0.5 validation success)',
-         [('beats', z, v, 'episodes_to_0.5')]),
-        ('Ours: vorticity history learns faster than velocity history (episodes to 0.5 and '
-         '0.7 validation success)',
-         [('beats', zh, vh, 'episodes_to_0.5'), ('beats', zh, vh, 'episodes_to_0.7')]),
-        ('Velocity history learns fastest (paper: peak after about 3,000 episodes): fewer '
-         'episodes to 0.7 validation success than every other blind agent',
-         [('beats', vh, o, 'episodes_to_0.7') for o in blind if o != vh]),
-    ]
-    out = []
-    for text, tests in claims:
-        parts = [_test(results, *t) for t in tests]
-        verdicts = [p[0] for p in parts]
-        out.append({'claim': text, 'verdict': _combine(verdicts),
-                    'tests': [{'test': t[0], 'a': t[1], 'b': t[2], 'metric': t[3],
-                               'verdict': pv, 'evidence': ev}
-                              for t, (pv, ev) in zip(tests, parts)]})
-    return out
-
-
-def claims_markdown(results: dict) -> list[str]:
-    lines = []
-    for c in results['claims']:
-        lines.append(f'- "{c["claim"]}": **{c["verdict"]}**')
-        for t in c['tests']:
-            lines.append(f'  - {t["evidence"]}: {t["verdict"]}')
-    return lines
 
 
 # ----------------------------------------------------------------------------- tables
@@ -525,8 +353,7 @@ def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) 
 
 # ----------------------------------------------------------------------------- report
 def write_outputs(exp: Any, results: dict) -> None:
-    from gyre_agent.policy import Policy  # noqa: PLC0415
-    from gyre_trainer.evaluation import evaluate  # noqa: PLC0415
+    """results.md, the figures and report.md of an experiment, from its results and logs."""
     out = exp.out
     figs = out / 'figures'
     figs.mkdir(exist_ok=True)
@@ -550,13 +377,11 @@ def write_outputs(exp: Any, results: dict) -> None:
                                 ('A=', 'A', 'flow amplitude A (pinned)'),
                                 ('omega=', 'omega', 'omega range (rad/s)')):
         plot_robustness(figs / f'robustness_{name}.png', results, prefix, label)
-    first = {a.spec.kind: a for a in reversed(exp.agents) if not a.spec.with_params
-             and (not a.spec.is_history or a.spec.memory == 10)}
-    traj = [evaluate(Policy.load(exp.actor_of(first[k])[0]), exp.preset, 1,
-                     name=first[k].label, keep_trace=True)
-            for k in ('velocity_history', 'naive') if k in first]
-    plots.plot_trajectories(figs / 'trajectory_velhist_vs_naive.png', traj, 0)
-    b = exp.budget
+    (out / 'report.md').write_text(render_report(results, exp.budget, len(exp.agents), figs))
+
+
+def render_report(results: dict, b: Any, n_agents: int, figs: pathlib.Path) -> str:
+    """report_template.md with its fields filled from the results."""
     walls = results['stage_wall_s']
     trained = sorted({e for r in results['agents'] for e in r['trained_episodes']})
     span = f'{trained[0]} to {trained[-1]}' if len(trained) > 1 else f'{trained[0]}'
@@ -567,40 +392,27 @@ def write_outputs(exp: Any, results: dict) -> None:
     train_line = (f'Trained elsewhere (`--train-from {results["train_from"]}`) by: '
                   f'`{results["train_command"]}`' if results.get('train_from') else
                   'Trained by this command.')
-    lines = [f'# Experiment report: {results["grid"]} grid, preset `{results["preset"]}`, '
-             f'budget `{results["budget"]}`', '',
-             f'Command: `{results["command"]}`', '', train_line, '',
-             f'Grid: {len(exp.agents)} agents ({len(results["agents"])} kinds x seeds '
-             f'{", ".join(map(str, b.seeds))}), trained as one batch: '
-             f'{span} '
-             f'episodes each (budget {b.episodes}, {b.warmup_episodes} warm-up), UTD {b.utd:g}, '
-             f'{"bf16" if b.bf16 else "fp32"}, replay {b.buffer_size:,} transitions. Evaluated: '
-             f'{actor}, on {b.eval_episodes} held-out test episodes ({b.oracle_episodes} for the '
-             f'oracle), {b.robust_episodes} per robustness condition.', '',
-             f'Wall time of `gyre experiment` on this folder, summed over its runs (a stage '
-             f'found done adds nothing): {sum(walls.values()) / 3600:.2f} h; per stage (s): '
-             + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items()), '',
-             '## Held-out results (metric: deterministic held-out success)', '', table,
-             '## The paper\'s metric (training moving average)', '', training_table(results),
-             '## Comparisons', '', comparisons_table(results),
-             '## Learning speed', '', learning_table(results),
-             '## The paper\'s claims against ours', '',
-             f'Verdicts: "A beats B" is confirmed only when the 95% interval of A - B excludes 0 '
-             f'on A\'s side, contradicted when it excludes 0 on the other side, else not '
-             f'resolved; "no difference" claims are confirmed only when the whole interval lies '
-             f'within the equivalence margin of +-{results["equivalence_margin"]:.2f} and '
-             f'contradicted when it lies wholly outside it. A claim of several parts is '
-             f'confirmed when all are, contradicted when one is. Overlapping intervals never '
-             f'confirm. A learning-speed part where a seed never reached the level within its '
-             f'training has no interval (the count is censored): it is not resolved, and its '
-             f'evidence gives the one-sided bound with the censored seeds counted at their '
-             f'budget.', '', *claims_markdown(results), '',
-             '## The oracle', '',
-             'A cross-entropy sampling MPC with the exact flow model and the episode\'s '
-             'parameters (gyre_sim.oracle): a heuristic planner with full flow knowledge. What '
-             'it reaches is a lower bound on what full knowledge allows, not an upper bound on '
-             'what an agent can reach.', '', *oracle_lines(results), '',
-             '## Robustness (held-out success, mean over seeds)', '', robustness_table(results),
-             'Figures: ' + ', '.join(f'[{p.name}](figures/{p.name})'
-                                     for p in sorted(figs.glob('*.png'))), '']
-    (out / 'report.md').write_text('\n'.join(lines))
+    fields = {
+        'grid': results['grid'], 'preset': results['preset'], 'budget': results['budget'],
+        'command': results['command'], 'train_line': train_line,
+        'grid_line': (f'Grid: {n_agents} agents ({len(results["agents"])} kinds x seeds '
+                      f'{", ".join(map(str, b.seeds))}), trained as one batch: {span} '
+                      f'episodes each (budget {b.episodes}, {b.warmup_episodes} warm-up), UTD '
+                      f'{b.utd:g}, {"bf16" if b.bf16 else "fp32"}, replay {b.buffer_size:,} '
+                      f'transitions. Evaluated: {actor}, on {b.eval_episodes} held-out test '
+                      f'episodes ({b.oracle_episodes} for the oracle), {b.robust_episodes} per '
+                      'robustness condition.'),
+        'wall_line': ('Wall time of `gyre experiment` on this folder, summed over its runs (a '
+                      f'stage found done adds nothing): {sum(walls.values()) / 3600:.2f} h; per '
+                      'stage (s): ' + ', '.join(f'{k} {v:,.0f}' for k, v in walls.items())),
+        'heldout_table': results_table(results), 'training_table': training_table(results),
+        'comparisons_table': comparisons_table(results),
+        'learning_table': learning_table(results),
+        'margin': f'{results["equivalence_margin"]:.2f}',
+        'claims': '\n'.join(claims_markdown(results)),
+        'oracle': '\n'.join(oracle_lines(results)),
+        'robustness_table': robustness_table(results),
+        'figures': ', '.join(f'[{p.name}](figures/{p.name})' for p in sorted(figs.glob('*.png'))),
+    }
+    text = importlib.resources.files('gyre_trainer.experiments').joinpath(TEMPLATE).read_text()
+    return string.Template(text).substitute(fields)

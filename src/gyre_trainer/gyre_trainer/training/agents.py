@@ -37,7 +37,7 @@ def normalise(obs_list: Sequence[np.ndarray], loc: np.ndarray, scale: np.ndarray
 
 def export_policy(td3: BatchedTD3, i: int, spec: ObservationSpec, loc: np.ndarray,
                   scale: np.ndarray, metadata: dict) -> Policy:
-    """Agent i of a batch as a standalone Policy (DESIGN checkpoint format)."""
+    """Agent i of a batch as a standalone Policy (the checkpoint format of docs/design.md)."""
     hidden = (td3.cfg.hidden, td3.cfg.hidden)
     actor = ActorMLP(spec.dim, hidden, U_MAX)
     state = td3.actor_member(i)

@@ -10,7 +10,7 @@ Layout of an output folder runs/NAME:
   run.json                    agents, config, command (written once)
   <label>/metrics.jsonl       one line per finished training episode
   <label>/evals.jsonl         periodic evaluations on the validation set
-  <label>/policy.pt           latest actor (DESIGN checkpoint format)
+  <label>/policy.pt           latest actor (the checkpoint format of docs/design.md)
   <label>/best.pt             actor of the best validation success so far
   train_state.pt              full state for --resume (networks, targets, optimisers, RNGs,
                               counters, replay buffer)
@@ -41,6 +41,7 @@ from gyre_trainer.algo.replay import ReplayBuffer
 from gyre_trainer.algo.td3 import BatchedTD3, scale_action
 from gyre_trainer.configs import RunConfig, TD3Config
 from gyre_trainer.evaluation import evaluate
+from gyre_trainer.jsonl import read_records, write_records
 from gyre_trainer.progress import progress
 from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.agents import agent_normalisation, env_seeds, export_policy, normalise
@@ -216,17 +217,9 @@ class Trainer:
         for i in range(self.k):
             for name, key in (('metrics.jsonl', 'episode'), ('evals.jsonl', 'train_episodes')):
                 path = self._agent_dir(i) / name
-                if not path.exists():
-                    continue
-                keep = []
-                for line in path.read_text().splitlines():
-                    try:
-                        rec = json.loads(line)
-                    except json.JSONDecodeError:
-                        break  # a torn last line of a killed run
-                    if (rec[key] < done) if key == 'episode' else (rec[key] <= done):
-                        keep.append(line)
-                path.write_text(''.join(x + '\n' for x in keep))
+                if path.exists():  # a torn last line of a killed run is dropped with the rest
+                    write_records(path, [r for r in read_records(path) if (
+                        r[key] < done if key == 'episode' else r[key] <= done)])
 
     # ------------------------------------------------------------------ loop
     def start(self, resume: bool, restart: bool = False) -> None:
