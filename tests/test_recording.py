@@ -44,9 +44,10 @@ def in_process_transitions(spec, controller, seed, episodes, horizon=800):
     return {k: np.array(v) for k, v in out.items()}
 
 
-def record(tmp_path, episodes=2, seed=5, sim_params=None, horizon=800):
+def record(tmp_path, episodes=2, seed=5, sim_params=None, horizon=800, recorder_args=()):
     bag = tmp_path / 'bag'
-    rec = node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)])
+    rec = node_command('gyre_trainer.data.recorder_node', ['--out', str(bag),
+                                                           *recorder_args])
     rows = run_closed_loop(['--controller', 'flow_compensating'], episodes, seed,
                            sim_params={'wait_subscribers': 2, 'horizon': horizon,
                                        **(sim_params or {})},
@@ -79,6 +80,35 @@ def test_recording_is_lossless_for_several_kinds(recorded):
     np.testing.assert_allclose([r['return'] for r in rows],
                                [trans[0].reward[:800].sum(), trans[0].reward[800:].sum()],
                                rtol=1e-12)
+
+
+def test_the_metadata_says_jazzy_and_each_topics_offered_qos(recorded):
+    from rosbags.interfaces import QosDurability, QosReliability
+    from rosbags.rosbag2 import Reader
+    bag, _ = recorded
+    with Reader(bag) as reader:
+        assert reader.ros_distro == 'jazzy'
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    latched = {t for t, q in qos.items() if q[0].durability == QosDurability.TRANSIENT_LOCAL}
+    assert latched == {'/episode', '/goal_pose', '/flow/params'}
+    assert all(len(q) == 1 and q[0].reliability == QosReliability.RELIABLE
+               for q in qos.values())
+    assert qos['/odom'][0].depth == 1000 and qos['/episode'][0].depth == 1
+
+
+def test_a_zstd_recording_is_smaller_and_reads_the_same(recorded, tmp_path):
+    from rosbags.highlevel import AnyReader
+    bag, _ = record(tmp_path, episodes=1, seed=5, recorder_args=['--compression', 'zstd'])
+    plain = sum(f.stat().st_size for f in recorded[0].glob('*.mcap')) / 2  # 2 episodes
+    packed = sum(f.stat().st_size for f in bag.glob('*.mcap'))
+    assert packed < 0.5 * plain, (packed, plain)
+    trans, report = build_transitions(read_messages([bag]), SPECS[:1])
+    ref = in_process_transitions(SPECS[0], make_controller('flow_compensating'), 5, 1)
+    assert report['episodes_complete'] == 1 and np.array_equal(trans[0].obs, ref['obs'])
+    with AnyReader([bag]) as reader:  # a stock reader decompresses the chunks too
+        n = sum(1 for _ in reader.messages(connections=[
+            c for c in reader.connections if c.topic == '/odom']))
+    assert n == 801
 
 
 def test_builder_batches_replay_and_corrupt_messages(recorded, monkeypatch):

@@ -26,6 +26,7 @@ ARGS = {
     'real_time_factor': ('1.0', 'realtime mode speed-up'),
     'namespace': ('', 'robot namespace, e.g. robot1'),
     'record': ('', 'a bag directory to record to (recorder_node); empty: no recording'),
+    'compression': ('none', 'recorder MCAP chunk compression: none or zstd'),
     'viz': ('false', 'also run viz_node (rerun)'),
     'viz_sink': ('auto', 'viz_node sink: auto, save, spawn, connect, serve'),
     'viz_target': ('gyre_viz.rrd', 'viz_node target: .rrd path (save) or viewer url'),
@@ -48,7 +49,8 @@ def _nodes(context):
                                 'sink': get('viz_sink'), 'target': get('viz_target')}]))
     if record:
         actions.append(Node(package='gyre_trainer', executable='recorder_node', namespace=ns,
-                            output='screen', arguments=['--out', record]))
+                            output='screen', parameters=[{
+                                'out': record, 'compression': get('compression')}]))
     actions += [
         Node(package='gyre_agent', executable='policy_node', namespace=ns, output='screen',
              parameters=[*files, policy]),

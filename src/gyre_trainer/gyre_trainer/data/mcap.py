@@ -16,9 +16,14 @@ import warnings
 import zlib
 from typing import Iterable, Iterator, NamedTuple
 
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_typestore
+
+from gyre_agent.contract import topics
 
 MAGIC = b'\x89MCAP0\r\n'
 
@@ -44,10 +49,50 @@ class CrcMcapWriter(McapWriter):
         self.bio.seek(end)
 
 
-def open_writer(path: pathlib.Path) -> Writer:
-    """An open rosbags Writer of a new bag directory (MCAP storage, rosbag2 version 9) whose
-    chunks carry CRCs."""
-    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+ROS_DISTRO = 'jazzy'
+"""What metadata.yaml says recorded the bag (rosbags writes its own name there)."""
+COMPRESSIONS = ('none', 'zstd')
+"""MCAP chunk compression: none, or zstd per chunk (rosbag2's mcap storage presets do the
+same), which any MCAP reader decompresses."""
+
+
+class BagWriter(Writer):
+    """rosbags' Writer of a rosbag2 directory that says it is a Jazzy bag (ros_distro) and
+    writes each contract topic's offered QoS (offered_qos), so that `ros2 bag play` publishes
+    the latched topics as transient local, as the simulator does."""
+
+    def close(self) -> None:
+        super().close()
+        text = self.metapath.read_text()
+        self.metapath.write_text(text.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}'))
+
+
+def offered_qos(topic: str) -> list[Qos]:
+    """The QoS the simulator offers on a contract topic (its name with or without a
+    namespace), as rosbag2 records it; [] for a topic the contract does not have."""
+    parts = topic.strip('/').split('/')
+    table = topics.table()
+    for name in (topic, '/'.join(parts[-2:]), parts[-1]):  # namespaced: the last parts
+        if name not in table:
+            continue
+        spec = table[name].qos
+        zero = QosTime(0, 0)
+        return [Qos(QosHistory.KEEP_LAST, spec.depth,
+                    QosReliability.RELIABLE if spec.reliable else QosReliability.BEST_EFFORT,
+                    QosDurability.TRANSIENT_LOCAL if spec.transient_local
+                    else QosDurability.VOLATILE,
+                    zero, zero, QosLiveliness.AUTOMATIC, zero, False)]
+    return []
+
+
+def open_writer(path: pathlib.Path, compression: str = 'none') -> Writer:
+    """An open BagWriter of a new bag directory (MCAP storage, rosbag2 version 9) whose
+    chunks carry CRCs, compressed with zstd per chunk when asked."""
+    if compression not in COMPRESSIONS:
+        raise ValueError(f'compression {compression!r} is not one of {COMPRESSIONS}')
+    writer = BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    if compression == 'zstd':
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     writer.open()
     storage = getattr(writer, 'storage', None)
     if type(storage) is McapWriter:

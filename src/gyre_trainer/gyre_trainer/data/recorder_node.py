@@ -29,7 +29,7 @@ from rosbags.rosbag2 import Writer
 from gyre_agent.base_node import (LATCHED_QOS, READINGS_QOS, GyreNode, Param, ParamTable,
                                   print_help, spin_node, topic_class)
 from gyre_agent.contract import topics
-from gyre_trainer.data.mcap import open_writer, typestore
+from gyre_trainer.data.mcap import COMPRESSIONS, offered_qos, open_writer, typestore
 
 
 CHECKPOINT_DELAY = 10  # odom messages after an episode start
@@ -40,11 +40,12 @@ class BagSink:
     """rosbags Writer with splitting by size or duration (pure; no ROS)."""
 
     def __init__(self, out: pathlib.Path, split_bytes: int = 0,
-                 split_seconds: float = 0.0) -> None:
+                 split_seconds: float = 0.0, compression: str = 'none') -> None:
         if out.exists():
             raise FileExistsError(f'{out} exists already; recorder_node never overwrites')
         self.out = out
         self.split_bytes, self.split_seconds = split_bytes, split_seconds
+        self.compression = compression
         self.split = bool(split_bytes or split_seconds)
         self.typestore = typestore()
         self.part = -1
@@ -60,7 +61,7 @@ class BagSink:
     def _open(self) -> None:
         self.part += 1
         path = self.out / f'part-{self.part:04d}' if self.split else self.out
-        self.writer = open_writer(path)
+        self.writer = open_writer(path, self.compression)
         self.connections = {}
         self.bytes = 0
         self.opened = time.monotonic()
@@ -68,7 +69,8 @@ class BagSink:
     def write(self, topic: str, msgtype: str, log_ns: int, data: bytes) -> None:
         conn = self.connections.get(topic)
         if conn is None:
-            conn = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            conn = self.writer.add_connection(topic, msgtype, typestore=self.typestore,
+                                              offered_qos_profiles=offered_qos(topic))
             self.connections[topic] = conn
         self.writer.write(conn, log_ns, data)
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -108,6 +110,9 @@ TABLE = ParamTable([
           'never)', low=0.0, high=1e9, read_only=True, flag=True),
     Param('topics', 'strs', topics.recorded(), 'contract topics to record (default: all)',
           read_only=True, choices=tuple(topics.recorded()), flag=True),
+    Param('compression', 'str', 'none', 'MCAP chunk compression: none, or zstd (about a fifth '
+          'of the size; docs/performance.md)', read_only=True, choices=COMPRESSIONS,
+          flag=True),
     Param('poll_period', 'float', 0.05, 'wall seconds between takes of the queued messages '
           '(0: a callback per message, which costs more CPU)', low=0.0, high=1.0,
           read_only=True, flag=True),
@@ -123,7 +128,8 @@ class RecorderNode(GyreNode):
         names, poll_period = values['topics'], values['poll_period']
         try:
             self.sink = BagSink(pathlib.Path(values['out']),
-                                int(values['split_size_mb'] * 2**20), values['split_duration'])
+                                int(values['split_size_mb'] * 2**20), values['split_duration'],
+                                values['compression'])
         except OSError as e:  # it exists, or its folder cannot be written
             raise ValueError(f'parameter out = {values["out"]!r}: {e}') from None
         try:

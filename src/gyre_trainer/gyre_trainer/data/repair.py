@@ -7,7 +7,8 @@ import collections
 import pathlib
 import warnings
 
-from gyre_trainer.data.mcap import BagError, bag_files, open_writer, read_mcap, typestore
+from gyre_trainer.data.mcap import (BagError, bag_files, offered_qos, open_writer, read_mcap,
+                                    typestore)
 
 
 def repair_bag(src: str | pathlib.Path, out: str | pathlib.Path) -> dict:
@@ -29,7 +30,8 @@ def repair_bag(src: str | pathlib.Path, out: str | pathlib.Path) -> dict:
         for m in messages:
             key = (m.topic, m.msgtype)
             if key not in connections:
-                connections[key] = writer.add_connection(m.topic, m.msgtype, typestore=ts)
+                connections[key] = writer.add_connection(
+                    m.topic, m.msgtype, typestore=ts, offered_qos_profiles=offered_qos(m.topic))
             writer.write(connections[key], m.log_ns, m.data)
             counts[m.topic] += 1
     finally:
