@@ -15,11 +15,12 @@ setup: $(STAMP)
 # (the lock's torch==2.13.0 is then satisfied by 2.13.0+cpu; empty: PyPI's, a CUDA build)
 TORCH_INDEX ?=
 
-$(STAMP): requirements.lock $(PKG_FILES)
+$(STAMP): requirements.lock $(PKG_FILES) scripts/build_tf2_msgs.py
 	$(PYTHON) -m venv $(VENV)
 	$(if $(TORCH_INDEX),$(BIN)/python -m pip install --quiet --index-url $(TORCH_INDEX) torch==2.13.0)
 	$(BIN)/python -m pip install --quiet -r requirements.lock
 	$(BIN)/python -m pip install --quiet --no-deps -e src/gyre_agent -e src/gyre_sim -e src/gyre_trainer
+	$(BIN)/python scripts/build_tf2_msgs.py  # /tf's message type: not among the PyPI wheels
 	touch $(STAMP)
 
 # pytest-xdist workers, each in a ROS domain range of its own (tests/conftest.py); the ROS

@@ -17,7 +17,7 @@ ENV DEBIAN_FRONTEND=noninteractive \
     TELEMETRY_ENABLED=false
 
 RUN apt-get update && apt-get install -y --no-install-recommends \
-        python3-venv ros-jazzy-rosbag2-storage-mcap \
+        python3-venv ros-jazzy-rosbag2-storage-mcap g++ \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /ws
@@ -31,10 +31,12 @@ RUN python3 -m venv /opt/gyre \
 
 COPY src /ws/src
 COPY checkpoints /ws/checkpoints
+COPY scripts/build_tf2_msgs.py /ws/scripts/build_tf2_msgs.py
 COPY docker/gyre-env /usr/local/bin/gyre-env
 RUN mkdir -p /ws/ros_ws && ln -s ../src /ws/ros_ws/src \
     && /opt/gyre/bin/pip install --no-cache-dir --no-deps -e /ws/src/gyre_agent \
         -e /ws/src/gyre_sim -e /ws/src/gyre_trainer \
+    && /opt/gyre/bin/python /ws/scripts/build_tf2_msgs.py \
     && cd /ws/ros_ws && . /opt/ros/jazzy/setup.sh \
     && /opt/gyre/bin/colcon build \
     && sed -i '1s|^#!.*python.*$|#!/usr/local/bin/gyre-env|' install/*/lib/*/*_node

@@ -28,7 +28,7 @@ from gyre_trainer.closed_loop import ros_env  # noqa: E402
 class Listener:
     """Records odom positions and applied commands per namespace, with arrival times."""
 
-    def __init__(self, domain_id: int, namespaces=('',)) -> None:
+    def __init__(self, domain_id: int, namespaces=('',), tf: bool = False) -> None:
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = Node('test_listener', context=self.ctx)
@@ -44,6 +44,10 @@ class Listener:
                                           lambda m, ns=ns: self._applied(ns, m), READINGS_QOS)
             self.node.create_subscription(String, f'{prefix}episode',
                                           lambda m, ns=ns: self._episode(ns, m), LATCHED_QOS)
+        self.tf = []  # (frame_id, child_frame_id, stamp_ns, (x, y)) of every /tf transform
+        if tf:
+            from tf2_msgs.msg import TFMessage  # built by scripts/build_tf2_msgs.py
+            self.node.create_subscription(TFMessage, '/tf', self._tf, READINGS_QOS)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -59,6 +63,13 @@ class Listener:
         with self.lock:
             self.odom[ns].append((stamp_to_ns(m.header.stamp), tuple(odom_position(m)),
                                   time.monotonic()))
+
+    def _tf(self, m) -> None:
+        with self.lock:
+            for t in m.transforms:
+                p = t.transform.translation
+                self.tf.append((t.header.frame_id, t.child_frame_id,
+                                stamp_to_ns(t.header.stamp), (p.x, p.y)))
 
     def _applied(self, ns, m) -> None:
         with self.lock:
@@ -130,8 +141,8 @@ def ros_domain(test_domain):
 def listener_factory(ros_domain):
     made = []
 
-    def make(namespaces=('',), domain=None):
-        lst = Listener(ros_domain[0] if domain is None else domain, namespaces)
+    def make(namespaces=('',), domain=None, tf=False):
+        lst = Listener(ros_domain[0] if domain is None else domain, namespaces, tf)
         made.append(lst)
         return lst
     yield make

@@ -99,6 +99,17 @@ def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():
         dec.fast_decode_many('goal_pose', [])
 
 
+def tf_msg(ns, position, frame_id, child_frame_id):
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage  # built by scripts/build_tf2_msgs.py (make setup)
+    t = TransformStamped()
+    enc.fill_stamp(t.header.stamp, ns)
+    t.header.frame_id, t.child_frame_id = frame_id, child_frame_id
+    t.transform.translation.x, t.transform.translation.y = map(float, position)
+    t.transform.rotation.w = 1.0
+    return TFMessage(transforms=[t])
+
+
 def test_raw_cdr_encoders_equal_rclpy_serialization():
     rng = np.random.default_rng(2)
     for _ in range(50):
@@ -119,5 +130,7 @@ def test_raw_cdr_encoders_equal_rclpy_serialization():
                     assert raw == bytes(serialize_message(msg)), type(msg).__name__
                 # padding bytes are left unset by Fast CDR: compare what a reader decodes
                 assert deserialize_message(raw, type(msg)) == msg, type(msg).__name__
+            tf = tf_msg(ns, pos, *frames)  # /tf always has padding before its doubles
+            assert deserialize_message(e.tf(ns, pos), type(tf)) == tf
     with pytest.raises(ValueError, match='does not fit'):
         enc.Encoder().odom(2**31 * 10**9, pos, vel)

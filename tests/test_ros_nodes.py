@@ -97,7 +97,7 @@ def test_lockstep_loop_equals_in_process_rollout(which, tmp_path, ros_domain,
 
 def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listener_factory):
     domain, env = ros_domain
-    listener = listener_factory(namespaces=('/robot1', '/robot2'))
+    listener = listener_factory(namespaces=('/robot1', '/robot2'), tf=True)
     cmds = []
     for i, ns in enumerate(('/robot1', '/robot2')):
         cmds.append(node_command('gyre_agent.policy_node', ['--controller', 'straight'],
@@ -132,6 +132,14 @@ def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listene
         ref, _ = in_process(straight, 10 + i, 1, horizon=200)
         assert not np.isnan(ros).any(), f'{ns}: a step is missing from odom'
         assert np.max(np.abs(ros - ref)) <= 1e-9, ns  # no cross-talk between the robots
+        # REP 105 frames per robot, broadcast on the global /tf at every step: the pose of odom
+        with listener.lock:
+            tf = {s: xy for f, c, s, xy in listener.tf
+                  if (f, c) == (f'{ns[1:]}/odom', f'{ns[1:]}/base_link')}
+        odom = {s: xy for s, xy, _ in listener.odom[ns]}
+        assert len(tf) == 201 and all(np.allclose(tf[s], odom[s]) for s in tf), ns
+    assert {(f, c) for f, c, _, _ in listener.tf} == {('robot1/odom', 'robot1/base_link'),
+                                                     ('robot2/odom', 'robot2/base_link')}
 
 
 def test_realtime_rate_timeout_nan_and_saturation(tmp_path, ros_domain, listener_factory):

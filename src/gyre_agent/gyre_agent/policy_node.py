@@ -46,7 +46,8 @@ TABLE = ParamTable([
     Param('torch_threads', 'int', 1, 'torch intra-op threads of the actor (one observation at '
           'a time gains nothing from more, and they take CPU from the other nodes)',
           read_only=True, low=1, high=256, flag=True),
-    Param('frame_id', 'str', codec.FRAME_ID, 'frame of cmd_vel/stamped: the odometry frame',
+    Param('frame_id', 'str', codec.FRAME_ID, 'frame of cmd_vel/stamped: the odometry frame '
+          "(under a namespace prefixed by it, as sim_node's frames: robot1/odom)",
           read_only=True),
     BUSY_POLL_PARAM,
 ])
@@ -86,7 +87,8 @@ class PolicyNode(GyreNode):
         self.spec = actor.spec
         self.noise = np.random.default_rng(get('noise_seed'))
         self.u_max = U_MAX
-        self.encoder = codec.Encoder(get('frame_id'))
+        ns = self.get_namespace().strip('/')
+        self.encoder = codec.Encoder(f'{ns}/{get("frame_id")}' if ns else get('frame_id'))
         self.assembler = ReadingAssembler(self.spec.needs)
         self.builder = ObservationBuilder(self.spec, 1)
         self.episode_start = None

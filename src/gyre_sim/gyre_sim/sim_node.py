@@ -90,6 +90,11 @@ TABLE = ParamTable([
     Param('publish_clock', 'bool', True, 'publish the global /clock (false for a second '
           'simulator on the same domain: one clock per domain, as with Gazebo)',
           read_only=True),
+    Param('publish_tf', 'bool', True, 'broadcast odom_frame -> base_frame on the global /tf '
+          'at every step (for RViz, Nav2)', read_only=True),
+    Param('frame_prefix', 'str', 'auto', "prefix of both frames: auto (the node's namespace "
+          "and '/': robot1/odom, robot1/base_link; none at the root, REP 105), or given",
+          read_only=True),
     Param('odom_frame', 'str', codec.FRAME_ID, 'frame of odom, goal_pose, the readings and '
           'commands (REP 105: odom)', read_only=True),
     Param('base_frame', 'str', codec.CHILD_FRAME_ID, "the robot's frame, odom's "
@@ -140,6 +145,14 @@ def check_summary_path(path: str) -> None:
         raise ValueError(f'parameter summary_path = {path!r}: not writable')
 
 
+def frame_prefix(setting: str, namespace: str) -> str:
+    """The prefix of a node's frame ids: 'auto' is its namespace ('robot1/' under /robot1,
+    '' at the root), anything else itself (with a trailing '/')."""
+    if setting == 'auto':
+        setting = namespace.strip('/')
+    return f"{setting.strip('/')}/" if setting.strip('/') else ''
+
+
 EPISODE_COUNTS = ('rejected_nonfinite', 'stale', 'duplicate', 'resent')
 
 
@@ -150,7 +163,9 @@ class SimNode(GyreNode):
         self.cfg = config_from(self.values)
         self.use_busy_poll(self.values['busy_poll'])
         self.sim = Simulator(self.cfg)
-        self.encoder = codec.Encoder(self.values['odom_frame'], self.values['base_frame'])
+        prefix = frame_prefix(self.values['frame_prefix'], self.get_namespace())
+        self.odom_frame = prefix + self.values['odom_frame']
+        self.encoder = codec.Encoder(self.odom_frame, prefix + self.values['base_frame'])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         def publisher(name: str, qos=READINGS_QOS):
@@ -165,6 +180,12 @@ class SimNode(GyreNode):
                for name in (topics.EPISODE, topics.GOAL, topics.PARAMS)}}
         if self.values['publish_clock']:
             self.publishers_by_topic[topics.CLOCK] = publisher(topics.CLOCK)
+        if self.values['publish_tf']:
+            try:
+                self.publishers_by_topic[topics.TF] = publisher(topics.TF)
+            except ImportError:  # tf2_msgs: not a PyPI wheel; make setup builds it
+                self.get_logger().warning('tf2_msgs is not importable: /tf is not broadcast '
+                                          '(python scripts/build_tf2_msgs.py builds it)')
         # lockstep reads one of the two command topics; a subscription to the other would
         # cost both nodes a delivery per step for a message that is dropped
         source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
@@ -226,7 +247,7 @@ class SimNode(GyreNode):
         self._check_answerers()
 
     def _publish_latched(self) -> None:
-        for name, msg in self.sim.episode_messages(self.values['odom_frame']):
+        for name, msg in self.sim.episode_messages(self.odom_frame):
             self.publishers_by_topic[name].publish(msg)
 
     def _publish_readings(self) -> None:

@@ -159,6 +159,7 @@ class Simulator:
         out = [(s.topic, encoder.sensor(s, ns, r.sensors[name][0]))
                for name, s in SENSORS.items()]
         out.append((topics.ODOM, encoder.odom(ns, r.position[0], self.ground_velocity())))
+        out.append((topics.TF, encoder.tf(ns, r.position[0])))
         out.append((topics.CLOCK, encoder.clock(ns)))
         return out
 

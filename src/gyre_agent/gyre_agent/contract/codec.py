@@ -334,14 +334,25 @@ class CdrTemplate:
 
     def __init__(self) -> None:
         self.buf = bytearray(b'\x00\x01\x00\x00')  # CDR little endian, no options
+        self.stamp_at = 4
+        """Offset of the builtin_interfaces/Time that encode() writes."""
 
     def _align(self, n: int) -> None:
         self.buf += bytes(_align(len(self.buf), n) - len(self.buf))
 
     def header(self, frame_id: str) -> 'CdrTemplate':
-        """builtin_interfaces/Time (bytes 4-12: the stamp) and frame_id."""
+        """builtin_interfaces/Time (the stamp; at bytes 4-12 of a message that starts with its
+        header) and frame_id."""
+        self._align(4)
+        self.stamp_at = len(self.buf)
         self.buf += bytes(8)
         return self.string(frame_id)
+
+    def count(self, n: int) -> 'CdrTemplate':
+        """A sequence's length (uint32)."""
+        self._align(4)
+        self.buf += _U32.pack(n)
+        return self
 
     def string(self, text: str) -> 'CdrTemplate':
         self._align(4)
@@ -365,7 +376,7 @@ class CdrTemplate:
             sec, nanosec = divmod(int(ns), NS_PER_S)
             if not 0 <= sec < 2**31:
                 raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
-            _STAMP.pack_into(buf, 4, sec, nanosec)
+            _STAMP.pack_into(buf, self.stamp_at, sec, nanosec)
         for field in fields:
             _F64[len(field) - 1].pack_into(buf, *field)
         return bytes(buf)
@@ -399,6 +410,9 @@ class Encoder:
         self._twist_stamped = CdrTemplate().header(frame_id)
         self._twist_stamped_linear = self._twist_stamped.doubles(0, 0, 0)
         self._twist_stamped.doubles(0, 0, 0)
+        # tf2_msgs/TFMessage of one TransformStamped, odom frame -> robot frame
+        self._tf = CdrTemplate().count(1).header(frame_id).string(child_frame_id)
+        self._tf_translation = self._tf.doubles(0, 0, 0, 0, 0, 0, 1.0)  # rotation w = 1
 
     def clock(self, ns: int) -> bytes:
         return self._clock.encode(ns)
@@ -411,6 +425,10 @@ class Encoder:
         value = np.atleast_1d(value)
         return self._vector.encode(ns, *[(self._vector_xyz + _OFFSET[f], float(v))
                                          for f, v in zip(sensor.fields, value)])
+
+    def tf(self, ns: int, position: np.ndarray) -> bytes:
+        """/tf: the robot frame at the position in the odometry frame, at stamp ns."""
+        return self._tf.encode(ns, (self._tf_translation, position[0], position[1]))
 
     def twist_stamped(self, ns: int, u: np.ndarray) -> bytes:
         """cmd_vel/stamped and cmd_vel/applied: the command u at stamp ns."""

@@ -39,6 +39,8 @@ class Topic:
     """One message per control step (else per episode, latched)."""
     publisher: str
     meaning: str
+    recorded: bool = True
+    """In a recording by default (/tf is not: odom carries the same pose)."""
 
 
 _BASE = (
@@ -58,6 +60,9 @@ _BASE = (
           'the command with the stamp of the readings it answers (lockstep)'),
     Topic('cmd_vel/applied', 'geometry_msgs/msg/TwistStamped', READINGS, True, 'sim_node',
           'the command integrated over the step with that stamp, after saturation'),
+    Topic('/tf', 'tf2_msgs/msg/TFMessage', READINGS, True, 'sim_node',
+          'odom frame -> robot frame at the robot (global; frames prefixed by the namespace: '
+          'robot1/odom -> robot1/base_link)', recorded=False),
 )
 
 
@@ -82,8 +87,8 @@ def latched() -> frozenset[str]:
 
 
 def recorded() -> list[str]:
-    """What a recording holds: every topic (/clock included)."""
-    return sorted(table())
+    """What a recording holds by default: every topic but /tf (/clock included)."""
+    return sorted(n for n, t in table().items() if t.recorded)
 
 
 EPISODE = 'episode'
@@ -91,6 +96,7 @@ GOAL = 'goal_pose'
 PARAMS = 'flow/params'
 ODOM = 'odom'
 CLOCK = '/clock'
+TF = '/tf'
 CMD_VEL = 'cmd_vel'
 CMD_STAMPED = 'cmd_vel/stamped'
 CMD_APPLIED = 'cmd_vel/applied'
