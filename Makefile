@@ -28,10 +28,10 @@ $(STAMP): requirements.lock $(PKG_FILES) scripts/build_tf2_msgs.py
 TEST_WORKERS ?= 4
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest -m unit -n 2
+	$(BIN)/python -m pytest -m unit -n 2 --dist loadgroup
 
 demo: $(STAMP)
 	$(BIN)/gyre demo

@@ -136,7 +136,7 @@ def test_compose_records_exactly_the_contract_topics():
     cmd = compose['services']['ros2-bag']['command']
     out = cmd.index('-o') + 1
     recorded = {a.lstrip('/') for a in cmd[out + 1:] if a.startswith('/')}
-    assert recorded == {t.lstrip('/') for t in topics.table()}
+    assert recorded == {t.lstrip('/') for t in topics.recorded()}
 
 
 def test_user_documentation():

@@ -27,6 +27,8 @@ def gyre(*args, timeout=900) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope='module')
 def ray_run(tmp_path_factory) -> pathlib.Path:
+    # A Ray instance starts a worker process per task (torch imported in each): about 4
+    # minutes on an idle 2-core machine, more beside other work
     out = tmp_path_factory.mktemp('ray') / 'smoke'
     r = gyre('experiment', 'blind', '--budget', 'smoke', '--ray', 'local', '--ray-cpus', 2,
              '--out', out)
@@ -35,6 +37,7 @@ def ray_run(tmp_path_factory) -> pathlib.Path:
     return out
 
 
+@pytest.mark.timeout(1500)
 def test_the_grid_runs_as_ray_tasks(ray_run):
     results = json.loads((ray_run / 'results.json').read_text())
     assert RESULT_KEYS <= set(results)

@@ -5,6 +5,8 @@ decoders, by answering None / not ok), never with another exception, and nothing
 becomes a transition."""
 from __future__ import annotations
 
+import json
+import math
 import pathlib
 import shutil
 import warnings
@@ -188,3 +190,99 @@ def recorded_file(tmp_path_factory) -> pathlib.Path:
     single = tmp_path_factory.mktemp('one') / 'bag.mcap'
     shutil.copyfile(files[0], single)
     return single
+
+
+# ----------------------------------------------------------------------------- well-formed
+# messages with extreme values (structure-aware: valid JSON and valid CDR, hostile content)
+EXTREME_NUMBERS = st.one_of(
+    st.sampled_from([0, -1, 1, 2**31, 2**63, -2**63, 2**64 + 1, 10**30, 0.0, -0.0, 1e308,
+                     -1e308, 5e-324, float('nan'), float('inf'), float('-inf')]),
+    st.integers(), st.floats(allow_nan=True, allow_infinity=True))
+EXTREME_VALUES = st.one_of(EXTREME_NUMBERS, st.booleans(), st.none(), st.text(max_size=20),
+                           st.lists(EXTREME_NUMBERS, max_size=3))
+EPISODE_KEYS = ['index', 'start_ns', 'dt_ns', 'horizon', 'start', 'goal', 'A', 'eps', 'omega',
+                'preset', 'seed', 'contract']
+
+
+@st.composite
+def episode_texts(draw):
+    """An episode message's JSON with some fields replaced by extreme values of any type,
+    some left out; NaN and Infinity written as Python's json writes them."""
+    good = json.loads(EpisodeInfo(3, 10**9, 10**8, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+                                  'paper', 7).to_json())
+    for key in draw(st.lists(st.sampled_from(EPISODE_KEYS), max_size=4, unique=True)):
+        if draw(st.booleans()):
+            good[key] = draw(EXTREME_VALUES)
+        else:
+            del good[key]
+    return json.dumps(good)
+
+
+@SETTINGS
+@given(episode_texts())
+def test_an_episode_message_is_valid_or_refused_by_name(text):
+    try:
+        info = EpisodeInfo.from_json(text)
+    except ValueError as e:
+        assert str(e).startswith('episode message'), e
+        return
+    for name in ('index', 'start_ns', 'dt_ns', 'horizon', 'seed'):
+        v = getattr(info, name)
+        assert isinstance(v, int) and not isinstance(v, bool) and v >= 0, (name, v)
+    assert info.dt_ns >= 1 and info.horizon >= 1 and info.end_ns < 2**31 * 10**9
+    assert all(math.isfinite(x) for x in (*info.start, *info.goal, info.A, info.eps,
+                                          info.omega))
+
+
+@SETTINGS
+@given(st.lists(EXTREME_NUMBERS, max_size=5))
+def test_flow_params_of_any_length_and_value_decode_or_are_refused(values):
+    from std_msgs.msg import Float64MultiArray
+    msg = Float64MultiArray(data=[float(v) if not isinstance(v, bool) else float(v)
+                                  for v in values if _fits_double(v)])
+    try:
+        A, eps, omega = codec.flow_params(msg)
+    except ValueError:
+        return
+    assert len(msg.data) == 3
+
+
+def _fits_double(v) -> bool:
+    try:
+        float(v)
+    except OverflowError:
+        return False
+    return True
+
+
+@SETTINGS
+@given(st.integers(0, 2**31 - 1), st.integers(0, 2**32 - 1),
+       st.lists(st.sampled_from([0.0, 1.0, -1e308, 1e308, float('nan'), float('inf')]),
+                min_size=4, max_size=4))
+def test_extreme_stamps_and_values_in_valid_cdr_decode_or_decline(sec, nanosec, xs):
+    """A well-formed Odometry / Vector3Stamped with extreme stamps (far future, nanosec past a
+    second) and non-finite values: the fast decoders answer or decline, the assembler takes
+    them without raising, and nothing non-finite is released as a step."""
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+    odom = Odometry()
+    odom.header.stamp.sec, odom.header.stamp.nanosec = sec, nanosec
+    odom.pose.pose.position.x, odom.pose.pose.position.y = xs[0], xs[1]
+    vec = Vector3Stamped()
+    vec.header.stamp = odom.header.stamp
+    vec.vector.x, vec.vector.y = xs[2], xs[3]
+    asm = ReadingAssembler(frozenset({'velocity'}))
+    asm.on_episode(EpisodeInfo(0, 0, 10**8, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+                               'paper', 7))
+    for base, msg in (('odom', odom), ('flow/velocity', vec)):
+        got = codec.fast_decode(base, bytes(serialize_message(msg)))
+        if got is None:
+            continue
+        ns, value = got
+        assert ns == sec * 10**9 + nanosec
+        if base == 'odom':
+            asm.on_odom(ns, value)
+        else:
+            asm.on_sensor('velocity', ns, value)
+    for step in asm.pop_ready():  # released only as a step of the episode's grid
+        assert step.k == step.episode.step_of(step.stamp_ns)

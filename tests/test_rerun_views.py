@@ -150,19 +150,24 @@ SERVE = """
 import os, sys, time, urllib.request
 from gyre_sim import viz
 import rerun as rr
-rec = viz.open_recording('t', 'serve', sys.argv[1])
+rec = viz.open_recording('t', 'serve', sys.argv[1], web_viewer=True)
 rec.log('x', rr.Points2D([[0.0, 0.0]]))
 time.sleep(0.5)
 print(urllib.request.urlopen('http://localhost:9090', timeout=10).status)
+import subprocess
+listening = subprocess.run(['ss', '-ltnH'], capture_output=True, text=True).stdout
+ours = [x.split()[3] for x in listening.splitlines() if x.split()[3].endswith(':' + sys.argv[1])]
+print('data on', ours)
 """
 
 
-def test_serve_sink_serves_the_web_viewer():
+def test_serve_sink_serves_the_data_on_loopback_and_the_web_viewer():
     port = 20000 + os.getpid() % 20000
     r = subprocess.run([sys.executable, '-c', SERVE, str(port)], capture_output=True, text=True,
                        env=ros_env(), timeout=60)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip().endswith('200') and f':{port}' in r.stdout
+    assert '200' in r.stdout and f':{port}' in r.stdout
+    assert f"data on ['127.0.0.1:{port}']" in r.stdout  # bind: loopback by default
 
 
 def test_viz_node_rejects_a_bad_sink():

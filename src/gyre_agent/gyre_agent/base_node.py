@@ -250,6 +250,9 @@ class GyreNode(Node):
         self._polled: Node | None = None  # hidden helper node of the polled subscriptions
         self.busy_poll = 0.0
         self.poll_until = 0.0
+        self.failure: tuple[int, str] | None = None
+        """(exit status, message) once the node cannot go on (a full disk): spin_node stops
+        it, runs on_exit and returns that status with the message, without a traceback."""
         self.undecodable: collections.Counter[str] = collections.Counter()
         """Messages dropped because they could not be decoded, per topic."""
         self._drop_logged: dict[str, float] = {}
@@ -299,16 +302,22 @@ class GyreNode(Node):
 
         self.create_subscription(msg_type, topic, on_data, qos, raw=True)
 
-    def subscribe_episode(self, assembler: ReadingAssembler, then: Callable[[], None]) -> None:
+    def subscribe_episode(self, assembler: ReadingAssembler, then: Callable[[], None],
+                          on_episode: Callable[[EpisodeInfo, bool], None] | None = None
+                          ) -> None:
         """The latched episode and goal_pose topics into a ReadingAssembler, then() after
-        each (a bad episode message, e.g. of another contract version, is logged and
-        dropped)."""
-        def on_episode(msg) -> None:
+        each; on_episode(info, new_run) first for every episode message (new_run: it begins
+        a new run). A bad episode message (malformed, another contract version) is logged
+        and dropped."""
+        def on_message(msg) -> None:
             try:
-                assembler.on_episode(EpisodeInfo.from_json(msg.data))
+                info = EpisodeInfo.from_json(msg.data)
             except ValueError as e:
                 self.dropped_message(topics.EPISODE, str(e))
                 return
+            new_run = assembler.on_episode(info)
+            if on_episode is not None:
+                on_episode(info, new_run)
             then()
 
         def on_goal(msg) -> None:
@@ -319,7 +328,7 @@ class GyreNode(Node):
             assembler.on_goal(codec.stamp_to_ns(msg.header.stamp), goal)
             then()
 
-        self.subscribe_messages(topics.EPISODE, on_episode, LATCHED_QOS)
+        self.subscribe_messages(topics.EPISODE, on_message, LATCHED_QOS)
         self.subscribe_messages(topics.GOAL, on_goal, LATCHED_QOS)
 
     def polled_subscription(self, topic: str, callback: Callable[[Any], None],
@@ -542,7 +551,8 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
         executor.add_node(node)
         future = until(node) if until is not None else None
         # the timeout bounds how long an idle node takes to notice the flag
-        while not stop.requested and rclpy.ok() and not (future is not None and future.done()):
+        while not stop.requested and rclpy.ok() and node.failure is None and \
+                not (future is not None and future.done()):
             if time.monotonic() < node.poll_until:
                 executor.spin_once(timeout_sec=0.0)  # see await_reply
                 yielded = time.perf_counter()
@@ -567,4 +577,7 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown()
+    if node.failure is not None:
+        print(f'{prog}: {node.failure[1]}', file=sys.stderr)
+        return node.failure[0]
     return 0

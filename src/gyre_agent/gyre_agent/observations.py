@@ -19,7 +19,7 @@ import functools
 import numpy as np
 
 from gyre_agent.contract import sensors as table
-from gyre_agent.contract.constants import DT, HORIZON
+from gyre_agent.contract.constants import DT, HORIZON, MAX_MEMORY
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import sensor_of_feature
 
@@ -52,8 +52,9 @@ class ObservationSpec:
         table.kind(self.kind)  # ValueError naming the kinds there are
         if isinstance(self.memory, bool) or not isinstance(self.memory, (int, np.integer)):
             raise ValueError(f'memory M must be an integer, got {self.memory!r}')
-        if self.memory < 1:
-            raise ValueError(f'memory M must be >= 1, got {self.memory}')
+        if not 1 <= self.memory <= MAX_MEMORY:
+            raise ValueError(f'memory M must be in [1, {MAX_MEMORY}] (an episode\'s readings), '
+                             f'got {self.memory}')
         if self.varied not in PARAM_NAMES:
             raise ValueError(f"varied must be 'eps' or 'A', got {self.varied!r}")
         if not self.is_history:

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from gyre_agent.contract.constants import U_MAX
+from gyre_agent.contract.constants import MAX_HIDDEN, MAX_LAYERS, U_MAX
 from gyre_agent.observations import ObservationSpec, check_observations, normalisation  # noqa
 
 
@@ -144,6 +144,27 @@ def check_actor(actor: 'ActorMLP', path) -> None:
                           f'{U_MAX} m/s')
 
 
+def check_shapes(dim: int, hidden: tuple[int, ...], state: dict, path) -> None:
+    """The actor state_dict matches the declared architecture, layer by layer, and the
+    architecture is within MAX_LAYERS x MAX_HIDDEN: or a CheckpointError naming the layer."""
+    if not 1 <= len(hidden) <= MAX_LAYERS or any(not 1 <= h <= MAX_HIDDEN for h in hidden):
+        raise _fail(path, f'hidden {list(hidden)}: at most {MAX_LAYERS} layers of 1 to '
+                          f'{MAX_HIDDEN} units')
+    widths = [dim, *hidden, 2]
+    want = {}
+    for i, (fan_in, fan_out) in enumerate(zip(widths, widths[1:])):
+        want[f'net.{2 * i}.weight'] = (fan_out, fan_in)
+        want[f'net.{2 * i}.bias'] = (fan_out,)
+    if set(state) != set(want):
+        raise _fail(path, f'actor_state_dict has {sorted(state)}, the declared architecture '
+                          f'{sorted(want)}')
+    for name, shape in want.items():
+        t = state[name]
+        if not isinstance(t, torch.Tensor) or tuple(t.shape) != shape:
+            got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+            raise _fail(path, f'{name} is {got}, the declared architecture needs {shape}')
+
+
 def _fail(path, why: str) -> CheckpointError:
     return CheckpointError(f'checkpoint {path}: {why}')
 
@@ -236,11 +257,16 @@ class Policy:
         try:
             spec = ObservationSpec.from_dict(ckpt['spec'])
             hidden = tuple(int(h) for h in ckpt['architecture']['hidden'])
-            actor = ActorMLP(spec.dim, hidden, float(ckpt['action_limit']))
             state = dict(ckpt['actor_state_dict'])
+            # the declared architecture against the weights, before any network is built:
+            # a small file must not make us allocate what its shapes do not justify
+            check_shapes(spec.dim, hidden, state, path)
+            actor = ActorMLP(spec.dim, hidden, float(ckpt['action_limit']))
             state['obs_loc'] = ckpt['obs_loc']
             state['obs_scale'] = ckpt['obs_scale']
             actor.load_state_dict(state)
+        except CheckpointError:
+            raise
         except (KeyError, TypeError, RuntimeError, ValueError, AttributeError) as e:
             raise _fail(path, f'malformed policy ({type(e).__name__}: {e})') from None
         check_actor(actor, path)

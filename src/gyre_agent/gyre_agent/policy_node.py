@@ -18,6 +18,7 @@ cut short by a reset) are dropped and counted, never waited for.
 """
 from __future__ import annotations
 
+import collections
 import sys
 
 import numpy as np
@@ -30,10 +31,13 @@ from gyre_agent.base_node import (BUSY_POLL_PARAM, LATCHED_QOS, READINGS_QOS, Gy
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
+from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.controllers import controller_names, make_controller, uses_readings
 from gyre_agent.observations import ObservationBuilder
 from gyre_agent.policy import Policy, resolve_checkpoint
 
+ANSWERED = 64
+"""Commands kept for resends (the simulator resends the readings of the step it waits on)."""
 TABLE = ParamTable([
     Param('ckpt', 'str', '', 'policy checkpoint: a path, or the name of a shipped one '
           '(velhist.pt)', read_only=True, flag=True),
@@ -91,16 +95,18 @@ class PolicyNode(GyreNode):
         self.encoder = codec.Encoder(f'{ns}/{get("frame_id")}' if ns else get('frame_id'))
         self.assembler = ReadingAssembler(self.spec.needs)
         self.builder = ObservationBuilder(self.spec, 1)
-        self.episode_start = None
+        self.episode_start: EpisodeInfo | None = None  # the episode of the memory
+        self.episode = None  # the last episode message
         self.last_k = -1
-        self.last_stamp = -1
-        self.last_command: tuple[int, np.ndarray] | None = None
+        self.answered: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
+        """The commands of the stamps answered last (a resend of their readings gets the
+        same command again); bounded."""
         self.gaps = 0
         self.pub_cmd = self.create_publisher(topic_class(topics.CMD_VEL), topics.CMD_VEL,
                                              READINGS_QOS)
         self.pub_stamped = self.create_publisher(topic_class(topics.CMD_STAMPED),
                                                  topics.CMD_STAMPED, READINGS_QOS)
-        self.subscribe_episode(self.assembler, self._drain)
+        self.subscribe_episode(self.assembler, self._drain, self._on_episode)
         # per-step readings serialized, read straight from CDR (no message objects)
         self.subscribe_readings(topics.ODOM, self._on_odom)
         sensor = self.spec.sensor
@@ -113,6 +119,17 @@ class PolicyNode(GyreNode):
         s = self.spec
         self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
                                f'with_params={s.with_params}; reads {sorted(needs)}')
+
+    def _on_episode(self, info, new_run: bool) -> None:
+        """A new episode message: what was answered belongs to the episode before (stamps
+        never repeat within a run, and a new run, a restarted simulator, counts from 0
+        again)."""
+        if info != self.episode:
+            self.answered.clear()
+        if new_run:
+            self.episode_start = None
+            self.get_logger().info('a new run began (the simulator restarted?): following it')
+        self.episode = info
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for p in params:  # checked by the table before this runs
@@ -136,10 +153,12 @@ class PolicyNode(GyreNode):
         self._drain()
 
     def _on_odom(self, ns: int, position: np.ndarray) -> None:
-        if ns <= self.last_stamp:
+        done = self.answered.get(ns)
+        if done is not None:
             # A resend of readings already answered: repeat the same command (idempotent).
-            if self.last_command is not None and self.last_command[0] == ns:
-                self._publish(ns, self.last_command[1])
+            # Stamps are answered by identity, not by order, so a forged future stamp never
+            # silences the real step before it.
+            self._publish(ns, done)
             return
         self.assembler.on_odom(ns, position)
         self._drain()
@@ -153,12 +172,13 @@ class PolicyNode(GyreNode):
                 f'(an episode cut short, a lost episode message); {self.assembler.dropped} '
                 'so far', throttle_duration_sec=5.0)
         for step in steps:
-            self.last_stamp = step.stamp_ns
-            if step.episode.start_ns != self.episode_start:
+            # a new episode, compared by value: a restarted simulator's first episode starts
+            # at the same stamp as the old one's
+            if step.episode != self.episode_start:
                 if step.k != 0:
                     self.get_logger().warning(f'joined episode {step.episode.index} at step '
                                               f'{step.k}; memory padded from here')
-                self.episode_start = step.episode.start_ns
+                self.episode_start = step.episode
                 self.actor.reset()
                 obs = self.builder.reset(step.readings)
             else:
@@ -182,7 +202,9 @@ class PolicyNode(GyreNode):
             if self.noise_std > 0:
                 u = np.clip(u + self.noise.normal(0.0, self.noise_std, 2), -self.u_max,
                             self.u_max)
-            self.last_command = (step.stamp_ns, u)
+            self.answered[step.stamp_ns] = u
+            while len(self.answered) > ANSWERED:
+                self.answered.popitem(last=False)
             self._publish(step.stamp_ns, u)
 
     def _publish(self, ns: int, u: np.ndarray) -> None:

@@ -94,7 +94,7 @@ def test_partial_reset_pads_only_masked_robots():
 def test_spec_validation():
     with pytest.raises(ValueError, match="unknown observation kind 'sonar'"):
         ObservationSpec('sonar')
-    with pytest.raises(ValueError, match='M must be >= 1, got 0'):
+    with pytest.raises(ValueError, match=r'M must be in \[1, 800\].*got 0'):
         ObservationSpec('velocity_history', 0)
     with pytest.raises(ValueError, match='integer'):
         ObservationSpec('velocity_history', 2.5)

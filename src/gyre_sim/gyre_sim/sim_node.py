@@ -138,6 +138,8 @@ def config_from(raw: dict) -> SimConfig:
 def check_summary_path(path: str) -> None:
     if not path:
         return
+    if os.path.isdir(path):
+        raise ValueError(f'parameter summary_path = {path!r} is a directory, not a file')
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ValueError(f'parameter summary_path = {path!r}: folder {folder} does not exist')
@@ -244,7 +246,6 @@ class SimNode(GyreNode):
     def _publish_episode(self) -> None:
         self.sim.begin_episode()
         self._publish_latched()
-        self._check_answerers()
 
     def _publish_latched(self) -> None:
         for name, msg in self.sim.episode_messages(self.odom_frame):
@@ -338,18 +339,6 @@ class SimNode(GyreNode):
                     f'within {timeout_s:g} s')
 
     # ------------------------------------------------------------------ peers
-    def _check_answerers(self) -> None:
-        """Warn when more than one node publishes the commands the loop steps on: their
-        answers would mix."""
-        if self.cfg.mode != 'lockstep':
-            return
-        names = self.publisher_names(self.command_topic)
-        if len(names) > 1:
-            self.get_logger().warning(
-                f'{len(names)} publishers on {self.command_topic} ({", ".join(names)}): the '
-                'first answer to each step wins, the others count as duplicates',
-                throttle_duration_sec=30.0)
-
     def _peers_ready(self) -> bool:
         want = self.values['wait_subscribers']
         if want == 0:

@@ -99,7 +99,7 @@ def resolve_sink(sink: str) -> str:
 
 def open_recording(application_id: str, sink: str = 'auto', target: str = '',
                    recording_id: str | None = None, bind: str = '127.0.0.1',
-                   web_viewer: bool = True) -> rr.RecordingStream:
+                   web_viewer: bool = False) -> rr.RecordingStream:
     """A recording stream with its sink: save (target = .rrd path), spawn a viewer, connect
     to a running one (target = grpc url, '' for the default), serve (target = gRPC port, ''
     for the default 9876: the data on the interface `bind`, loopback unless widened, and
@@ -126,7 +126,11 @@ def open_recording(application_id: str, sink: str = 'auto', target: str = '',
         rec.set_sinks(server)
         url = server.uri
         if web_viewer:
+            # rerun's web server takes no bind address: it listens on 0.0.0.0 (the viewer
+            # app only; the data is on `bind`)
             rr.serve_web_viewer(connect_to=url, open_browser=False)
+            print('rerun: the web viewer app listens on every interface (0.0.0.0:9090; '
+                  'rerun offers no bind address for it)', flush=True)
         print(f'rerun: data served on {bind} ({url})'
               + (', web viewer on http://localhost:9090' if web_viewer else ''), flush=True)
     return rec

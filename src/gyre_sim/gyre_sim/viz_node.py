@@ -57,7 +57,9 @@ TABLE = ParamTable([
           'field_period)', low=0.0, high=1e3),
     Start('bind', 'str', '127.0.0.1', 'serve: the interface the data server listens on '
           '(0.0.0.0: all, for viewers on other machines; there is no authentication)'),
-    Start('web_viewer', 'bool', True, 'serve: also host the web viewer app on port 9090'),
+    Start('web_viewer', 'bool', False, 'serve: also host the web viewer app on port 9090. '
+          "rerun's web server takes no bind address and listens on every interface (0.0.0.0): "
+          'it serves the viewer app only, the data stays on bind; off by default'),
     Start('reliable', 'bool', False, 'odom QoS: reliable (every step, also when the viewer '
           'falls behind; the loop pays for the acknowledgements) or best effort (default)'),
     Start('poll_period', 'float', POLL_PERIOD, 'wall seconds between takes of the queued odom '
@@ -74,7 +76,7 @@ class VizNodeConfig:
     poll_period: float = POLL_PERIOD
     reliable: bool = False
     bind: str = '127.0.0.1'
-    web_viewer: bool = True
+    web_viewer: bool = False
 
 
 class VizNode(GyreNode):

@@ -100,7 +100,7 @@ def test_bad_actions_rejected(bad, match):
 def test_bad_construction_rejected():
     with pytest.raises(ValueError, match='unknown observation kind'):
         DoubleGyreNavEnv('pressure')
-    with pytest.raises(ValueError, match='M must be >= 1'):
+    with pytest.raises(ValueError, match=r'M must be in \[1, 800\]'):
         DoubleGyreNavEnv('velocity_history', memory=0)
     with pytest.raises(ValueError, match='empty'):
         DoubleGyreNavEnv(ranges={'omega': (2.0, 1.0)})

@@ -51,7 +51,7 @@ def test_heldout_sets_are_fixed_and_distinct_from_training():
     ({'start_x': (0.1, 2.5)}, 'leaves the domain'),
     ({'goal_y': (-0.1, 0.5)}, 'leaves the domain'),
     ({'eps': (0.0, 0.9)}, 'eps must lie'),
-    ({'A': (-1.0, 0.1)}, 'A must be >= 0'),
+    ({'A': (-1.0, 0.1)}, r'A must lie in \[0, 10.0\]'),
     ({'omega': (0.5, float('nan'))}, 'not finite'),
 ])
 def test_bad_ranges_rejected(ranges, match):

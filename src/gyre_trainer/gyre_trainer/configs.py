@@ -12,9 +12,11 @@ import dataclasses
 import math
 from typing import Any, Iterable
 
-MAX_HIDDEN = 4096
-"""The widest hidden layer a config accepts: a 2 x 4096 actor and twin critics are already
-about 100 MB of weights and Adam moments per agent."""
+from gyre_agent.contract import constants
+
+MAX_HIDDEN = constants.MAX_HIDDEN
+"""The widest hidden layer a config accepts (a 2 x 4096 actor and twin critics are already
+about 100 MB of weights and Adam moments per agent); checkpoints meet the same bound."""
 MAX_BUFFER = 100_000_000
 """Replay transitions per agent at most (the rings are also checked against free memory)."""
 MAX_ENVS = 4096

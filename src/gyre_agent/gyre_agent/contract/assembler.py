@@ -6,10 +6,18 @@ sensors it reads, the goal of the episode, and (with_params) flow/params matchin
 episode. Sensors it does not read are zero in the released readings. Steps come out in
 stamp order with their episode and step index, so the policy node
 and the bag dataset builder treat episode boundaries the same way.
+
+Every store is bounded whatever stamps arrive: at most `keep` readings per stream (beyond
+it the stamps farthest past the newest episode go first, a forged future stamp before a
+real one), the 4 episodes and 8 goals and flow parameters received last; what is let go is
+counted (`dropped`: can never complete; `evicted`: over the bound). An episode that starts
+before the last one does is a new run (a restarted simulator counts from 0 again): what is
+kept of the old run is let go.
 """
 from __future__ import annotations
 
 import functools
+import heapq
 from typing import NamedTuple
 
 import numpy as np
@@ -39,31 +47,57 @@ class ReadingAssembler:
     """needs: the sensors (and 'params') to wait for (ObservationSpec.needs, or a union of
     them)."""
 
-    def __init__(self, needs: frozenset[str], keep: int = 10000) -> None:
+    def __init__(self, needs: frozenset[str], keep: int = 4096) -> None:
         unknown = set(needs) - set(SENSORS) - {'params'}
         if unknown:
             raise ValueError(f'the assembler knows no sensor {sorted(unknown)}; the sensor '
                              f'table has {sorted(SENSORS)}')
         self.needs = frozenset(needs)
         self.keep = keep
-        self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info
-        self.goals: dict[int, np.ndarray] = {}  # start_ns -> goal
+        self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info, in order of arrival
+        self.goals: dict[int, np.ndarray] = {}  # start_ns -> goal, in order of arrival
         # flow/params values received, newest last (a few: the next episode's can arrive
         # before the last readings of the current one)
         self.params: dict[tuple[float, float, float], None] = {}
         self.odom: dict[int, np.ndarray] = {}
+        self._odom_heap: list[int] = []  # the odom stamps, smallest first (lazily pruned)
         self.sensed: dict[str, dict[int, np.ndarray]] = {
             name: {} for name in sorted(self.needs - {'params'})}
         self.newest: dict[str, int] = {name: -1 for name in self.sensed}
         self.dropped = 0
         """Stamps given up because they can never complete (see pop_ready)."""
+        self.evicted = 0
+        """Readings let go because a store was full (a flood of stamps that never complete)."""
+        self.runs = 1
+        """Runs seen: an episode starting before the last one began a new run."""
 
     # ---------------------------------------------------------------- inputs
-    def on_episode(self, info: EpisodeInfo) -> None:
+    def on_episode(self, info: EpisodeInfo) -> bool:
+        """A new episode message; True when it begins a new run (it starts before the episode
+        received last: a restarted simulator), whose stores then start empty."""
+        last = next(reversed(self.episodes.values()), None)
+        new_run = last is not None and info.start_ns < last.start_ns
+        if new_run:
+            self.runs += 1
+            self.dropped += len(self.odom)
+            self.odom.clear()
+            self._odom_heap.clear()
+            for store in self.sensed.values():
+                store.clear()
+            self.newest = dict.fromkeys(self.newest, -1)
+            self.episodes.clear()
+            self.goals = {k: v for k, v in self.goals.items() if k == info.start_ns}
+        self.episodes.pop(info.start_ns, None)
         self.episodes[info.start_ns] = info
+        while len(self.episodes) > 4:
+            del self.episodes[next(iter(self.episodes))]
+        return new_run
 
     def on_goal(self, stamp_ns: int, goal: np.ndarray) -> None:
+        self.goals.pop(stamp_ns, None)
         self.goals[stamp_ns] = goal
+        while len(self.goals) > 8:
+            del self.goals[next(iter(self.goals))]
 
     def on_params(self, A: float, eps: float, omega: float) -> None:
         self.params.pop((A, eps, omega), None)
@@ -72,7 +106,11 @@ class ReadingAssembler:
             del self.params[next(iter(self.params))]
 
     def on_odom(self, stamp_ns: int, position: np.ndarray) -> None:
+        if stamp_ns not in self.odom:
+            heapq.heappush(self._odom_heap, stamp_ns)
         self.odom[stamp_ns] = position
+        if len(self.odom) > self.keep:
+            self._evict(self.odom)
 
     def on_sensor(self, name: str, stamp_ns: int, value: np.ndarray) -> None:
         """A reading (channels,) of sensor `name`; ignored when not needed."""
@@ -80,6 +118,22 @@ class ReadingAssembler:
         if store is not None:
             store[stamp_ns] = np.atleast_1d(np.asarray(value, dtype=np.float64))
             self.newest[name] = max(self.newest[name], stamp_ns)
+            if len(store) > self.keep:
+                self._evict(store)
+
+    def _evict(self, store: dict[int, np.ndarray]) -> None:
+        """Bring a full store down to half its bound: the stamps beyond the newest episode's
+        end first (farthest first: they wait for an episode that may never come), then the
+        oldest. Sorting is amortised over keep / 2 arrivals."""
+        end = max((i.end_ns for i in self.episodes.values()), default=-1)
+        ahead = sorted((ns for ns in store if ns > end), reverse=True)
+        behind = sorted(ns for ns in store if ns <= end)
+        excess = len(store) - self.keep // 2
+        for ns in (ahead + behind)[:excess]:
+            del store[ns]
+            self.evicted += 1
+        if store is self.odom:
+            self._odom_heap = sorted(self.odom)
 
     # ---------------------------------------------------------------- output
     def episode_of(self, stamp_ns: int) -> EpisodeInfo | None:
@@ -138,11 +192,13 @@ class ReadingAssembler:
         """Complete steps in stamp order (each released once). A later step never
         overtakes an incomplete one, unless the incomplete one can never complete (_dead):
         it is dropped and counted in `dropped`."""
-        if not self.odom:  # the common case between two odom messages: nothing to release
-            self._forget_old()
-            return []
         out = []
-        for ns in sorted(self.odom):
+        heap = self._odom_heap
+        while heap:
+            ns = heap[0]
+            if ns not in self.odom:  # evicted, or a new run cleared it
+                heapq.heappop(heap)
+                continue
             step = self._complete(ns)
             if step is None:
                 if not self._dead(ns):
@@ -150,6 +206,7 @@ class ReadingAssembler:
                 self.dropped += 1
             else:
                 out.append(step)
+            heapq.heappop(heap)
             del self.odom[ns]
             for store in self.sensed.values():
                 store.pop(ns, None)
@@ -187,11 +244,7 @@ class ReadingAssembler:
         return i, runs
 
     def _forget_old(self) -> None:
-        if len(self.episodes) > 4:
-            for start in sorted(self.episodes)[:-4]:
-                del self.episodes[start]
-                self.goals.pop(start, None)
+        """Sensor readings of stamps that odom passed long ago (their odom was dropped)."""
         for d in self.sensed.values():
             if len(d) > self.keep:
-                for ns in sorted(d)[:len(d) - self.keep]:
-                    del d[ns]
+                self._evict(d)

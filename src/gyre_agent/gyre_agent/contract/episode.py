@@ -3,8 +3,52 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 from gyre_agent.contract.constants import CONTRACT_VERSION, NS_PER_S
+
+
+MAX_MESSAGE = 65536
+"""Characters an episode message may have (one is about 300)."""
+MAX_NS = (2**31 - 1) * NS_PER_S
+"""The last stamp builtin_interfaces/Time holds (int32 seconds)."""
+MAX_DT_NS = 3600 * NS_PER_S
+MAX_HORIZON = 10**7
+MAX_INDEX = 2**62
+
+
+def _no_constant(name: str) -> float:
+    raise ValueError(f'{name} is not a finite number')
+
+
+def _int(d: dict, key: str, low: int, high: int) -> int:
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ValueError(f'episode message: {key} = {v!r} is not an integer')
+    if not low <= v <= high:
+        raise ValueError(f'episode message: {key} = {v} is outside [{low}, {high}]')
+    return v
+
+
+def _float(d: dict, key: str, v=None) -> float:
+    v = d[key] if v is None else v
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f'episode message: {key} = {v!r} is not a finite number')
+    return float(v)
+
+
+def _point(d: dict, key: str) -> tuple[float, float]:
+    v = d[key]
+    if not isinstance(v, list) or len(v) != 2:
+        raise ValueError(f'episode message: {key} = {v!r} is not [x, y]')
+    return (_float(d, key, v[0]), _float(d, key, v[1]))
+
+
+def _text(d: dict, key: str) -> str:
+    v = d[key]
+    if not isinstance(v, str) or len(v) > 200:
+        raise ValueError(f'episode message: {key} = {v!r} is not a name')
+    return v
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,31 +75,36 @@ class EpisodeInfo:
 
     @staticmethod
     def from_json(text: str) -> 'EpisodeInfo':
+        """The episode message's EpisodeInfo, or a ValueError naming what is wrong: not JSON
+        (NaN and Infinity are not JSON), another contract version, a missing key, a field of
+        the wrong type or outside what a step stamp can hold. Every consumer (policy_node,
+        viz_node, the bag readers) goes through this one check."""
+        if not isinstance(text, str) or len(text) > MAX_MESSAGE:
+            raise ValueError(f'episode message is not a JSON text of at most {MAX_MESSAGE} '
+                             'characters')
         try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
+            d = json.loads(text, parse_constant=_no_constant)
+        except (ValueError, RecursionError) as e:  # NaN, Infinity: parse_constant refuses
             raise ValueError(f'episode message is not JSON: {e}') from None
         if not isinstance(d, dict):
             raise ValueError('episode message is not a JSON object')
-        if d.get('contract') != CONTRACT_VERSION:
+        if d.get('contract') != CONTRACT_VERSION or isinstance(d.get('contract'), bool):
             raise ValueError(f"episode message of contract version {d.get('contract')!r}, "
                              f'this build reads version {CONTRACT_VERSION}')
         fields = {f.name for f in dataclasses.fields(EpisodeInfo)}
         missing = fields - set(d)
         if missing:
             raise ValueError(f'episode message lacks {sorted(missing)}')
-        try:
-            info = EpisodeInfo(
-                index=int(d['index']), start_ns=int(d['start_ns']), dt_ns=int(d['dt_ns']),
-                horizon=int(d['horizon']), start=tuple(map(float, d['start'])),
-                goal=tuple(map(float, d['goal'])), A=float(d['A']), eps=float(d['eps']),
-                omega=float(d['omega']), preset=str(d['preset']), seed=int(d['seed']),
-                contract=int(d['contract']))
-        except (TypeError, ValueError) as e:
-            raise ValueError(f'episode message has a malformed field: {e}') from None
-        if info.dt_ns <= 0 or info.horizon < 1 or len(info.start) != 2 or len(info.goal) != 2:
-            raise ValueError(f'episode message with dt_ns={info.dt_ns}, horizon={info.horizon}'
-                             f', start={info.start}, goal={info.goal} is not a valid episode')
+        info = EpisodeInfo(
+            index=_int(d, 'index', 0, MAX_INDEX), start_ns=_int(d, 'start_ns', 0, MAX_NS),
+            dt_ns=_int(d, 'dt_ns', 1, MAX_DT_NS), horizon=_int(d, 'horizon', 1, MAX_HORIZON),
+            start=_point(d, 'start'), goal=_point(d, 'goal'), A=_float(d, 'A'),
+            eps=_float(d, 'eps'), omega=_float(d, 'omega'), preset=_text(d, 'preset'),
+            seed=_int(d, 'seed', 0, 2**64 - 1), contract=CONTRACT_VERSION)
+        if info.end_ns > MAX_NS:
+            raise ValueError(f'episode message: its last step (start_ns {info.start_ns} + '
+                             f'horizon {info.horizon} x dt_ns {info.dt_ns}) does not fit a '
+                             'ROS time stamp')
         return info
 
     def step_of(self, stamp_ns: int) -> int | None:

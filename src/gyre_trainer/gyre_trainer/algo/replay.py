@@ -7,11 +7,42 @@ from typing import Sequence
 import torch
 
 
+def ring_bytes(k: int, capacity: int, obs_width: int) -> int:
+    """Bytes of the rings of K agents (float32 obs, next obs, action, reward, terminated)."""
+    return 4 * k * capacity * (2 * obs_width + 4)
+
+
+def available_memory() -> int | None:
+    """Bytes the kernel says can be allocated without swapping (MemAvailable; None where
+    /proc/meminfo does not say)."""
+    try:
+        with open('/proc/meminfo') as f:
+            for line in f:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_fits(k: int, capacity: int, obs_width: int, device: torch.device) -> None:
+    """ValueError before allocating rings that the machine's free memory cannot hold (on the
+    CPU: MemAvailable, leaving a fifth of it)."""
+    need = ring_bytes(k, capacity, obs_width)
+    free = available_memory() if device.type == 'cpu' else None
+    if free is not None and need > 0.8 * free:
+        raise ValueError(f'replay of {k} agents x {capacity:,} transitions x {obs_width} '
+                         f'observation floats needs {need / 2**30:.1f} GiB, and this machine '
+                         f'has {free / 2**30:.1f} GiB free: lower --buffer-size (or --episodes, '
+                         'which bounds it)')
+
+
 class ReplayBuffer:
     """Preallocated tensors (K, capacity, ...): one ring per agent, written in lockstep."""
 
     def __init__(self, k: int, capacity: int, obs_width: int,
                  device: torch.device | str = 'cpu') -> None:
+        check_fits(k, capacity, obs_width, torch.device(device))
         self.k, self.capacity = k, capacity
         self.device = torch.device(device)
         zeros = dict(device=self.device)

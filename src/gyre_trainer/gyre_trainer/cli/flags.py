@@ -226,8 +226,6 @@ def _checked(action: argparse.Action, value: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------- observations
-MAX_MEMORY = 800
-"""The longest memory a history kind may keep: one episode's readings."""
 
 
 def add_observation_flags(parser: argparse.ArgumentParser, many: bool,
@@ -235,6 +233,7 @@ def add_observation_flags(parser: argparse.ArgumentParser, many: bool,
     """--observation, --memory, --with-params: one observation spec, or with many=True every
     combination of several (gyre train). Defaults are None ('not given'); observation_specs
     fills them."""
+    from gyre_agent.contract.constants import MAX_MEMORY  # noqa: PLC0415
     from gyre_agent.observations import kinds  # noqa: PLC0415 - numpy only
     g = parser.add_argument_group('observation')
     g.add_argument('--observation', nargs='+' if many else None, choices=list(kinds()),

@@ -147,7 +147,17 @@ def _str(b, o):
     return bytes(b[o:o + n]).decode(), o + n
 
 
+MAX_CHUNK = 128 * 2**20
+"""The largest decompressed chunk a reader accepts (writers make chunks of about 1 MiB): a
+small file whose chunk header claims more is refused before anything is inflated."""
+
+
 def _decompress(kind: str, data: bytes, size: int, path, at: int) -> bytes:
+    """A chunk's records, inflated to at most its declared size (and MAX_CHUNK): a chunk
+    that would inflate further is refused, not decompressed to the end."""
+    if not 0 <= size <= MAX_CHUNK:
+        raise BagError(f'{path}: chunk at byte {at} declares {size} bytes uncompressed, more '
+                       f'than the {MAX_CHUNK} a reader accepts')
     try:
         if kind == '':
             out = data
@@ -156,10 +166,10 @@ def _decompress(kind: str, data: bytes, size: int, path, at: int) -> bytes:
                 from compression import zstd  # type: ignore[import-not-found]
             except ImportError:
                 from backports import zstd  # type: ignore[no-redef]
-            out = zstd.decompress(data)
+            out = zstd.ZstdDecompressor().decompress(data, max_length=size + 1)
         elif kind == 'lz4':
-            from lz4.frame import decompress
-            out = decompress(data)
+            from lz4.frame import LZ4FrameDecompressor
+            out = LZ4FrameDecompressor().decompress(data, max_length=size + 1)
         else:
             raise BagError(f'{path}: unsupported chunk compression {kind!r} (chunk at byte '
                            f'{at})')
@@ -169,8 +179,9 @@ def _decompress(kind: str, data: bytes, size: int, path, at: int) -> bytes:
         raise BagError(f'{path}: chunk at byte {at} does not decompress ({kind}: '
                        f'{type(e).__name__})') from None
     if len(out) != size:
-        raise BagError(f'{path}: chunk at byte {at} holds {len(out)} bytes, its header says '
-                       f'{size}')
+        more = 'more than ' if len(out) > size else ''
+        raise BagError(f'{path}: chunk at byte {at} inflates to {more}'
+                       f'{len(out)} bytes, its header says {size}')
     return out
 
 
@@ -188,8 +199,6 @@ def _chunk_records(body: bytes, path, at: int) -> bytes:
     if o + n > len(body):
         raise BagError(f'{path}: chunk at byte {at} claims {n} record bytes, holds '
                        f'{len(body) - o}')
-    if usize > MAX_CHUNK:
-        raise BagError(f'{path}: chunk at byte {at} claims {usize} bytes uncompressed')
     records = _decompress(comp, bytes(body[o:o + n]), usize, path, at)
     if crc and zlib.crc32(records) != crc:
         raise BagError(f'{path}: chunk at byte {at} fails its CRC check (corrupt bytes)')
@@ -234,10 +243,6 @@ def read_mcap(path: pathlib.Path) -> Iterator[BagMessage]:
                 yield from _records(_chunk_records(body, path, at), schemas, channels, path)
             elif op in (0x03, 0x04, 0x05):
                 yield from _records(hdr + body, schemas, channels, path)
-
-
-MAX_CHUNK = 1 << 31
-"""Largest uncompressed chunk accepted (recorders write a few MB)."""
 
 
 _RECORD = struct.Struct('<BQ')

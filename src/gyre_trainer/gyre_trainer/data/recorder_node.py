@@ -30,6 +30,7 @@ from gyre_agent.base_node import (LATCHED_QOS, READINGS_QOS, GyreNode, Param, Pa
                                   print_help, spin_node, topic_class)
 from gyre_agent.contract import topics
 from gyre_trainer.data.mcap import COMPRESSIONS, offered_qos, open_writer, typestore
+from gyre_trainer.locks import FolderLock, FolderLocked
 
 
 CHECKPOINT_DELAY = 10  # odom messages after an episode start
@@ -41,7 +42,9 @@ class BagSink:
 
     def __init__(self, out: pathlib.Path, split_bytes: int = 0,
                  split_seconds: float = 0.0, compression: str = 'none') -> None:
+        self.lock = FolderLock(out, 'recorder_node').acquire()  # FolderLocked: a second one
         if out.exists():
+            self.lock.release()
             raise FileExistsError(f'{out} exists already; recorder_node never overwrites')
         self.out = out
         self.split_bytes, self.split_seconds = split_bytes, split_seconds
@@ -96,9 +99,12 @@ class BagSink:
         return False
 
     def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
+        try:
+            if self.writer is not None:
+                self.writer.close()
+                self.writer = None
+        finally:
+            self.lock.release()
 
 
 TABLE = ParamTable([
@@ -130,7 +136,7 @@ class RecorderNode(GyreNode):
             self.sink = BagSink(pathlib.Path(values['out']),
                                 int(values['split_size_mb'] * 2**20), values['split_duration'],
                                 values['compression'])
-        except OSError as e:  # it exists, or its folder cannot be written
+        except (OSError, FolderLocked) as e:  # it exists, a recorder writes it, no write access
             raise ValueError(f'parameter out = {values["out"]!r}: {e}') from None
         try:
             self._subscribe(names, poll_period)
@@ -176,11 +182,31 @@ class RecorderNode(GyreNode):
     def _flush_when_idle(self) -> None:
         # When the stream pauses (the run ended, the sim waits) make the tail durable, so
         # even a SIGKILL then loses no message, only the footer.
-        if self._unflushed and time.monotonic() - self._last_write >= IDLE_FLUSH_S:
-            self.sink.flush()
+        if self._unflushed and time.monotonic() - self._last_write >= IDLE_FLUSH_S \
+                and self.failure is None:
+            try:
+                self.sink.flush()
+            except OSError as e:
+                self._disk_failed(e)
             self._unflushed = False
 
+    def _disk_failed(self, e: OSError) -> None:
+        """The bag cannot be written (a full disk, a lost mount): stop recording; what the
+        flushed chunks hold stays readable."""
+        if self.failure is None:
+            self.failure = (1, f'cannot write {self.sink.out} ({e.strerror or e}): recording '
+                               'stopped. The episodes flushed before are readable; `gyre bag '
+                               f'repair {self.sink.out} --out NEW` makes them a complete bag')
+
     def _on(self, name: str, msgtype: str, base: str, data: bytes) -> None:
+        if self.failure is not None:
+            return
+        try:
+            self._write(name, msgtype, base, data)
+        except OSError as e:
+            self._disk_failed(e)
+
+    def _write(self, name: str, msgtype: str, base: str, data: bytes) -> None:
         self.sink.write(name, msgtype, time.time_ns(), data)
         self._unflushed, self._last_write = True, time.monotonic()
         if base in self.latched:
@@ -196,17 +222,24 @@ class RecorderNode(GyreNode):
             self._checkpoint_due = self._checkpoint_in == 0
 
     def _after_batch(self) -> None:
-        if self._checkpoint_due:
+        if self._checkpoint_due and self.failure is None:
             self._checkpoint_due = False
-            if self.sink.checkpoint():
-                # a new part: it starts with the latched messages again
-                for n, (t, d) in self.latched_cache.items():
-                    self.sink.write(n, t, time.time_ns(), d)
+            try:
+                if self.sink.checkpoint():
+                    # a new part: it starts with the latched messages again
+                    for n, (t, d) in self.latched_cache.items():
+                        self.sink.write(n, t, time.time_ns(), d)
+            except OSError as e:
+                self._disk_failed(e)
 
     def close(self) -> None:
-        if self.drains:
+        if self.drains and self.failure is None:
             self.drain()  # what arrived since the last batch
-        self.sink.close()
+        try:
+            self.sink.close()
+        except OSError as e:
+            self._disk_failed(e)
+            return
         counts = ', '.join(f'{k} {v}' for k, v in sorted(self.sink.counts.items()))
         steps = max(max((v for k, v in self.sink.counts.items() if k.endswith('/odom')),
                         default=0), 1)

@@ -40,6 +40,7 @@ from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, T
 from gyre_trainer.experiments.results import collect_results, read_json, write_json
 from gyre_trainer.jsonl import read_records, write_records
 from gyre_trainer.labels import AgentSpec
+from gyre_trainer.locks import FolderLock
 from gyre_trainer.progress import progress
 from gyre_trainer.training.online import RunConfig, Trainer, changed_settings
 
@@ -110,6 +111,12 @@ class Experiment:
 
     # ---------------------------------------------------------------- stages
     def run(self, baselines_only: bool = False, report_only: bool = False) -> dict | None:
+        """Every stage under a lock of the results folder (a second `gyre experiment` on it
+        is refused)."""
+        with FolderLock(self.out, 'gyre experiment'):
+            return self._run(baselines_only, report_only)
+
+    def _run(self, baselines_only: bool, report_only: bool) -> dict | None:
         """Every stage, each skipped where its outputs are there, then the results and
         the report. baselines_only: only the stages that need no agent (the baselines
         under both presets, the controllers' robustness), e.g. while the grid still

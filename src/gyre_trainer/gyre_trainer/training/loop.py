@@ -15,10 +15,16 @@ from gyre_sim.episodes import get_preset
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.configs import LoopConfig, TD3Config
+from gyre_trainer.locks import FolderLock
 from gyre_trainer.training.offline import load_transitions, train_offline
 
 
 def run_loop(cfg: LoopConfig, spec: ObservationSpec, td3: TD3Config) -> list[dict]:
+    with FolderLock(cfg.out, 'gyre loop'):
+        return _run_loop(cfg, spec, td3)
+
+
+def _run_loop(cfg: LoopConfig, spec: ObservationSpec, td3: TD3Config) -> list[dict]:
     out = pathlib.Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / 'loop.json'

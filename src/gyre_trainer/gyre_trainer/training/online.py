@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import pathlib
 import shutil
@@ -42,6 +43,7 @@ from gyre_trainer.algo.td3 import BatchedTD3, scale_action
 from gyre_trainer.configs import RunConfig, TD3Config
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.jsonl import read_records, write_records
+from gyre_trainer.locks import FolderLock
 from gyre_trainer.progress import progress
 from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.agents import agent_normalisation, env_seeds, export_policy, normalise
@@ -71,6 +73,20 @@ def changed_settings(recorded: dict, wanted: dict) -> list[tuple[str, Any, Any]]
         diffs += [(k, now[k], was[k]) for k in (names or now)
                   if k != 'episodes' and k in now and k in was and now[k] != was[k]]
     return diffs
+
+
+def _tensors(obj, name: str = 'td3'):
+    """(path, tensor) of every floating tensor in a nested state (the learner's weights,
+    targets and Adam moments)."""
+    if isinstance(obj, torch.Tensor):
+        if obj.is_floating_point():
+            yield name, obj
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _tensors(v, f'{name}.{k}')
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            yield from _tensors(v, f'{name}[{i}]')
 
 
 class Trainer:
@@ -166,6 +182,19 @@ class Trainer:
             raise ResumeMismatch('--resume would change the run: ' + '; '.join(
                 f'--{k.replace("_", "-")} {new!r} (the run has {old!r})'
                 for k, new, old in diffs))
+        for key, kind in (('round', int), ('env_steps', int), ('update_credit', float)):
+            v = s[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float) if kind is float else int) \
+                    or v < 0 or not math.isfinite(v):
+                raise ValueError(f'{key} = {v!r} is not a count')
+        if len(s['best']) != self.k or len(s['recent']) != self.k or len(s['envs']) != self.k:
+            raise ValueError(f"best, recent and envs must hold one entry per agent ({self.k})")
+        if not all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in s['best']):
+            raise ValueError(f"best = {s['best']!r} is not a list of success rates")
+        bad = [name for name, t in _tensors(s['td3']) if not torch.isfinite(t).all()]
+        if bad:
+            raise ValueError(f'non-finite values in {bad[:3]}: the run diverged or the file '
+                             'is corrupt; --restart starts it again')
         done = s['round'] * self.cfg.envs_per_agent
         if self.cfg.episodes < done:
             raise ResumeMismatch(f'--resume: --episodes {self.cfg.episodes} is fewer than the '
@@ -230,7 +259,15 @@ class Trainer:
                 raise FileNotFoundError(
                     f'--resume: no {state_path} to resume from (the run stopped before its '
                     'first save); --restart starts it again from scratch')
-            self.load_state_dict(load_torch_file(state_path, 'train state'))
+            state = load_torch_file(state_path, 'train state')
+            try:
+                self.load_state_dict(state)
+            except ResumeMismatch:
+                raise
+            except (KeyError, TypeError, ValueError, RuntimeError, IndexError,
+                    AttributeError) as e:  # a state that is a dict but not a whole one
+                raise ValueError(f'{state_path}: not a usable train state '
+                                 f'({type(e).__name__}: {e})') from None
             self._truncate_logs()
         else:
             held = [p for p in [state_path, self.out / 'run.json',
@@ -252,6 +289,12 @@ class Trainer:
             (self.out / 'run.json').write_text(json.dumps(meta, indent=2) + '\n')
 
     def train(self, resume: bool = False, restart: bool = False) -> None:
+        """Train to cfg.episodes (resume: from the state in the run folder; restart: from
+        scratch, deleting what it holds), the folder locked against a second writer."""
+        with FolderLock(self.out, 'gyre train'):
+            self._train(resume, restart)
+
+    def _train(self, resume: bool, restart: bool) -> None:
         if self.run.threads:
             torch.set_num_threads(self.run.threads)
         self.start(resume, restart)
