@@ -117,6 +117,13 @@ class TD3Config:
     bc_alpha: float = 0.0
     """TD3+BC (Fujimoto and Gu, 2021) when > 0 (their 2.5): the actor minimises
     -alpha Q / mean|Q| + (pi(s) - a)^2, for learning from a fixed dataset."""
+    warm_start: str = ''
+    """A controller (flow_compensating) that acts in the warm-up episodes instead of uniform
+    random commands, and that the actor is cloned from when the warm-up ends (behaviour
+    cloning, the critics learning its values by TD meanwhile), before TD3 goes on ('' : none).
+    Every agent must observe what the controller reads."""
+    warm_start_updates: int = 20_000
+    """Updates of that cloning (actor: mean squared error to the controller's actions)."""
 
     def __post_init__(self) -> None:
         check_fields(self, {
@@ -126,9 +133,11 @@ class TD3Config:
             'exploration_noise': (0, 10), 'huber_delta': (0, 1e6, 'open'),
             'warmup_episodes': (0, 10**8), 'episodes': (1, 10**8),
             'updates_per_step': (0, 64, 'open'), 'envs_per_agent': (1, MAX_ENVS),
-            'buffer_size': (self.batch_size, MAX_BUFFER), 'bc_alpha': (0, 1e6)},
+            'buffer_size': (self.batch_size, MAX_BUFFER), 'bc_alpha': (0, 1e6),
+            'warm_start_updates': (1, 10**8)},
             ints=('hidden', 'batch_size', 'policy_delay', 'warmup_episodes', 'episodes',
-                  'envs_per_agent', 'buffer_size'), bools=('bf16',))
+                  'envs_per_agent', 'buffer_size', 'warm_start_updates'), bools=('bf16',),
+            strings=('warm_start',))
 
 
 def preset_names() -> tuple[str, ...]:

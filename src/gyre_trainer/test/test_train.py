@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import os
 import signal
@@ -305,3 +306,32 @@ def test_train_help_config_file_and_tensorboard(tmp_path):
     p = run_cli('train', '--episodes', '16', '--out', str(tmp_path / 'y'))
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 2 and '--warmup-episodes 200 >= --episodes 16' in out
+
+
+@pytest.mark.slow  # trains
+def test_warm_start_clones_the_controller_before_td3(tmp_path):
+    from gyre_agent.controllers import make_controller
+    from gyre_sim.env import DoubleGyreNavVectorEnv
+    spec = ObservationSpec('velocity')
+    cfg = TD3Config(hidden=64, batch_size=128, episodes=24, warmup_episodes=16,
+                    envs_per_agent=8, warm_start='flow_compensating', warm_start_updates=3000)
+    tr = Trainer([AgentSpec(spec, 3)], cfg, RunConfig(str(tmp_path / 'r'), eval_every=0,
+                                                      progress=False))
+    untrained = tr.policy_of(0)
+    venv = DoubleGyreNavVectorEnv(64, spec)
+    obs, _ = venv.reset(seed=5)
+    for _ in range(100):  # observations along the controller's own trajectories
+        obs, *_ = venv.step(make_controller('flow_compensating').act(obs))
+    want = make_controller('flow_compensating').act(obs)
+    tr.cfg = dataclasses.replace(cfg, episodes=16)  # the warm-up alone, then the clone
+    tr.rounds = 2
+    tr.train()
+    cloned = tr.policy_of(0)
+    err = lambda p: float(np.mean((p.act(obs.astype(np.float32)) - want) ** 2))  # noqa: E731
+    assert err(cloned) < 0.5 * err(untrained), (err(cloned), err(untrained))
+    with pytest.raises(ValueError, match='reads velocity observations'):
+        Trainer([AgentSpec(ObservationSpec('naive'), 3)], cfg,
+                RunConfig(str(tmp_path / 'x'), eval_every=0, progress=False))
+    with pytest.raises(ValueError, match='needs --warmup-episodes > 0'):
+        Trainer([AgentSpec(spec, 3)], dataclasses.replace(cfg, warmup_episodes=0),
+                RunConfig(str(tmp_path / 'y'), eval_every=0, progress=False))

@@ -225,6 +225,9 @@ class BatchedTD3:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.learning_rate,
                                            fused=True, capturable=capturable)
         self.updates = 0
+        self.cloning = False
+        """Behaviour cloning: the actor step fits the batch's actions (a warm start), the
+        critics learn as usual."""
         # bf16: forwards and backwards run on these copies, refreshed after every step.
         self.low: dict[str, LowPrecisionCopy] = {}
         if cfg.bf16:
@@ -311,7 +314,9 @@ class BatchedTD3:
         if actor_step:
             pi = self.act(obs, weight_grads=True)
             q1_pi = self.q1_values('critic', obs, pi)
-            if cfg.bc_alpha > 0:
+            if self.cloning:
+                actor_losses = (pi - action).pow(2).sum(-1).mean(-1)
+            elif cfg.bc_alpha > 0:
                 actor_losses = td3_bc_actor_loss(q1_pi, pi, action, cfg.bc_alpha)
             else:
                 actor_losses = actor_loss(q1_pi)
@@ -325,6 +330,16 @@ class BatchedTD3:
                     self.low[name].refresh()
             out['actor_loss'] = actor_losses.detach()
         return out
+
+    @torch.no_grad()
+    def sync_targets(self) -> None:
+        """Targets := the current networks (after a warm start, whose targets trailed)."""
+        for target, net in ((self.actor_target, self.actor), (self.critic_target, self.critic)):
+            for t, p in zip(target.parameters(), net.parameters()):
+                t.copy_(p)
+        for name in ('actor_target', 'critic_target'):
+            if name in self.low:
+                self.low[name].refresh()
 
     def smoothing_noise(self, batch: int, updates: int) -> torch.Tensor:
         """(updates, K, batch, 2) standard normal, each agent from its own generator."""

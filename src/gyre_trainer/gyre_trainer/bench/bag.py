@@ -22,7 +22,9 @@ from gyre_trainer.data.mcap import read_messages, typestore
 
 # sim_node's readings, horizon + 1 per episode; the commands, horizon per episode
 PER_STEP = tuple('/' + t.name.lstrip('/') for t in topics.table().values()
-                 if t.per_step and t.publisher == 'sim_node' and t.name != topics.CMD_APPLIED)
+                 if t.per_step and t.publisher == 'sim_node' and t.name != topics.CMD_APPLIED
+                 and t.recorded)
+"""The per-step topics sim_node publishes that a recording holds (/tf is not recorded)."""
 PER_COMMAND = tuple('/' + t for t in (topics.CMD_VEL, topics.CMD_STAMPED, topics.CMD_APPLIED))
 
 

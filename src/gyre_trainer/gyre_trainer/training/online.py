@@ -75,6 +75,26 @@ def changed_settings(recorded: dict, wanted: dict) -> list[tuple[str, Any, Any]]
     return diffs
 
 
+def warm_start_controller(cfg: TD3Config, agents: Sequence[AgentSpec]):
+    """The controller of cfg.warm_start (None without one), checked against the agents: it
+    must act on observations each agent has, and there must be a warm-up to clone from."""
+    if not cfg.warm_start:
+        return None
+    from gyre_agent.controllers import make_controller, uses_readings  # noqa: PLC0415
+    ctl = make_controller(cfg.warm_start)  # ValueError names the installed ones
+    if uses_readings(ctl):
+        raise ValueError(f'--warm-start {cfg.warm_start} acts on raw readings, not on an '
+                         'observation an agent has')
+    other = [a.label for a in agents if a.spec != ctl.spec]
+    if other:
+        raise ValueError(f'--warm-start {cfg.warm_start} reads {ctl.spec.kind} observations '
+                         f'(M = {ctl.spec.memory}); the agents {other} observe otherwise')
+    if cfg.warmup_episodes == 0:
+        raise ValueError(f'--warm-start {cfg.warm_start} needs --warmup-episodes > 0: the '
+                         'controller acts in the warm-up, and the actor is cloned from it')
+    return ctl
+
+
 def _tensors(obj, name: str = 'td3'):
     """(path, tensor) of every floating tensor in a nested state (the learner's weights,
     targets and Adam moments)."""
@@ -120,6 +140,7 @@ class Trainer:
         self.buffer = ReplayBuffer(self.k, min(cfg.buffer_size, cfg.episodes * HORIZON),
                                    self.width, self.device)
         self.update = UpdateStep(self.td3, self.buffer, graph)
+        self.warm_start = warm_start_controller(cfg, self.agents)
         self.round = 0
         self.env_steps = 0
         self.update_credit = 0.0
@@ -303,7 +324,8 @@ class Trainer:
             self.writers = [SummaryWriter(str(pathlib.Path(self.run.tensorboard) / a.label))
                             for a in self.agents]
         cfg, n = self.cfg, self.cfg.envs_per_agent
-        obs = self._normalise(self.envs.observe())
+        raw = self.envs.observe()
+        obs = self._normalise(raw)
         logs = [open(self._agent_dir(i) / 'metrics.jsonl', 'a') for i in range(self.k)]
         bar = progress(self.rounds * n, 'train', 'episodes', self.run.progress,
                        initial=self.round * n)
@@ -317,7 +339,9 @@ class Trainer:
                 warm = self.round < self.warmup_rounds
                 for _ in range(HORIZON):
                     with torch.no_grad():
-                        if warm:
+                        if warm and self.warm_start is not None:
+                            action = self._warm_start_actions(raw)
+                        elif warm:
                             action = self.td3.uniform_actions(n)
                         else:
                             noise = self.td3.exploration(n) * cfg.exploration_noise
@@ -329,7 +353,7 @@ class Trainer:
                     term = torch.from_numpy(terminated.astype(np.float32))
                     self.buffer.add(obs, action, torch.from_numpy(reward.astype(np.float32)),
                                     final, term)
-                    obs = next_obs
+                    obs, raw = next_obs, next_raw
                     self.env_steps += self.k * n
                     ret += reward
                     dist += info['distance_cost']
@@ -341,6 +365,8 @@ class Trainer:
                 self.round_seconds.append((warm, now - t_round))
                 self._log_round(logs, ret, dist, ctrl, hits)
                 self.round += 1
+                if self.warm_start is not None and self.round == self.warmup_rounds:
+                    self._clone_warm_start()
                 ups = (self.td3.updates - updates_before) / max(now - t_round, 1e-9)
                 t_round, updates_before = now, self.td3.updates
                 self._log_tensorboard(ret, hits, ups)
@@ -389,6 +415,37 @@ class Trainer:
                 if key in means:
                     w.add_scalar(tag, means[key][i], episodes)
             w.flush()
+
+    def _warm_start_actions(self, raw: Sequence[np.ndarray]) -> torch.Tensor:
+        """(K, n, 2) normalised actions of the warm-start controller on every agent's raw
+        observations."""
+        u = np.stack([self.warm_start.act(o) for o in raw]) / U_MAX
+        return torch.from_numpy(u.astype(np.float32)).clamp(-1.0, 1.0).to(self.device)
+
+    def _clone_warm_start(self) -> None:
+        """The end of a warm start's warm-up: warm_start_updates updates in which the actor
+        fits the controller's actions in the replay (squared error) and the critics learn
+        their values by TD, then the targets are set to the networks."""
+        cfg = self.cfg
+        self.td3.cloning = True
+        losses = None
+        try:
+            left = cfg.warm_start_updates
+            while left:
+                chunk = min(left, 1024)
+                idx = self.buffer.sample_indices(self.td3.generators, cfg.batch_size, chunk)
+                noise = self.td3.smoothing_noise(cfg.batch_size, chunk)
+                for u in range(chunk):
+                    out = self.td3.update(self.buffer.gather(idx[u]), noise[u])
+                    losses = out.get('actor_loss', losses)
+                left -= chunk
+        finally:
+            self.td3.cloning = False
+        self.td3.sync_targets()
+        mse = ', '.join(f'{x:.4f}' for x in losses.tolist()) if losses is not None else '-'
+        print(f'# warm start: the actors cloned from {cfg.warm_start} on '
+              f'{self.buffer.size:,} transitions each, {cfg.warm_start_updates:,} updates; '
+              f'squared error to its actions (normalised) {mse}', file=sys.stderr, flush=True)
 
     def _learn(self, n: int) -> None:
         if self.buffer.size < self.refill_to:
