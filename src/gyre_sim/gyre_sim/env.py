@@ -408,15 +408,11 @@ class DoubleGyreNavVectorEnv(VectorEnv):
             raise RuntimeError('step() called before reset()')
         obs, info = self.core.step(actions)
         reward = info.pop('reward')
-        truncated = self.core.k >= self.core.horizon
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        if truncated.any():
-            final = obs.astype(np.float32)
-            info['final_obs'] = final
+        obs, final, truncated = autoreset(self.core, self._rngs, self.preset, obs)
+        if final is not None:
+            info['final_obs'] = final.astype(np.float32)
             info['_final_obs'] = truncated.copy()
-            idx = np.flatnonzero(truncated)
-            eps = Episodes.concatenate([draw_episode(self._rngs[i], self.preset) for i in idx])
-            obs = self.core.start(eps, truncated)
+        terminated = np.zeros(self.num_envs, dtype=bool)
         return obs.astype(np.float32), reward, terminated, truncated, info
 
 
@@ -496,16 +492,25 @@ class AgentEnvs:
             raise ValueError(f'actions of shape {actions.shape}, need ({self.k}, {self.n}, 2): '
                              'one (x, y) command per env of every agent')
         obs, info = self.core.step(actions.reshape(self.k * self.n, 2))
-        truncated = self.core.k >= self.core.horizon
         out = {k: self._split(v) for k, v in info.items()}
-        if truncated.any():
-            out['final_obs'] = [o.astype(np.float32) for o in obs]
-            idx = np.flatnonzero(truncated)
-            eps = Episodes.concatenate([draw_episode(self._rngs[i], self.preset) for i in idx])
-            obs = self.core.start(eps, truncated)
+        obs, final, truncated = autoreset(self.core, self._rngs, self.preset, obs)
+        if final is not None:
+            out['final_obs'] = [o.astype(np.float32) for o in final]
         reward = out.pop('reward')
         return ([o.astype(np.float32) for o in obs], reward,
                 np.zeros((self.k, self.n), dtype=bool), self._split(truncated), out)
+
+
+def autoreset(core, rngs, preset: Preset, obs):
+    """Same-step autoreset of the episodes of `core` that reached the horizon: (the
+    observations after it, the last observations of the ended episodes or None, the mask of
+    ended episodes). Each ended env draws its next episode from its own generator."""
+    truncated = core.k >= core.horizon
+    if not truncated.any():
+        return obs, None, truncated
+    idx = np.flatnonzero(truncated)
+    episodes = Episodes.concatenate([draw_episode(rngs[i], preset) for i in idx])
+    return core.start(episodes, truncated), obs, truncated
 
 
 def register() -> None:

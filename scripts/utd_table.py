@@ -1,9 +1,9 @@
 """Print the UTD study's table from the committed metrics and evaluations:
-python results/utd-study/table.py (from the repository root or this folder)."""
+python scripts/utd_table.py (from anywhere)."""
 import json
 import pathlib
 
-HERE = pathlib.Path(__file__).parent
+HERE = pathlib.Path(__file__).resolve().parents[1] / 'results' / 'utd-study'
 RUNS = {'1': 'utd_1_fp32/velocity_history_m10_s1',
         '1/4': 'utd_0.25_fp32/velocity_history_m10_s1',
         '1/4 (seed 5)': 'utd_0.25_fp32_seed5/velocity_history_m10_s5',
