@@ -124,6 +124,10 @@ class PolicyNode(GyreNode):
         """A new episode message: what was answered belongs to the episode before (stamps
         never repeat within a run, and a new run, a restarted simulator, counts from 0
         again)."""
+        if 'params' in self.spec.needs and not info.has_params:
+            self.get_logger().error(f'this policy observes the flow parameters, and the '
+                                    f'simulator runs flow {info.flow}, which has none')
+            raise SystemExit(2)
         if info != self.episode:
             self.answered.clear()
         if new_run:

@@ -6,6 +6,8 @@ saturated per component to [-U_MAX, U_MAX]. All functions work on (N,) float64 a
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y, DT, U_MAX
@@ -38,6 +40,34 @@ def clamp_to_domain(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def _flow_at(x, y, a, pa):
     vx, vy, *_ = flow_terms(x, y, a, pa)
     return vx, vy
+
+
+def integrate(velocity: Callable[[np.ndarray, np.ndarray, np.ndarray | float],
+                                  tuple[np.ndarray, np.ndarray]],
+              x: np.ndarray, y: np.ndarray, t, ux: np.ndarray, uy: np.ndarray,
+              dt: float = DT, integrator: str = 'rk4',
+              flow_now: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """One step of dx/dt = velocity(x, y, t) + u of any flow (u held), not clamped: the
+    integrator of Flow.advance. step() below is the same scheme fused with the double gyre's
+    closed form (its sub-step times share their sines)."""
+    if integrator == 'euler':
+        vx, vy = flow_now if flow_now is not None else velocity(x, y, t)
+        return x + dt * (vx + ux), y + dt * (vy + uy)
+    if integrator != 'rk4':
+        raise ValueError(f'unknown integrator {integrator!r}; choose one of {INTEGRATORS}')
+    h = 0.5 * dt
+    k1x, k1y = flow_now if flow_now is not None else velocity(x, y, t)
+    k1x, k1y = k1x + ux, k1y + uy
+    k2x, k2y = velocity(x + h * k1x, y + h * k1y, t + h)
+    k2x, k2y = k2x + ux, k2y + uy
+    k3x, k3y = velocity(x + h * k2x, y + h * k2y, t + h)
+    k3x, k3y = k3x + ux, k3y + uy
+    k4x, k4y = velocity(x + dt * k3x, y + dt * k3y, t + dt)
+    k4x, k4y = k4x + ux, k4y + uy
+    sixth = dt / 6.0
+    return (x + sixth * (k1x + 2.0 * (k2x + k3x) + k4x),
+            y + sixth * (k1y + 2.0 * (k2y + k3y) + k4y))
 
 
 def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy: np.ndarray,

@@ -19,7 +19,7 @@ from gyre_agent.contract.sensors import sensor_of_feature
 from gyre_agent.observations import ObservationBuilder, ObservationSpec, normalisation
 from gyre_sim import dynamics
 from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, Episodes, Preset, draw_episode, get_preset
-from gyre_sim.flow import fields
+from gyre_sim.flows import DoubleGyre, Flow, load_flow
 from gyre_sim.reward import ALPHA, DELTA, is_success, reward_terms
 from gyre_sim.sensors import BOUNDS, add_sensor_noise, check_noise, noise_rng, read_sensors
 
@@ -63,19 +63,35 @@ class BuilderGroup:
         return [b.observe(readings.take(s)) for b, s in zip(self.builders, self.blocks)]
 
 
+def resolve_flow(flow: 'str | Flow | None', specs: Sequence[ObservationSpec] = ()) -> Flow:
+    """A Flow from a name or file ('double_gyre' or a NetCDF / Zarr path) or as given (None:
+    the double gyre); a ValueError when one of `specs` observes flow parameters the flow
+    lacks."""
+    f = DoubleGyre() if flow is None else flow if isinstance(flow, Flow) else load_flow(flow)
+    for spec in specs:
+        if spec.with_params and not f.param_names:
+            raise ValueError(f'observations with parameters ({spec.kind}, with_params) read '
+                             f'the flow\'s parameters, and flow {f.flow_id} has none')
+    return f
+
+
 class NavigationCore:
-    """State and physics of N episodes that step together (all arrays float64). The
-    observations come from one ObservationBuilder of `spec`, or with `builder` given from
-    that (a BuilderGroup: blocks of episodes with their own specs)."""
+    """State and physics of N episodes that step together (all arrays float64) in one flow
+    (default: the double gyre). The observations come from one ObservationBuilder of `spec`,
+    or with `builder` given from that (a BuilderGroup: blocks of episodes with their own
+    specs). In a flow without parameters the episodes' A, eps and omega are NaN."""
 
     def __init__(self, n: int, spec: ObservationSpec, preset: Preset, dt: float = dynamics.DT,
                  horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
                  delta: float = DELTA, u_max: float = dynamics.U_MAX,
                  sensor_noise: Mapping[str, float] | None = None, noise_seed: int = 0,
-                 builder: 'BuilderGroup | None' = None) -> None:
+                 builder: 'BuilderGroup | None' = None, flow: 'str | Flow | None' = None
+                 ) -> None:
         dynamics.check_settings(dt, horizon, integrator)
         if not u_max > 0:
             raise ValueError(f'u_max must be > 0, got {u_max}')
+        group = builder.builders if builder is not None else ()
+        self.flow = resolve_flow(flow, [spec] + [b.spec for b in group])
         self.sensor_noise = check_noise(sensor_noise)
         self.noise_rng = noise_rng(noise_seed)
         self.n, self.spec, self.preset = n, spec, preset
@@ -99,9 +115,14 @@ class NavigationCore:
     def position(self) -> np.ndarray:
         return np.stack([self.x, self.y], axis=1)
 
+    @property
+    def params(self) -> tuple[np.ndarray, ...] | None:
+        ep = self.episodes
+        return (ep.A, ep.eps, ep.omega) if self.flow.param_names else None
+
     def readings(self) -> Readings:
         ep, t = self.episodes, self.t
-        ff = fields(self.x, self.y, t, ep.A, ep.eps, ep.omega)
+        ff = self.flow.fields(self.x, self.y, t, self.params)
         self._flow_now = (ff.vx, ff.vy)
         return Readings(t, self.position, ep.goal,
                         read_sensors(self.x, self.y, t, ep.A, ep.eps, ep.omega, ff),
@@ -113,6 +134,12 @@ class NavigationCore:
 
     def start(self, episodes: Episodes, mask: np.ndarray) -> np.ndarray:
         """Begin `episodes` (one per True in mask) in those slots; returns all observations."""
+        A, eps, omega = episodes.A, episodes.eps, episodes.omega
+        if not self.flow.param_names:
+            A = eps = omega = np.full(len(episodes), np.nan)
+        # (Episodes defines __len__, which NamedTuple._replace trips on)
+        episodes = Episodes(self.flow.place(episodes.start), self.flow.place(episodes.goal),
+                            A, eps, omega)
         for field, new in zip(self.episodes, episodes):
             field[mask] = new
         self.x[mask] = episodes.start[:, 0]
@@ -126,9 +153,9 @@ class NavigationCore:
         """Apply (N, 2) commands; returns observations after the step and per-step terms."""
         u = dynamics.saturate(check_actions(action, self.n), self.u_max)
         ep = self.episodes
-        self.x, self.y = dynamics.step(self.x, self.y, self.t, u[:, 0], u[:, 1], ep.A, ep.eps,
-                                       ep.omega, self.dt, self.integrator,
-                                       flow_now=self._flow_now)
+        self.x, self.y = self.flow.advance(self.x, self.y, self.t, u[:, 0], u[:, 1],
+                                           self.params, self.dt, self.integrator,
+                                           flow_now=self._flow_now)
         self.k += 1
         terms = reward_terms(self.position, ep.goal, u, self.alpha, self.delta)
         self.hits += terms.bonus.astype(np.int64)
@@ -160,25 +187,28 @@ def _episode_of(rng: np.random.Generator, preset: Preset, options: Mapping | Non
 
 
 def observation_bounds(spec: ObservationSpec, preset: Preset, horizon: int,
-                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+                       dt: float, flow: Flow | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Finite (low, high) float32 bounds of every observation feature, from the physics:
     the episode's duration, the domain, each sensor's largest reading under the preset, the
-    preset's parameter ranges. Sensors without a registered bound are unbounded."""
+    preset's parameter ranges. Sensors without a registered bound, and every sensor in a
+    flow other than the double gyre, are unbounded."""
     low, high = [], []
     A_max, eps_max = preset.A[1], preset.eps[1]
+    closed_form = flow is None or isinstance(flow, DoubleGyre)
+    x0, x1, y0, y1 = (0.0, DOMAIN_X, 0.0, DOMAIN_Y) if flow is None else flow.domain
     for name in spec.feature_names():
         sensor = sensor_of_feature(name)
         if sensor is not None:
             channel = sensor.features.index(name.split('[', 1)[0])
             bound = BOUNDS.get(sensor.name)
-            b = float(bound(A_max, eps_max)[channel]) if bound else np.inf
+            b = float(bound(A_max, eps_max)[channel]) if bound and closed_form else np.inf
             lo, hi = -b, b
         elif name == 't':
             lo, hi = 0.0, horizon * dt
         elif name == 'd_x':
-            lo, hi = -DOMAIN_X, DOMAIN_X
+            lo, hi = -(x1 - x0), x1 - x0
         elif name == 'd_y':
-            lo, hi = -DOMAIN_Y, DOMAIN_Y
+            lo, hi = -(y1 - y0), y1 - y0
         else:  # a flow parameter
             lo, hi = getattr(preset, name)
         low.append(lo), high.append(hi)
@@ -227,10 +257,13 @@ class DoubleGyreNavEnv(gym.Env):
     ## Arguments
     `gym.make('gyre_sim/DoubleGyreNav-v0', observation='velocity_history', memory=10,
     with_params=False, preset='paper', dt=0.1, horizon=800, integrator='rk4', ranges=None,
-    normalize=False, render_mode=None)`. `ranges` maps preset range names (start_x,
-    start_y, goal_x, goal_y, A, eps, omega) to (low, high); unknown arguments are a
-    TypeError. render_mode 'rgb_array': render() returns a (200, 400, 3) uint8 frame of the
-    vorticity field, the target circle, the trail and the robot.
+    normalize=False, render_mode=None, flow=None)`. `ranges` maps preset range names
+    (start_x, start_y, goal_x, goal_y, A, eps, omega) to (low, high); unknown arguments are
+    a TypeError. render_mode 'rgb_array': render() returns a (200, 400, 3) uint8 frame of the
+    vorticity field, the target circle, the trail and the robot. `flow`: another flow than
+    the double gyre (a gyre_sim.flows.Flow, or the path of a CF NetCDF / Zarr file): the same
+    task in it, starts and goals mapped onto its domain, A, eps and omega NaN where it has no
+    parameters (with_params is then refused); its sensor bounds are infinite.
 
     ## Version history
     v0: the paper's task; DoubleGyreNavVectorEnv is its vector form (same draws and
@@ -243,18 +276,23 @@ class DoubleGyreNavEnv(gym.Env):
                  with_params: bool = False, preset: str | Preset = 'paper',
                  dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
                  ranges: Mapping[str, tuple[float, float]] | None = None,
-                 normalize: bool = False, render_mode: str | None = None) -> None:
+                 normalize: bool = False, render_mode: str | None = None,
+                 flow: str | Flow | None = None) -> None:
         if render_mode not in (None, *self.metadata['render_modes']):
             raise ValueError(f'render_mode {render_mode!r} is not one of '
                              f'{[None, *self.metadata["render_modes"]]}')
         self.render_mode = render_mode
         self.preset = _preset(preset, ranges)
         self.spec_obs = make_spec(observation, memory, with_params, self.preset)
-        self.core = NavigationCore(1, self.spec_obs, self.preset, dt, horizon, integrator)
+        self.core = NavigationCore(1, self.spec_obs, self.preset, dt, horizon, integrator,
+                                   flow=flow)
+        if render_mode is not None and not isinstance(self.core.flow, DoubleGyre):
+            raise ValueError(f'render_mode {render_mode!r}: frames draw the double gyre only, '
+                             f'not flow {self.core.flow.flow_id}')
         self.normalize = bool(normalize)
         self.observation_loc, self.observation_scale = normalisation(
             self.spec_obs, self.preset.A[1], self.preset.eps[1], horizon * dt)
-        low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt)
+        low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt, self.core.flow)
         if self.normalize:
             low = (low - self.observation_loc) / self.observation_scale
             high = (high - self.observation_loc) / self.observation_scale
@@ -341,7 +379,8 @@ class DoubleGyreNavVectorEnv(VectorEnv):
                  memory: int = 10, with_params: bool = False, preset: str | Preset = 'paper',
                  dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
                  ranges: Mapping[str, tuple[float, float]] | None = None,
-                 render_mode: str | None = None, max_episode_steps: int | None = None) -> None:
+                 render_mode: str | None = None, max_episode_steps: int | None = None,
+                 flow: str | Flow | None = None) -> None:
         if num_envs < 1:
             raise ValueError(f'num_envs must be >= 1, got {num_envs}')
         if max_episode_steps is not None:  # gym.make_vec passes the registry's time limit
@@ -352,8 +391,9 @@ class DoubleGyreNavVectorEnv(VectorEnv):
         self.render_mode = None
         self.preset = _preset(preset, ranges)
         self.spec_obs = make_spec(observation, memory, with_params, self.preset)
-        self.core = NavigationCore(num_envs, self.spec_obs, self.preset, dt, horizon, integrator)
-        low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt)
+        self.core = NavigationCore(num_envs, self.spec_obs, self.preset, dt, horizon, integrator,
+                                   flow=flow)
+        low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt, self.core.flow)
         self.single_observation_space = gym.spaces.Box(low, high, (self.spec_obs.dim,),
                                                        np.float32)
         self.single_action_space = gym.spaces.Box(-dynamics.U_MAX, dynamics.U_MAX, (2,),
@@ -428,7 +468,8 @@ class AgentEnvs:
     """
 
     def __init__(self, specs: Sequence[ObservationSpec], n: int,
-                 preset: str | Preset = 'paper', horizon: int = HORIZON) -> None:
+                 preset: str | Preset = 'paper', horizon: int = HORIZON,
+                 flow: str | Flow | None = None) -> None:
         if n < 1 or not specs:
             raise ValueError(f'need at least one agent and one env each, got {len(specs)} x {n}')
         self.k, self.n = len(specs), n
@@ -436,7 +477,7 @@ class AgentEnvs:
         self.preset = _preset(preset, None)
         self.group = BuilderGroup(specs, n)
         self.core = NavigationCore(self.k * n, specs[0], self.preset, horizon=horizon,
-                                   builder=self.group)
+                                   builder=self.group, flow=flow)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.k * n)]
         self._started = False
 

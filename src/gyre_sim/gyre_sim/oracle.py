@@ -14,6 +14,8 @@ construction (samples clipped).
 
 It acts on raw readings (position, time, goal, A, eps, omega), not on an observation vector:
 `uses_readings = True`, `act_readings(readings)`; the evaluator and policy_node pass them.
+Its model is a gyre_sim.flows.Flow (the double gyre unless `use_flow` names another, as the
+evaluator does for the flow it runs), stepped by the flow's own integrator.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from gyre_agent.contract.readings import Readings
 from gyre_agent.controllers import ReadingsController
 from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
+from gyre_sim.flows import DoubleGyre, Flow
 from gyre_sim.reward import reward_terms
 
 
@@ -74,15 +77,17 @@ class OracleConfig:
 
 
 def rollout_costs(x0: np.ndarray, t0: np.ndarray, goal: np.ndarray, A, eps, omega,
-                  u: np.ndarray, cfg: OracleConfig) -> np.ndarray:
+                  u: np.ndarray, cfg: OracleConfig, flow: Flow | None = None) -> np.ndarray:
     """Cost (minus the reward summed over the rollout) of command sequences u (N, S, B, 2)
-    from positions x0 (N, 2) at times t0 (N,): (N, S), lower is better."""
+    from positions x0 (N, 2) at times t0 (N,) in `flow` (None: the double gyre): (N, S),
+    lower is better."""
+    flow = DoubleGyre() if flow is None else flow
     n, s, b, _ = u.shape
     x = np.broadcast_to(x0[:, None, 0], (n, s)).copy()
     y = np.broadcast_to(x0[:, None, 1], (n, s)).copy()
     t = np.broadcast_to(t0[:, None], (n, s))
-    A, eps, omega = (np.broadcast_to(np.asarray(p, dtype=np.float64)[:, None], (n, s))
-                     for p in (A, eps, omega))
+    params = tuple(np.broadcast_to(np.asarray(p, dtype=np.float64)[:, None], (n, s))
+                   for p in (A, eps, omega)) if flow.param_names else None
     g = np.broadcast_to(goal[:, None, :], (n, s, 2))
     h = cfg.block / cfg.substeps
     # each substep stands for h / dt control steps of the reward (1 with the default)
@@ -91,8 +96,8 @@ def rollout_costs(x0: np.ndarray, t0: np.ndarray, goal: np.ndarray, A, eps, omeg
     for j in range(b):
         uj = u[:, :, j]
         for i in range(cfg.substeps):
-            x, y = dynamics.step(x, y, t + j * cfg.block + i * h, uj[..., 0], uj[..., 1], A,
-                                 eps, omega, h, 'rk4')
+            x, y = flow.advance(x, y, t + j * cfg.block + i * h, uj[..., 0], uj[..., 1],
+                                params, h, 'rk4')
             cost -= weight * reward_terms(np.stack([x, y], axis=-1), g, uj).reward
     return cost
 
@@ -105,9 +110,14 @@ class Oracle(ReadingsController):
 
     def __init__(self, config: OracleConfig = OracleConfig()) -> None:
         self.cfg = config
+        self.flow: Flow = DoubleGyre()
         self.rng = np.random.default_rng(config.seed)
         self.plan: np.ndarray | None = None  # (N, B, 2)
         self.plan_t: np.ndarray | None = None  # time of each robot's last replan
+
+    def use_flow(self, flow: Flow) -> None:
+        """Plan in `flow` from now on (the evaluator calls it with the flow it runs)."""
+        self.flow = flow
 
     def reset(self) -> None:
         self.plan = self.plan_t = None
@@ -136,12 +146,12 @@ class Oracle(ReadingsController):
         args = (r.position[idx], np.asarray(r.t, dtype=np.float64)[idx], r.goal[idx],
                 r.A[idx], r.eps[idx], r.omega[idx])
         best_u = mean.copy()
-        best_c = rollout_costs(*args, mean[:, None], cfg)[:, 0]
+        best_c = rollout_costs(*args, mean[:, None], cfg, self.flow)[:, 0]
         rows = np.arange(len(idx))[:, None]
         for _ in range(cfg.iterations):
             noise = self.rng.standard_normal((len(idx), cfg.samples) + mean.shape[1:])
             u = np.clip(mean[:, None] + std[:, None] * noise, -cfg.u_max, cfg.u_max)
-            c = rollout_costs(*args, u, cfg)
+            c = rollout_costs(*args, u, cfg, self.flow)
             elite = np.argsort(c, axis=1)[:, :cfg.elites]
             eu = u[rows, elite]
             mean, std = eu.mean(axis=1), eu.std(axis=1) + 1e-3

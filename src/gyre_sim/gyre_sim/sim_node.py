@@ -65,6 +65,8 @@ TABLE = ParamTable([
           low=0.0, high=100.0, nan=True),
     *[Param(f'ranges.{k}', 'floats', [NAN], f"range [low, high] of {k}; [nan] keeps the "
             "preset's", nan=True) for k in RANGE_KEYS],
+    Param('flow', 'str', 'double_gyre', 'the flow: double_gyre, or the path of a CF NetCDF / '
+          'Zarr file of u, v over (time, y, x) (gyre flow check FILE)', read_only=True),
     Param('dt', 'float', DT, 'control step in s', low=1e-6, high=10.0),
     Param('horizon', 'int', HORIZON, 'steps per episode', low=1, high=10**7),
     Param('integrator', 'str', 'rk4', ' | '.join(INTEGRATORS), choices=tuple(INTEGRATORS)),
@@ -132,7 +134,7 @@ def config_from(raw: dict) -> SimConfig:
         pinned=tuple(pinned), ranges=tuple(ranges), dt=values['dt'],
         horizon=values['horizon'], integrator=values['integrator'],
         sensor_noise=tuple((name, values[s.noise_parameter]) for name, s in SENSORS.items()),
-        cmd_timeout=values['cmd_timeout'])
+        cmd_timeout=values['cmd_timeout'], flow=values['flow'])
 
 
 def check_summary_path(path: str) -> None:

@@ -21,6 +21,7 @@ from gyre_agent.contract.readings import Readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.env import NavigationCore, check_actions
+from gyre_sim.flows import load_flow
 from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, draw_episode, get_preset
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
@@ -48,6 +49,8 @@ class SimConfig:
     """(sensor name, std) of the Gaussian noise on its readings (sensor units)."""
     cmd_timeout: float = 0.5
     """realtime: seconds (wall) after the last command at which the command drops to zero."""
+    flow: str = 'double_gyre'
+    """double_gyre, or a CF NetCDF / Zarr flow file (gyre_sim.flows)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -99,7 +102,7 @@ class Simulator:
         self.cfg = cfg
         self.preset = cfg.preset_obj()
         self.core = NavigationCore(1, ObservationSpec('naive'), self.preset, cfg.dt,
-                                   cfg.horizon, cfg.integrator)
+                                   cfg.horizon, cfg.integrator, flow=load_flow(cfg.flow))
         self.rng = seeding.np_random(cfg.seed)[0]
         self.noise_rng = noise_rng(cfg.seed)
         self.episode_index = -1
@@ -111,6 +114,8 @@ class Simulator:
 
     def reconfigure(self, cfg: SimConfig) -> None:
         """New settings take effect at the next episode (the physics of a running one stays)."""
+        if cfg.flow != self.cfg.flow:
+            self.core.flow = load_flow(cfg.flow)
         self.cfg = cfg
         self.preset = cfg.preset_obj()
         self.core.preset = self.preset
@@ -135,11 +140,16 @@ class Simulator:
         self.core.integrator = self.cfg.integrator
         self.core.start(ep, np.ones(1, dtype=bool))
         self.episode_index += 1
+        flow = self.core.flow
+        ep = self.core.episodes  # as placed in the flow's domain
+        A, eps, omega = (float(ep.A[0]), float(ep.eps[0]), float(ep.omega[0])) \
+            if flow.param_names else (0.0, 0.0, 0.0)
         self.info = EpisodeInfo(
             index=self.episode_index, start_ns=self.next_start_ns, dt_ns=self.cfg.dt_ns,
             horizon=self.cfg.horizon, start=tuple(map(float, ep.start[0])),
-            goal=tuple(map(float, ep.goal[0])), A=float(ep.A[0]), eps=float(ep.eps[0]),
-            omega=float(ep.omega[0]), preset=self.preset.name, seed=self.cfg.seed)
+            goal=tuple(map(float, ep.goal[0])), A=A, eps=eps, omega=omega,
+            preset=self.preset.name, seed=self.cfg.seed, flow=flow.flow_id,
+            flow_hash=flow.content_hash)
         self.next_start_ns = self.info.start_ns + (self.cfg.horizon + 1) * self.cfg.dt_ns
         self.last_applied = np.zeros(2)
         self.totals[:] = 0.0
@@ -166,9 +176,11 @@ class Simulator:
     def episode_messages(self, frame_id: str = codec.FRAME_ID) -> list[tuple[str, object]]:
         """The latched messages of the running episode as (topic, message object)."""
         info = self.info
-        return [(topics.EPISODE, codec.episode_msg(info)),
-                (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal), frame_id)),
-                (topics.PARAMS, codec.flow_params_msg(info.A, info.eps, info.omega))]
+        out = [(topics.EPISODE, codec.episode_msg(info)),
+               (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal), frame_id))]
+        if info.has_params:
+            out.append((topics.PARAMS, codec.flow_params_msg(info.A, info.eps, info.omega)))
+        return out
 
     def ground_velocity(self) -> np.ndarray:
         """Flow (true, noise-free) at the robot plus the command held over the last step."""
@@ -180,7 +192,8 @@ class Simulator:
                 'return': float(self.totals[0]), 'distance_cost': float(self.totals[1]),
                 'control_cost': float(self.totals[2]), 'hits': hits, 'success': success,
                 'start': list(self.info.start), 'goal': list(self.info.goal),
-                'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega}
+                'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega,
+                'flow': self.info.flow}
 
     def abort(self, reason: str, counts: bool = True) -> dict[str, Any]:
         """End the running episode before its horizon; its summary says why and how far it

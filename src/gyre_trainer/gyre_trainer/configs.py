@@ -153,6 +153,9 @@ class RunConfig:
     """Run folder."""
     preset: str = dataclasses.field(default='paper', metadata={'choices': preset_names})
     """Flow preset the episodes are drawn from."""
+    flow: str = dataclasses.field(default='double_gyre', metadata={'metavar': 'FLOW'})
+    """The flow: double_gyre, or a CF NetCDF / Zarr file of u, v over (time, y, x)
+    (training and validation both run in it; policies record its id and content hash)."""
     eval_every: int = 400
     """Validation every this many episodes per agent (0: never)."""
     eval_episodes: int = 200
@@ -180,7 +183,7 @@ class RunConfig:
                             'checkpoint_minutes': (0, 10**6), 'threads': (0, 1024)},
                      ints=('eval_every', 'eval_episodes', 'threads'),
                      bools=('buffer_in_state', 'progress', 'cuda_graph'),
-                     strings=('out', 'tensorboard', 'device'),
+                     strings=('out', 'tensorboard', 'device', 'flow'),
                      choices={'preset': preset_names()})
         if not self.out:
             raise ConfigError('RunConfig', 'out', self.out, 'a run folder is needed')

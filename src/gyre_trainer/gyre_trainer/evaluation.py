@@ -76,14 +76,16 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
              seed: int | None = None, name: str = 'policy', keep_trace: bool = False,
              pinned: Episodes | None = None, integrator: str = 'rk4',
              sensor_noise: Mapping[str, float] | None = None, action_delay: int = 0,
-             noise_seed: int = 0, progress: bool = False) -> EvalResult:
+             noise_seed: int = 0, progress: bool = False, flow=None) -> EvalResult:
     """Roll out `actor` deterministically on a fixed set of episodes, all at once.
 
     pinned given: exactly those episodes; else seed None: the first `episodes` of the
     held-out set; else the first episodes of envs seeded seed + i, as training envs are.
     Robustness: sensor_noise = {sensor name: std in its unit} on the readings the actor
     sees; action_delay = steps between a decision and its application (zero command until
-    the first decision arrives). progress: a progress bar (or lines) on stderr.
+    the first decision arrives). progress: a progress bar (or lines) on stderr. flow: the
+    flow to navigate (a gyre_sim.flows.Flow or a file; None: the double gyre); a controller
+    with a `use_flow` method (the oracle) is told it.
     """
     if action_delay < 0:
         raise ValueError(f'action_delay must be >= 0 steps, got {action_delay}')
@@ -93,7 +95,10 @@ def evaluate(actor: Actor, preset: str | Preset = 'paper', episodes: int = DEFAU
             seeded_episodes(preset, episodes, seed)
     n = len(pinned)
     core = NavigationCore(n, actor.spec, preset, integrator=integrator,
-                          sensor_noise=sensor_noise, noise_seed=noise_seed)
+                          sensor_noise=sensor_noise, noise_seed=noise_seed, flow=flow)
+    use_flow = getattr(actor, 'use_flow', None)
+    if use_flow is not None:
+        use_flow(core.flow)
     obs = core.start(pinned, np.ones(n, dtype=bool))
     reset = getattr(actor, 'reset', None)  # optional for a user's own actor
     if reset is not None:

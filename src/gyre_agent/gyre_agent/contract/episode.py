@@ -15,6 +15,10 @@ MAX_NS = (2**31 - 1) * NS_PER_S
 MAX_DT_NS = 3600 * NS_PER_S
 MAX_HORIZON = 10**7
 MAX_INDEX = 2**62
+DOUBLE_GYRE = 'double_gyre:closed form'
+"""The flow id of the paper's double gyre (gyre_sim.flows.DoubleGyre.flow_id)."""
+OPTIONAL = {'flow': DOUBLE_GYRE, 'flow_hash': ''}
+"""Keys a message may lack (messages of earlier builds: the double gyre)."""
 
 
 def _no_constant(name: str) -> float:
@@ -69,6 +73,15 @@ class EpisodeInfo:
     preset: str
     seed: int
     contract: int = CONTRACT_VERSION
+    flow: str = DOUBLE_GYRE
+    """The flow's id (gyre_sim.flows): A, eps and omega are the double gyre's parameters,
+    0 in a flow without parameters (which publishes no flow/params)."""
+    flow_hash: str = ''
+    """The flow's content hash (16 hex digits; '' in messages of earlier builds)."""
+
+    @property
+    def has_params(self) -> bool:
+        return self.flow == DOUBLE_GYRE
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -92,6 +105,7 @@ class EpisodeInfo:
             raise ValueError(f"episode message of contract version {d.get('contract')!r}, "
                              f'this build reads version {CONTRACT_VERSION}')
         fields = {f.name for f in dataclasses.fields(EpisodeInfo)}
+        d = {**OPTIONAL, **d}
         missing = fields - set(d)
         if missing:
             raise ValueError(f'episode message lacks {sorted(missing)}')
@@ -100,7 +114,8 @@ class EpisodeInfo:
             dt_ns=_int(d, 'dt_ns', 1, MAX_DT_NS), horizon=_int(d, 'horizon', 1, MAX_HORIZON),
             start=_point(d, 'start'), goal=_point(d, 'goal'), A=_float(d, 'A'),
             eps=_float(d, 'eps'), omega=_float(d, 'omega'), preset=_text(d, 'preset'),
-            seed=_int(d, 'seed', 0, 2**64 - 1), contract=CONTRACT_VERSION)
+            seed=_int(d, 'seed', 0, 2**64 - 1), contract=CONTRACT_VERSION,
+            flow=_text(d, 'flow'), flow_hash=_text(d, 'flow_hash'))
         if info.end_ns > MAX_NS:
             raise ValueError(f'episode message: its last step (start_ns {info.start_ns} + '
                              f'horizon {info.horizon} x dt_ns {info.dt_ns}) does not fit a '

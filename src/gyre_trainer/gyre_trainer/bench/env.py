@@ -52,6 +52,30 @@ def bench_env(ns=(1, 64, 1024, 8192), observation: str = 'velocity_history', mem
     return rows
 
 
+def bench_flow(flow: str, ns=(1024, 8192), observation: str = 'velocity', seconds: float = 1.0,
+               rounds: int = 3) -> list[dict]:
+    """The vector env in a flow from `flow` (a file) beside the same env in the closed-form
+    double gyre, same N and observation, windows interleaved (closed form, file, ...)."""
+    from gyre_sim.flows import load_flow  # noqa: PLC0415
+    other = load_flow(flow)
+    rows = []
+    print(f'env-steps/s, observation={observation}, flow {other.flow_id} against the closed '
+          f'form, median of {rounds} interleaved windows of {seconds:.1f} s')
+    print(f"{'N':>6}{'closed form':>14}{'this flow':>14}{'cost ratio':>12}")
+    for n in ns:
+        closed = DoubleGyreNavVectorEnv(n, observation)
+        gridded = DoubleGyreNavVectorEnv(n, observation, flow=other)
+        a, b = [], []
+        for _ in range(rounds):
+            a.append(_rate(closed, n, seconds, 1))
+            b.append(_rate(gridded, n, seconds, 1))
+        ca, cb = statistics.median(a), statistics.median(b)
+        rows.append({'N': n, 'closed_form_steps_per_s': ca, 'flow_steps_per_s': cb,
+                     'cost_ratio': ca / cb})
+        print(f'{n:>6}{ca:>14,.0f}{cb:>14,.0f}{ca / cb:>11.2f}x', flush=True)
+    return rows
+
+
 def bench_agent_envs(k: int, n: int = 8, seconds: float = 1.0, rounds: int = 5) -> dict:
     """ms per step of all K agents' envs: K DoubleGyreNavVectorEnv(n) stepped one after the
     other (the trainer before AgentEnvs) against one AgentEnvs of K x n episodes."""

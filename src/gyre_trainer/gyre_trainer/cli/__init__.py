@@ -23,10 +23,11 @@ def version() -> str:
 def build_parser() -> argparse.ArgumentParser:
     from gyre_agent.observations import kinds
     from gyre_sim.episodes import PRESETS
-    from gyre_trainer.cli import bench, convert, data, demo, evaluate, experiment, train
+    from gyre_trainer.cli import (bench, convert, data, demo, evaluate, experiment, flow,
+                                  train)
     presets = sorted(PRESETS)
     p = argparse.ArgumentParser(prog='gyre', description='Flow-aware navigation in a double '
-                                'gyre: train, evaluate, benchmark, demo.')
+                                'gyre or any flow: train, evaluate, benchmark, demo.')
     p.add_argument('--version', action='version', version=f'gyre {version()}')
     sub = p.add_subparsers(dest='cmd', required=True)
     evaluate.add_parsers(sub, presets)
@@ -35,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_parsers(sub)
     convert.add_parsers(sub, presets, list(kinds()))
     bench.add_parsers(sub)
+    flow.add_parsers(sub)
     demo.add_parsers(sub, presets)
     return p
 

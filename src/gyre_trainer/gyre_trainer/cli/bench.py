@@ -6,14 +6,18 @@ import os
 
 from gyre_trainer.algo.device import DEVICES
 from gyre_trainer.cli.common import (CliError, HelpFormatter, add_domain_flag, float_at_least,
-                                     int_at_least, use_domain)
+                                     int_at_least, load_flow_arg, use_domain)
 
 
 def cmd_bench(args) -> int:
     use_domain(args)
     if args.what == 'env':
-        from gyre_trainer.bench.env import bench_agent_envs, bench_env
-        if args.env_agents:
+        from gyre_trainer.bench.env import bench_agent_envs, bench_env, bench_flow
+        if args.flow:
+            load_flow_arg(args.flow)
+            bench_flow(args.flow, args.n or (1024, 8192), seconds=args.seconds,
+                       rounds=args.rounds or 3)
+        elif args.env_agents:
             bench_agent_envs(args.env_agents, seconds=args.seconds, rounds=args.rounds or 5)
         else:
             bench_env(args.n or (1, 64, 1024, 8192), seconds=args.seconds)
@@ -59,6 +63,9 @@ def add_parsers(sub) -> None:
     b.add_argument('--env-agents', type=int_at_least(1), metavar='K',
                    help='bench env: the trainer\'s envs of K agents x 8 as one physics batch '
                    'against K separate vector envs')
+    b.add_argument('--flow', metavar='FILE',
+                   help='bench env: the vector env in this flow file beside the closed form '
+                   '(N = 1024 8192 unless --n)')
     b.add_argument('--agents', type=int_at_least(1), nargs='+', default=[1, 8], metavar='K',
                    help='bench td3: batch sizes K of the batched TD3')
     b.add_argument('--device', choices=DEVICES, default='cpu',

@@ -23,6 +23,19 @@ class CliError(Exception):
     """A bad command-line value or input file: printed as `gyre: error: ...`, exit 2."""
 
 
+FLOW_HELP = ("the flow: double_gyre, or a CF NetCDF / Zarr file of u, v over (time, y, x) "
+             "(gyre flow check FILE tells whether gyre can read it)")
+
+
+def load_flow_arg(spec: str, flag: str = '--flow'):
+    """The Flow of a --flow value; a bad file is a CliError naming it."""
+    from gyre_sim.flows import load_flow  # noqa: PLC0415 - numpy (and xarray for files)
+    try:
+        return load_flow(spec)
+    except (ValueError, OSError, ImportError) as e:
+        raise CliError(f'{flag} {spec}: {e}') from None
+
+
 def command_line() -> str:
     return 'gyre ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
 

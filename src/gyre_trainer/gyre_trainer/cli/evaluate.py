@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import json
 
-from gyre_trainer.cli.common import (CliError, HelpFormatter, add_device_flags, command_line,
-                                     distinct_labels, int_at_least, output_file)
+from gyre_trainer.cli.common import (FLOW_HELP, CliError, HelpFormatter, add_device_flags,
+                                     command_line, distinct_labels, int_at_least,
+                                     load_flow_arg, output_file)
 
 
 def _load_actors(args) -> list:
@@ -37,6 +38,10 @@ def cmd_eval(args) -> int:
     if args.store and (args.seed is not None or args.set != 'test'):
         raise CliError('--store records results on the held-out test set only (leave out '
                        '--seed and --set)')
+    flow = load_flow_arg(args.flow)
+    if flow.name != 'double_gyre' and (args.store or args.rerun):
+        raise CliError(f'--store and --rerun are for the double gyre (the shipped figures, its '
+                       f'field drawn); not with --flow {args.flow}')
     actors = _load_actors(args)
     from gyre_trainer.algo.device import resolve_device
     try:
@@ -53,16 +58,17 @@ def cmd_eval(args) -> int:
     where = f'held-out set `{args.set}`' if args.seed is None else \
         f'episodes seeded {args.seed}..'
     print(f'# {len(actors)} policies, {args.episodes} episodes of the {where}, '
-          f'preset {args.preset}', flush=True)
+          f'preset {args.preset}, flow {flow.flow_id}', flush=True)
     summaries, results = [], []
     for actor in actors:
         res = evaluate(actor, args.preset, args.episodes, args.seed,
                        name=getattr(actor, 'name', 'policy'), keep_trace=bool(args.rerun),
-                       pinned=pinned, progress=not args.no_progress)
+                       pinned=pinned, progress=not args.no_progress, flow=flow)
         summaries.append(res.summary())
         results.append(res)
     for s in summaries:
         s['preset'] = args.preset
+        s['flow'], s['flow_hash'] = flow.flow_id, flow.content_hash
         s['set'] = f'heldout:{args.set}' if args.seed is None else f'seed:{args.seed}'
     print(format_table(summaries))
     if args.store:
@@ -140,6 +146,7 @@ def add_parsers(sub, presets: list[str]) -> None:
                    help='held-out set: test (report figures) or validation (the set training '
                    'validates on with --eval-every: choose checkpoints on it, never on test)')
     e.add_argument('--preset', choices=presets, default='paper')
+    e.add_argument('--flow', default='double_gyre', help=FLOW_HELP)
     e.add_argument('--json', help='also write the summaries as JSON to this file')
     e.add_argument('--store', action='store_true',
                    help="write each checkpoint's held-out result into its metadata")

@@ -34,6 +34,7 @@ import torch
 from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_agent.policy import Policy, atomic_torch_save, load_torch_file
 from gyre_sim.env import AgentEnvs
+from gyre_sim.flows import load_flow
 from gyre_sim.episodes import Episodes, get_preset, heldout_episodes
 from gyre_sim.reward import is_success
 from gyre_trainer.algo.device import resolve_device
@@ -129,7 +130,8 @@ class Trainer:
         self.rounds = cfg.episodes // n
         self.warmup_rounds = cfg.warmup_episodes // n
         self.refill_to = 0  # transitions to collect before updating (resume without buffer)
-        self.envs = AgentEnvs([a.spec for a in agents], n, self.preset)
+        self.flow = load_flow(run.flow)
+        self.envs = AgentEnvs([a.spec for a in agents], n, self.preset, flow=self.flow)
         dims = [a.spec.dim for a in agents]
         self.width = max(dims)
         self.loc, self.scale = agent_normalisation([a.spec for a in agents], self.preset)
@@ -162,6 +164,7 @@ class Trainer:
     def policy_of(self, i: int) -> Policy:
         a = self.agents[i]
         meta = {'name': a.label, 'seed': a.seed, 'preset': self.preset.name,
+                'flow': self.flow.flow_id, 'flow_hash': self.flow.content_hash,
                 'config': dataclasses.asdict(self.cfg), 'env_steps': self.env_steps // self.k,
                 'episodes': self.round * self.cfg.envs_per_agent, 'updates': self.td3.updates,
                 'command': self.command}
@@ -485,7 +488,7 @@ class Trainer:
         for i in range(self.k):
             policy = self.policy_of(i)
             s = evaluate(policy, self.preset, pinned=self.validation,
-                         name=self.agents[i].label).summary()
+                         name=self.agents[i].label, flow=self.flow).summary()
             s['train_episodes'] = episodes
             s['set'] = 'validation'
             if self.writers:
