@@ -3,7 +3,7 @@
 The shipped agents and the controllers on the same held-out test episodes (start and goal
 pairs, paired across flows) in: the double gyre (preset paper draws); the double gyre with
 (A, eps, omega) fixed at the gridded copy's values; that gridded copy (written from the closed
-form on a 0.005 m grid, 0.5 s frames); and the turbulence files given (gyre flow generate).
+form on a 0.01 m grid, a frame every 0.1 s); and the turbulence files given (gyre flow generate).
 The gridded copy against its closed form is the check of the flow interface: per agent an
 exact McNemar test on the same episodes.
 
@@ -62,8 +62,9 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     test = heldout_episodes(args.episodes, 'paper', name='test')
     tmp = tempfile.TemporaryDirectory()
-    copy = write_double_gyre(pathlib.Path(tmp.name) / 'double_gyre_copy.nc', nx=401, ny=201,
-                             frames=161, dt=0.5, **FIXED)
+    # 0.01 m cells and a frame per control step: the interpolation error is ~1e-4 m/s
+    copy = write_double_gyre(pathlib.Path(tmp.name) / 'double_gyre_copy.nc', nx=201, ny=101,
+                             frames=801, dt=0.1, **FIXED)
     flows = [('double_gyre', load_flow('double_gyre'), test),
              ('double_gyre fixed', load_flow('double_gyre'), pinned_to(test, **FIXED)),
              ('gridded copy', load_flow(str(copy)), test)]

@@ -32,7 +32,7 @@ import rerun.blueprint as rrb
 from gyre_agent.contract.assembler import Step
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
-from gyre_sim.flow import fields, velocity
+from gyre_sim.flows import DoubleGyre, Flow, load_flow
 from gyre_sim.render import colourise, vorticity_limit
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
@@ -68,6 +68,10 @@ class VizConfig:
     the simulation 30-50x faster than real time, so field_period alone would redraw the
     field 60-100 times per second, more than a viewer shows and most of the live logger's
     CPU; the cap skips refreshes that come too soon (the first of an episode never)."""
+
+    flow: str = 'double_gyre'
+    """The flow file of episodes in a flow other than the double gyre (their messages name
+    it by id and hash): without it their field is not drawn."""
 
     def __post_init__(self) -> None:
         for name in ('field_nx', 'arrows_nx', 'flush_every', 'blueprint_tabs'):
@@ -159,8 +163,35 @@ def time_colours(n: int) -> np.ndarray:
     return colours
 
 
+@functools.lru_cache(maxsize=4)
+def _loaded(spec: str) -> Flow:
+    return load_flow(spec)
+
+
+def flow_of(info: EpisodeInfo, config: 'VizConfig') -> Flow | None:
+    """The flow an episode ran in: the double gyre, or the configured file when its content
+    hash is the one the episode message names; None (nothing drawn) otherwise."""
+    if info.has_params:
+        return DoubleGyre()
+    if config.flow == 'double_gyre':
+        return None
+    flow = _loaded(config.flow)
+    return flow if flow.content_hash == info.flow_hash else None
+
+
+def _flow_limit(flow: Flow, duration: float) -> float:
+    """Colour-scale bound of a flow without parameters: the largest |zeta| on a 61 x 31 grid
+    at 9 times over the episode."""
+    x0, x1, y0, y1 = flow.domain
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 61), np.linspace(y0, y1, 31))
+    return float(max(np.abs(flow.fields(gx, gy, t).vorticity).max()
+                     for t in np.linspace(0, duration, 9)) or 1.0)
+
+
 class EpisodeScene:
-    """The background of one episode: the field (refreshed), flow arrows, start, goal."""
+    """The background of one episode: the field (refreshed), flow arrows, start, goal. In a
+    flow other than the double gyre the field is that flow's (VizConfig.flow, its hash
+    checked), or not drawn when the viz does not have it."""
 
     def __init__(self, rec: rr.RecordingStream, info: EpisodeInfo, namespace: str = '',
                  config: VizConfig = VizConfig(), time_offset_ns: int | None = None) -> None:
@@ -171,7 +202,14 @@ class EpisodeScene:
         self.next_field_t = 0.0
         self._refreshed_at = -np.inf
         self._due: list[int] = []  # steps whose refresh is not drawn yet
-        self.limit = vorticity_limit(info.A, info.eps, info.omega)
+        self.flow = flow_of(info, config)
+        self.params = (info.A, info.eps, info.omega) if info.has_params else None
+        if self.flow is None:
+            self.limit = 1.0
+        elif info.has_params:
+            self.limit = vorticity_limit(info.A, info.eps, info.omega)
+        else:
+            self.limit = _flow_limit(self.flow, info.horizon * info.dt)
         nx = config.field_nx
         ny = max(nx * int(DOMAIN_Y) // int(DOMAIN_X), 2)
         self.shape = (ny, nx)
@@ -201,13 +239,22 @@ class EpisodeScene:
         bar = colourise(np.linspace(-self.limit, self.limit, 256)[None].repeat(12, 0),
                         self.limit)
         rec.log(f'{self.root}/legend/colour_bar', rr.Image(bar), static=True)
+        what = f'A = {info.A:.3f}, eps = {info.eps:.3f}, omega = {info.omega:.3f} rad/s' \
+            if info.has_params else f'flow {info.flow} ({info.flow_hash})' + \
+            ('' if self.flow is not None else ': not drawn (give the viz its file: flow)')
         rec.log(f'{self.root}/legend', rr.TextDocument(
             f'**Episode {info.index}** ({info.preset}, seed {info.seed})\n\n'
-            f'A = {info.A:.3f}, eps = {info.eps:.3f}, omega = {info.omega:.3f} rad/s\n\n'
+            f'{what}\n\n'
             f'Field: vorticity, colour bar from {-self.limit:.3f} 1/s (blue, clockwise) '
             f'to {self.limit:.3f} 1/s (red, counter-clockwise); white = 0.\n\n'
             f'Arrows: velocity x {config.arrow_seconds:g} s. Goal circle: radius {DELTA} m.',
             media_type='text/markdown'), static=True)
+
+    def velocity(self, x, y, t) -> tuple[np.ndarray, np.ndarray]:
+        """The flow's velocity (zero where the viz does not have the flow)."""
+        if self.flow is None:
+            return np.zeros(np.shape(x)), np.zeros(np.shape(x))
+        return self.flow.velocity(x, y, t, self.params)
 
     def sim_times(self, ks) -> np.ndarray:
         """The sim_time of steps ks: the episode's time offset + k dt (timedelta64[ns])."""
@@ -235,9 +282,11 @@ class EpisodeScene:
         if not self._due:
             return
         ks, self._due = np.array(self._due), []
+        if self.flow is None:
+            return
         info, (ny, nx), n = self.info, self.shape, len(ks)
         t = (ks * info.dt)[:, None, None]
-        ff = fields(self._gx[None], self._gy[None], t, info.A, info.eps, info.omega)
+        ff = self.flow.fields(self._gx[None], self._gy[None], t, self.params)
         times = [rr.TimeColumn(SIM_TIME, duration=self.sim_times(ks))]
         fmt = rr.components.ImageFormat(width=nx, height=ny, color_model='RGB',
                                         channel_datatype='U8')
@@ -333,8 +382,7 @@ class Track:
         if ks:
             info = self.scene.info
             pos = np.array([self._ground[k][0] for k in ks])
-            vx, vy = velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt, info.A,
-                              info.eps, info.omega)
+            vx, vy = self.scene.velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt)
             for i, k in enumerate(ks):
                 self.commands[k - 1] = self._ground[k][1] - np.array([vx[i], vy[i]])
         self._ground.clear()
@@ -356,8 +404,7 @@ class Track:
             # The local flow: the reading where one was given, else the flow model's value
             # at the robot (what a noise-free sensor reads), for all rows at once.
             info = self.scene.info
-            vel = velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt, info.A,
-                           info.eps, info.omega)
+            vel = self.scene.velocity(pos[:, 0], pos[:, 1], np.array(ks) * info.dt)
             vec = np.stack(vel, 1)
             for i, k in enumerate(ks):
                 if k in self.flows:

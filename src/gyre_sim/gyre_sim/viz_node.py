@@ -53,6 +53,8 @@ TABLE = ParamTable([
           low=0.0, high=1e3),
     Start('blueprint_tabs', 'int', C.blueprint_tabs, 'most recent episodes with a tab in the '
           'blueprint (older ones stay recorded)', low=1, high=1000),
+    Start('flow', 'str', C.flow, 'the flow file the simulator runs (its field is drawn when '
+          'its content hash is the episode\'s); double_gyre: other flows are not drawn'),
     Start('field_max_hz', 'float', 10.0, 'most field refreshes per wall second (0: every '
           'field_period)', low=0.0, high=1e3),
     Start('bind', 'str', '127.0.0.1', 'serve: the interface the data server listens on '
@@ -128,7 +130,7 @@ class VizNode(GyreNode):
                             flush_seconds=float(p['flush_seconds']),
                             arrow_seconds=float(p['arrow_seconds']),
                             blueprint_tabs=int(p['blueprint_tabs']),
-                            field_max_hz=float(p['field_max_hz']))
+                            field_max_hz=float(p['field_max_hz']), flow=p['flow'])
         target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
         return VizNodeConfig(p['sink'], target, cfg, p['poll_period'], p['reliable'], p['bind'],
                              p['web_viewer'])

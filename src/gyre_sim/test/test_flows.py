@@ -159,3 +159,23 @@ def test_bad_files_are_refused_naming_the_variable(tmp_path, gridded_dg, damage,
     with pytest.raises(FlowFileError, match='no such flow file'):
         GriddedFlow(tmp_path / 'nope.nc')
 
+
+
+def test_the_viz_draws_the_flow_an_episode_names(gridded_dg):
+    import rerun as rr
+    from gyre_agent.contract.episode import EpisodeInfo
+    from gyre_sim import viz
+    g = GriddedFlow(gridded_dg)
+    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.5, 0.5), (1.5, 0.5), 0.0, 0.0, 0.0, 'paper',
+                       0, flow=g.flow_id, flow_hash=g.content_hash)
+    rec = rr.RecordingStream('gyre_test_flows')
+    rec.memory_recording()
+    scene = viz.EpisodeScene(rec, info, '', viz.VizConfig(flow=str(gridded_dg)))
+    x, y = np.array([0.3, 1.2]), np.array([0.4, 0.7])
+    assert np.array_equal(scene.velocity(x, y, 3.0)[0], g.velocity(x, y, 3.0)[0])
+    assert scene.limit > 1.0  # the double gyre's |zeta| reaches ~3
+    other = EpisodeInfo(**{**info.__dict__, 'flow_hash': '0' * 16})
+    assert viz.EpisodeScene(rec, other, '', viz.VizConfig(flow=str(gridded_dg))).flow is None
+    assert viz.EpisodeScene(rec, info).flow is None  # the viz was not given the file
+    scene.advance(0)
+    scene.flush()

@@ -18,7 +18,8 @@ def cmd_viz(args) -> int:
     tmp = args.out + '.partial.rrd'
     rec = open_recording('gyre', 'save', tmp)
     try:
-        steps = log_bag(rec, args.bags, args.namespace, VizConfig(field_nx=args.field_nx))
+        steps = log_bag(rec, args.bags, args.namespace,
+                        VizConfig(field_nx=args.field_nx, flow=args.flow))
     except (BagError, FileNotFoundError, ValueError) as e:
         rec.disconnect()
         os.unlink(tmp)
@@ -62,5 +63,8 @@ def add_parsers(sub) -> None:
                    help='robot namespace to draw (repeatable; default: all in the bag)')
     v.add_argument('--field-nx', type=int_between(2, 2000), default=120,
                    help='columns of the field image')
+    v.add_argument('--flow', default='double_gyre',
+                   help='the flow file the recording ran in (its field is drawn when its '
+                   'content hash is the one the episodes name)')
     v.add_argument('--force', action='store_true', help='overwrite --out')
     v.set_defaults(func=cmd_viz)
