@@ -100,13 +100,16 @@ class GriddedFlow(Flow):
         self._frames: collections.OrderedDict[int, tuple[np.ndarray, np.ndarray]] = \
             collections.OrderedDict()
         self.frames_read = 0
-        first_u, first_v = self._frame(0)
+        first_u, first_v = self._read(0)
         nan = ~(np.isfinite(first_u) & np.isfinite(first_v))
+        self._open_nodes = ~nan.ravel()
+        self._uniform = [self._is_uniform(self.xs), self._is_uniform(self.ys)]
         if nan.all():
             raise FlowFileError(f'{self.path}: {self.u_name} / {self.v_name} are NaN (missing) '
                                 'everywhere in the first frame')
         # a cell is a wall when one of its four corners is missing
         self.wall_cells = nan[:-1, :-1] | nan[1:, :-1] | nan[:-1, 1:] | nan[1:, 1:]
+        self._any_wall = bool(self.wall_cells.any())
         self._rms: float | None = None
         self._description: dict | None = None
 
@@ -188,13 +191,9 @@ class GriddedFlow(Flow):
             raise FlowFileError(f'{self.path}: time is not strictly increasing (monotonic)')
         return seconds
 
-    def _frame(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """Frame i (u, v as (ny, nx) float64 m/s, NaN where missing), from the cache or read
-        from the file; at most cache_frames kept."""
-        got = self._frames.get(i)
-        if got is not None:
-            self._frames.move_to_end(i)
-            return got
+    def _read(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Frame i from the file: u, v as (ny, nx) float64 m/s, NaN where missing, the
+        periodic row and column appended."""
         sel = {self.time_dim: i} if self.time_dim is not None else {}
         u = np.asarray(self._u.isel(sel).values, dtype=np.float64) * self.speed_factor
         v = np.asarray(self._v.isel(sel).values, dtype=np.float64) * self.speed_factor
@@ -203,10 +202,46 @@ class GriddedFlow(Flow):
         if self.wrap_y:
             u, v = (np.concatenate([f, f[:1]], axis=0) for f in (u, v))
         self.frames_read += 1
-        self._frames[i] = (u, v)
+        return u, v
+
+    def _frame(self, i: int) -> np.ndarray:
+        """Frame i as its cells' corners: row k = iy * nx + ix holds (u, v) at the corners
+        (ix, iy), (ix + 1, iy), (ix, iy + 1), (ix + 1, iy + 1) of the cell whose lower-left
+        node is k (one gather per interpolation instead of eight); missing values 0 (their
+        cells are walls). From the cache or the file; at most cache_frames kept."""
+        got = self._frames.get(i)
+        if got is not None:
+            self._frames.move_to_end(i)
+            return got
+        u, v = (np.nan_to_num(f) for f in self._read(i))
+        ny, nx = u.shape
+        frame = np.zeros((ny, nx, 8))
+        for j, (dy, dx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+            frame[:ny - dy, :nx - dx, 2 * j] = u[dy:, dx:]
+            frame[:ny - dy, :nx - dx, 2 * j + 1] = v[dy:, dx:]
+        frame = frame.reshape(ny * nx, 8)
+        self._frames[i] = frame
         while len(self._frames) > self.cache_frames:
             self._frames.popitem(last=False)
-        return u, v
+        return frame
+
+    @staticmethod
+    def _is_uniform(c: np.ndarray) -> bool:
+        d = np.diff(c)
+        return bool(np.allclose(d, d[0], rtol=1e-9, atol=0.0))
+
+    @staticmethod
+    def _locate(p: np.ndarray, c: np.ndarray, uniform: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Cell index i and fraction f in [0, 1] of points p on coordinate c (clamped)."""
+        if uniform:  # no search: the cell and the fraction from the spacing
+            s = (p - c[0]) * ((len(c) - 1) / (c[-1] - c[0]))
+            np.clip(s, 0.0, len(c) - 1, out=s)
+            i = np.minimum(s.astype(np.int64), len(c) - 2)
+            return i, s - i
+        pc = np.clip(p, c[0], c[-1])
+        i = np.clip(np.searchsorted(c, pc, 'right') - 1, 0, len(c) - 2)
+        lo = c[i]
+        return i, (pc - lo) / (c[i + 1] - lo)
 
     # ---------------------------------------------------------------- the interface
     @property
@@ -219,12 +254,14 @@ class GriddedFlow(Flow):
         if self._rms is None:
             own = (slice(None, -1 if self.wrap_y else None),
                    slice(None, -1 if self.wrap_x else None))
+            shape = (len(self.ys), len(self.xs))
+            keep = self._open_nodes.reshape(shape)[own]
             total, count = 0.0, 0
             for i in np.unique(np.linspace(0, len(self.ts) - 1, 16).round().astype(int)):
-                u, v = self._frame(int(i))
-                s2 = (u[own] ** 2 + v[own] ** 2)
-                total += float(np.nansum(s2))
-                count += int(np.isfinite(s2).sum())
+                f = self._frame(int(i))  # column 0, 1: (u, v) at the node itself
+                s2 = (f[:, 0] ** 2 + f[:, 1] ** 2).reshape(shape)[own]
+                total += float(s2[keep].sum())
+                count += int(keep.sum())
             self._rms = float(np.sqrt(total / count))
         return self._rms
 
@@ -248,6 +285,9 @@ class GriddedFlow(Flow):
 
     def _time_index(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(frame index i, weight w of frame i + 1) for times t."""
+        if t.size > 1 and t[0] == t[-1] and (t == t[0]).all():  # one time: one lookup
+            i, w = self._time_index(t[:1])
+            return np.broadcast_to(i, t.shape), np.broadcast_to(w, t.shape)
         ts = self.ts
         if len(ts) == 1:
             return np.zeros(t.shape, dtype=np.int64), np.zeros(t.shape)
@@ -265,48 +305,54 @@ class GriddedFlow(Flow):
 
     def fields(self, x, y, t, params=None) -> FlowFields:
         self.check_params(params)
+        return self._interpolate(x, y, t, True)
+
+    def velocity(self, x, y, t, params=None) -> tuple[np.ndarray, np.ndarray]:
+        self.check_params(params)
+        f = self._interpolate(x, y, t, False)
+        return f.vx, f.vy
+
+    def _interpolate(self, x, y, t, vorticity: bool) -> FlowFields:
+        """Bilinear in space within each frame, linear between the two frames about t; the
+        vorticity (when asked) is the curl dv/dx - du/dy of that interpolant."""
         x, y, t = np.broadcast_arrays(np.asarray(x, dtype=np.float64),
                                       np.asarray(y, dtype=np.float64),
                                       np.asarray(t, dtype=np.float64))
         shape = x.shape
         x, y, t = x.ravel(), y.ravel(), t.ravel()
         xs, ys = self.xs, self.ys
-        xc, yc = np.clip(x, xs[0], xs[-1]), np.clip(y, ys[0], ys[-1])
-        ix = np.clip(np.searchsorted(xs, xc, 'right') - 1, 0, len(xs) - 2)
-        iy = np.clip(np.searchsorted(ys, yc, 'right') - 1, 0, len(ys) - 2)
-        dx, dy = xs[ix + 1] - xs[ix], ys[iy + 1] - ys[iy]
-        fx, fy = (xc - xs[ix]) / dx, (yc - ys[iy]) / dy
+        ix, fx = self._locate(x, xs, self._uniform[0])
+        iy, fy = self._locate(y, ys, self._uniform[1])
         it, wt = self._time_index(t)
-        vx, vy, zeta = np.zeros(len(x)), np.zeros(len(x)), np.zeros(len(x))
-        for i in np.unique(it):  # robots at the same time share their two frames
-            rows = np.flatnonzero(it == i)
-            nxt = (i + 1) % len(self.ts) if len(self.ts) > 1 else i
-            for frame, weight in ((i, 1.0 - wt[rows]), (nxt, wt[rows])):
-                u, v = self._frame(int(frame))
-                a, b, z = self._bilinear(u, v, ix[rows], iy[rows], fx[rows], fy[rows],
-                                         dx[rows], dy[rows])
-                vx[rows] += weight * a
-                vy[rows] += weight * b
-                zeta[rows] += weight * z
-        wall = self.wall_cells[iy, ix]
-        vx[wall] = vy[wall] = zeta[wall] = 0.0
-        return FlowFields(vx.reshape(shape), vy.reshape(shape), zeta.reshape(shape))
-
-    @staticmethod
-    def _bilinear(u, v, ix, iy, fx, fy, dx, dy):
-        """The bilinear interpolant of u and v in cells (iy, ix) at fractions (fx, fy), and
-        its curl dv/dx - du/dy (missing corners as 0: their cells are walls anyway)."""
-        def corners(f):
-            f = np.nan_to_num(f)
-            return f[iy, ix], f[iy, ix + 1], f[iy + 1, ix], f[iy + 1, ix + 1]
-        u00, u10, u01, u11 = corners(u)
-        v00, v10, v01, v11 = corners(v)
+        k00 = iy * len(xs) + ix
+        n = len(x)
+        c = np.empty((n, 8))  # the cell corners' (u, v), blended in time
+        same = n > 0 and (it.strides == (0,) or (it[0] == it[-1] and (it == it[0]).all()))
+        groups = [(int(it[0]), slice(None))] if same else \
+            [(int(i), np.flatnonzero(it == i)) for i in np.unique(it)]
+        for i, rows in groups:  # robots at the same time share their two frames
+            f0 = self._frame(i)
+            a = f0[k00[rows]]
+            if len(self.ts) > 1:
+                b = self._frame((i + 1) % len(self.ts))[k00[rows]]
+                a += wt[rows][:, None] * (b - a)
+            c[rows] = a
+        u00, v00, u10, v10, u01, v01, u11, v11 = c.T
         gx, gy = 1.0 - fx, 1.0 - fy
-        ui = gx * gy * u00 + fx * gy * u10 + gx * fy * u01 + fx * fy * u11
-        vi = gx * gy * v00 + fx * gy * v10 + gx * fy * v01 + fx * fy * v11
+        vx = gy * (gx * u00 + fx * u10) + fy * (gx * u01 + fx * u11)
+        vy = gy * (gx * v00 + fx * v10) + fy * (gx * v01 + fx * v11)
+        wall = self.wall_cells[iy, ix] if self._any_wall else np.zeros(n, dtype=bool)
+        if self._any_wall:
+            vx[wall] = vy[wall] = 0.0
+        if not vorticity:
+            return FlowFields(vx.reshape(shape), vy.reshape(shape), None)
+        dx, dy = xs[ix + 1] - xs[ix], ys[iy + 1] - ys[iy]
         dudy = (gx * (u01 - u00) + fx * (u11 - u10)) / dy
         dvdx = (gy * (v10 - v00) + fy * (v11 - v01)) / dx
-        return ui, vi, dvdx - dudy
+        zeta = dvdx - dudy
+        if self._any_wall:
+            zeta[wall] = 0.0
+        return FlowFields(vx.reshape(shape), vy.reshape(shape), zeta.reshape(shape))
 
     def nearest_open(self, points: np.ndarray) -> np.ndarray:
         """The centre of the nearest open cell to each point (N, 2)."""
@@ -322,11 +368,8 @@ class GriddedFlow(Flow):
     def is_wall(self, x, y) -> np.ndarray:
         x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64),
                                    np.asarray(y, dtype=np.float64))
-        xs, ys = self.xs, self.ys
-        ix = np.clip(np.searchsorted(xs, np.clip(x, xs[0], xs[-1]), 'right') - 1, 0,
-                     len(xs) - 2)
-        iy = np.clip(np.searchsorted(ys, np.clip(y, ys[0], ys[-1]), 'right') - 1, 0,
-                     len(ys) - 2)
+        ix, _ = self._locate(x, self.xs, self._uniform[0])
+        iy, _ = self._locate(y, self.ys, self._uniform[1])
         return self.wall_cells[iy, ix]
 
 
