@@ -9,7 +9,7 @@ the learning speed moves with the scale, normalisation is the cause; if the posi
 agent learns as fast as the standard one, the velocity reading does not help early learning.
 
     python scripts/velocity_input_study.py --variants standard v_x0.25 --episodes 600 \
-        --threads 1 --out results/velocity-input-study
+        --threads 1 --out results/velocity-study/input-scale
 """
 from __future__ import annotations
 
