@@ -4,6 +4,7 @@
   ros2 launch gyre_sim closed_loop.launch.py controller:=flow_compensating mode:=realtime
   ros2 launch gyre_sim closed_loop.launch.py params_file:=/path/lockstep_eval.yaml
   ros2 launch gyre_sim closed_loop.launch.py namespace:=robot1 record:=/bags/run1 viz:=true
+  ros2 launch gyre_sim closed_loop.launch.py flow:=/data/currents.nc viz:=true
 
 Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the user
 set a range before launching. The shipped parameter files are in share/gyre_sim/config.
@@ -23,6 +24,7 @@ ARGS = {
     'episodes': ('3', 'episodes to run (0: forever)'),
     'seed': ('0', 'episode seed'),
     'preset': ('paper', 'paper or paper-literal'),
+    'flow': ('double_gyre', 'the flow: double_gyre or a CF NetCDF / Zarr file (sim and viz)'),
     'real_time_factor': ('1.0', 'realtime mode speed-up'),
     'namespace': ('', 'robot namespace, e.g. robot1'),
     'record': ('', 'a bag directory to record to (recorder_node); empty: no recording'),
@@ -46,7 +48,8 @@ def _nodes(context):
     if viz:
         actions.append(Node(package='gyre_sim', executable='viz_node', namespace=ns,
                             output='screen', parameters=[*files, {
-                                'sink': get('viz_sink'), 'target': get('viz_target')}]))
+                                'sink': get('viz_sink'), 'target': get('viz_target'),
+                                'flow': get('flow')}]))
     if record:
         actions.append(Node(package='gyre_trainer', executable='recorder_node', namespace=ns,
                             output='screen', parameters=[{
@@ -60,6 +63,7 @@ def _nodes(context):
              on_exit=Shutdown(reason='sim_node finished its episodes'),
              parameters=[*files, {'mode': get('mode'), 'episodes': int(get('episodes')),
                                   'seed': int(get('seed')), 'preset': get('preset'),
+                                  'flow': get('flow'),
                                   'real_time_factor': float(get('real_time_factor')),
                                   'wait_subscribers': 1 + viz + bool(record)}]),
     ]
