@@ -10,7 +10,7 @@ from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.sensors import SENSORS
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 
 def wire(msg, cls):
@@ -36,8 +36,8 @@ def test_readings_round_trip():
         goal = wire(enc.goal_msg(ns, g), PoseStamped)
         assert np.array_equal(dec.goal_position(goal), g)
         p = wire(enc.flow_params_msg(0.1, 0.25, 1.5), Float64MultiArray)
-        assert dec.flow_params(p) == (0.1, 0.25, 1.5)  # (A, eps, omega); wire [A, omega, eps]
-        assert list(p.data) == [0.1, 1.5, 0.25]
+        assert dec.flow_params(p) == (0.1, 0.25, 1.5)  # (A, eps, omega), also on the wire
+        assert list(p.data) == [0.1, 0.25, 1.5] and p.layout.dim[0].label == 'A,eps,omega'
         u = rng.uniform(-0.2, 0.2, 2)
         applied = wire(enc.twist_stamped_msg(ns, u), TwistStamped)
         assert np.array_equal(dec.twist_command(applied), u)
@@ -59,6 +59,17 @@ def test_episode_info_round_trip_and_versions():
         EpisodeInfo.from_json('{oops')
     with pytest.raises(ValueError, match='must hold'):
         dec.flow_params(Float64MultiArray(data=[1.0, 2.0]))
+
+
+def test_flow_params_read_by_layout_label_including_earlier_recordings():
+    legacy = Float64MultiArray(data=[0.1, 1.5, 0.25])  # earlier builds: [A, omega, eps]
+    assert dec.flow_params(legacy) == (0.1, 0.25, 1.5)
+    legacy.layout.dim = [MultiArrayDimension(label='A,omega,eps', size=3, stride=3)]
+    assert dec.flow_params(legacy) == (0.1, 0.25, 1.5)
+    other = Float64MultiArray(data=[0.1, 0.25, 1.5])
+    other.layout.dim = [MultiArrayDimension(label='A,eps,speed', size=3, stride=3)]
+    with pytest.raises(ValueError, match="labelled 'A,eps,speed'"):
+        dec.flow_params(other)
 
 
 def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():

@@ -72,13 +72,25 @@ def sensor_value(sensor: sensor_table.Sensor, msg: Any) -> np.ndarray:
     return np.array([getattr(msg.vector, f) for f in sensor.fields], dtype=np.float64)
 
 
+PARAM_NAMES = ('A', 'eps', 'omega')
+"""The double gyre's parameter vector, in the order of gyre_sim.flows.DoubleGyre; flow/params
+carries it with these names as its layout label."""
+LEGACY_PARAM_LABEL = 'A,omega,eps'
+"""The order of recordings of earlier builds, read by its label."""
+
+
 def flow_params(msg: Any) -> tuple[float, float, float]:
-    """flow/params data [A, omega, eps] -> (A, eps, omega)."""
+    """flow/params -> (A, eps, omega), by the names of its layout label ('A,eps,omega'; the
+    earlier builds' 'A,omega,eps' is read the same way; no label: the earlier order)."""
     data = list(msg.data)
-    if len(data) != 3:
-        raise ValueError(f'flow/params must hold [A, omega, eps], got {len(data)} values')
-    A, omega, eps = data
-    return float(A), float(eps), float(omega)
+    dims = list(getattr(msg.layout, 'dim', []) or [])
+    label = dims[0].label if dims else LEGACY_PARAM_LABEL
+    names = tuple(label.split(','))
+    if sorted(names) != sorted(PARAM_NAMES) or len(data) != len(names):
+        raise ValueError(f'flow/params must hold {list(PARAM_NAMES)} named in its layout, got '
+                         f'{len(data)} values labelled {label!r}')
+    by_name = dict(zip(names, data))
+    return tuple(float(by_name[n]) for n in PARAM_NAMES)
 
 
 def twist_command(msg: Any) -> np.ndarray:
@@ -139,8 +151,8 @@ def sensor_msg(sensor: sensor_table.Sensor, ns: int, value: np.ndarray,
 
 def flow_params_msg(A: float, eps: float, omega: float) -> Float64MultiArray:
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label='A,omega,eps', size=3, stride=3)]
-    msg.data = [float(A), float(omega), float(eps)]
+    msg.layout.dim = [MultiArrayDimension(label=','.join(PARAM_NAMES), size=3, stride=3)]
+    msg.data = [float(A), float(eps), float(omega)]
     return msg
 
 

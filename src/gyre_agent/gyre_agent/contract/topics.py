@@ -51,7 +51,7 @@ _BASE = (
     Topic('goal_pose', 'geometry_msgs/msg/PoseStamped', LATCHED, False, 'sim_node',
           'target of the current episode, stamped with its start'),
     Topic('flow/params', 'std_msgs/msg/Float64MultiArray', LATCHED, False, 'sim_node',
-          '[A, omega, eps] of the current episode'),
+          '[A, eps, omega] of the current episode, named by the layout label'),
     Topic('episode', 'std_msgs/msg/String', LATCHED, False, 'sim_node',
           'JSON EpisodeInfo: boundaries and flow time recoverable from a recording'),
     Topic('cmd_vel', 'geometry_msgs/msg/Twist', READINGS, True, 'policy_node',
