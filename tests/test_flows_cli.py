@@ -108,3 +108,32 @@ def test_the_paper_blind_test_figures_reproduce_behind_the_flow_interface(agent)
                    flow=load_flow('double_gyre'))
     got = ''.join('1' if s else '0' for s in res.success)
     assert got == stored['success_bits'][:200]
+
+
+def test_the_blind_grid_in_a_flow_file_and_the_paper_grid_refused(tmp_path, capsys):
+    f = current_field(tmp_path / 'current.nc')
+    out = tmp_path / 'grid'
+    assert main(['experiment', 'paper', '--budget', 'smoke', '--flow', f,
+                 '--out', str(out)]) == 2
+    assert 'use the blind grid' in capsys.readouterr().err and not out.exists()
+    assert main(['experiment', 'blind', '--budget', 'smoke', '--flow', f, '--threads', '1',
+                 '--out', str(out)]) == 0
+    results = json.loads((out / 'results.json').read_text())
+    assert results['flow']['id'] == 'gridded:current.nc' and results['other_preset'] is None
+    assert not list((out / 'baselines').glob('*@*.json'))
+    conditions = set(json.loads((out / 'robustness' / 'straight.json').read_text()))
+    assert 'action_delay=1' in conditions and not any(c.startswith(('A=', 'omega='))
+                                                      for c in conditions)
+    from gyre_agent.policy import Policy
+    meta = Policy.load(out / 'policies' / 'naive_s1.pt').metadata
+    assert meta['flow'] == 'gridded:current.nc'
+    figures = {p.name for p in (out / 'figures').glob('*.png')}
+    assert 'trajectory_velhist_vs_naive.png' in figures and 'robustness_A.png' not in figures
+    assert 'Flow: `gridded:current.nc`' in (out / 'report.md').read_text()
+    # the straight controller in the steady current: the same as gyre eval --flow gives
+    straight = json.loads((out / 'baselines' / 'straight.json').read_text())
+    assert straight['success_rate'] > 0.5
+    # the folder is this flow's: the double gyre into it is refused by name
+    capsys.readouterr()
+    assert main(['experiment', 'blind', '--budget', 'smoke', '--out', str(out)]) == 2
+    assert 'or flow' in capsys.readouterr().err

@@ -36,6 +36,15 @@ def vorticity_limit(A: float, eps: float, omega: float) -> float:
                      for t in np.linspace(0, period, 9)) or 1.0)
 
 
+def flow_vorticity_limit(flow, duration: float) -> float:
+    """Colour-scale bound of a flow without parameters (a gyre_sim.flows.Flow): the largest
+    |zeta| on a 61 x 31 grid over its domain at 9 times over `duration` seconds."""
+    x0, x1, y0, y1 = flow.domain
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 61), np.linspace(y0, y1, 31))
+    return float(max(np.nanmax(np.abs(flow.fields(gx, gy, t).vorticity))
+                     for t in np.linspace(0, duration, 9)) or 1.0)
+
+
 def _pixel(p: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows and columns of positions (N, 2) in m (row 0 at the top: y up)."""
     col = np.clip((p[:, 0] * PIXELS_PER_M).astype(int), 0, int(DOMAIN_X * PIXELS_PER_M) - 1)

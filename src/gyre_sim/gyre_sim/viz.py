@@ -33,7 +33,7 @@ from gyre_agent.contract.assembler import Step
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
 from gyre_sim.flows import DoubleGyre, Flow, load_flow
-from gyre_sim.render import colourise, vorticity_limit
+from gyre_sim.render import colourise, flow_vorticity_limit, vorticity_limit
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
 SIM_TIME = 'sim_time'
@@ -179,15 +179,6 @@ def flow_of(info: EpisodeInfo, config: 'VizConfig') -> Flow | None:
     return flow if flow.content_hash == info.flow_hash else None
 
 
-def _flow_limit(flow: Flow, duration: float) -> float:
-    """Colour-scale bound of a flow without parameters: the largest |zeta| on a 61 x 31 grid
-    at 9 times over the episode."""
-    x0, x1, y0, y1 = flow.domain
-    gx, gy = np.meshgrid(np.linspace(x0, x1, 61), np.linspace(y0, y1, 31))
-    return float(max(np.abs(flow.fields(gx, gy, t).vorticity).max()
-                     for t in np.linspace(0, duration, 9)) or 1.0)
-
-
 class EpisodeScene:
     """The background of one episode: the field (refreshed), flow arrows, start, goal. In a
     flow other than the double gyre the field is that flow's (VizConfig.flow, its hash
@@ -209,7 +200,7 @@ class EpisodeScene:
         elif info.has_params:
             self.limit = vorticity_limit(info.A, info.eps, info.omega)
         else:
-            self.limit = _flow_limit(self.flow, info.horizon * info.dt)
+            self.limit = flow_vorticity_limit(self.flow, info.horizon * info.dt)
         nx = config.field_nx
         ny = max(nx * int(DOMAIN_Y) // int(DOMAIN_X), 2)
         self.shape = (ny, nx)

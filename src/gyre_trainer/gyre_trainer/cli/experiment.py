@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import time
 
-from gyre_trainer.cli.common import (CliError, HelpFormatter, add_device_flags, command_line,
-                                     int_at_least)
+from gyre_trainer.cli.common import (FLOW_HELP, CliError, HelpFormatter, add_device_flags,
+                                     command_line, int_at_least, load_flow_arg)
 
 
 def cmd_experiment(args) -> int:
@@ -31,11 +31,13 @@ def cmd_experiment(args) -> int:
         return 0
     if args.out is None:
         raise CliError('--out is required (the results folder, e.g. results/cpu-paper)')
+    load_flow_arg(args.flow)  # a bad file named by the flag, before any stage
     try:
         exp = Experiment(args.budget, args.out, args.preset, command_line(), args.threads,
                          grid=args.grid, train_from=args.train_from, device=args.device,
                          ray=args.ray, group_by=args.group_by,
-                         cpus_per_task=args.cpus_per_task, ray_cpus=args.ray_cpus)
+                         cpus_per_task=args.cpus_per_task, ray_cpus=args.ray_cpus,
+                         flow=args.flow)
         t0 = time.perf_counter()
         results = exp.run(baselines_only=args.baselines_only, report_only=args.report_only)
     except (CheckpointError, FileNotFoundError, ValueError) as e:
@@ -113,6 +115,9 @@ def add_parsers(sub, presets: list[str]) -> None:
                    'kinds (15)')
     x.add_argument('--budget', choices=sorted(BUDGETS), default='cpu')
     x.add_argument('--preset', choices=presets, default='paper')
+    x.add_argument('--flow', default='double_gyre',
+                   help=FLOW_HELP + '; in a flow without parameters only the blind grid, '
+                   'without the other preset and the A and omega robustness conditions')
     x.add_argument('--out', help='results folder, e.g. results/cpu-paper (not needed with '
                    '--estimate)')
     x.add_argument('--threads', type=int_at_least(0), default=0,

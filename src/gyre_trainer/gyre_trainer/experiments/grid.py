@@ -7,6 +7,11 @@ Grids: `paper` is the paper's whole study (five kinds x blind / with params x se
 memory sweep of both history agents: 42 agents at three seeds); `blind` is its five blind
 kinds x seeds (15 agents).
 
+Flows: the double gyre, or any flow gyre_sim.flows loads (--flow FILE). In a flow without
+parameters the paper grid's agents with parameters are refused by name (use `blind`), and the
+stages that vary the double gyre's parameters (the other preset's baselines, the A and omega
+robustness conditions) are left out; sensor noise and actuation delay apply to any flow.
+
 Stages, each resumable (an output that is there and still matches its inputs is kept;
 training resumes from its train_state.pt), in OUT:
   train/            the batched training run (gyre train layout: one folder per agent), or a
@@ -33,6 +38,7 @@ import torch
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
+from gyre_sim.flows import load_flow
 from gyre_trainer.configs import TD3Config
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, TEST_SET,
@@ -61,10 +67,11 @@ class Experiment:
     def __init__(self, budget: str, out: str, preset: str = 'paper', command: str = '',
                  threads: int = 0, grid: str = 'paper', train_from: str | None = None,
                  device: str = 'cpu', ray: str | None = None, group_by: str = 'kind',
-                 cpus_per_task: int = 1, ray_cpus: int | None = None) -> None:
+                 cpus_per_task: int = 1, ray_cpus: int | None = None,
+                 flow: str = 'double_gyre') -> None:
         """ray: None (one process), 'local' (a Ray instance on this machine, of ray_cpus
         CPUs or all) or a cluster address; the groups (group_by) then train as separate Ray
-        tasks."""
+        tasks. flow: double_gyre or a flow file (gyre_sim.flows.load_flow)."""
         if budget not in BUDGETS:
             raise ValueError(f'budget {budget!r} is not one of {sorted(BUDGETS)}')
         if ray is not None and train_from:
@@ -85,7 +92,12 @@ class Experiment:
             # stalls whenever another process holds one of the cores
             torch.set_num_threads(threads)
         self.train_from = pathlib.Path(train_from) if train_from else None
+        self.flow_spec = flow
+        self.flow = load_flow(flow)
         self.agents = grid_agents(self.budget, self.preset, grid)
+        if not self.flow.param_names and any(a.spec.with_params for a in self.agents):
+            raise ValueError(f'grid {grid} trains agents with the flow\'s parameters; flow '
+                             f'{self.flow.flow_id} ({flow}) has none: use the blind grid')
         self.device, self.ray, self.cpus_per_task = device, ray, cpus_per_task
         self.ray_cpus = ray_cpus
         self.group_by = group_by if ray is not None else None
@@ -98,7 +110,21 @@ class Experiment:
         return {'budget': self.budget.name, 'out': str(self.out), 'preset': self.preset,
                 'command': self.command, 'threads': self.threads, 'grid': self.grid,
                 'device': self.device, 'ray': self.ray, 'group_by': self.group_by or 'kind',
-                'cpus_per_task': self.cpus_per_task}
+                'cpus_per_task': self.cpus_per_task, 'flow': self.flow_spec}
+
+    @property
+    def has_params(self) -> bool:
+        """Whether the flow draws parameters per episode (the double gyre's A, eps, omega):
+        the other preset and the parameter robustness conditions exist only then."""
+        return bool(self.flow.param_names)
+
+    @property
+    def flow_record(self) -> dict | None:
+        """The flow in experiment.json and results.json (None: the double gyre, as the
+        records of earlier builds say by leaving it out)."""
+        if self.flow.name == 'double_gyre':
+            return None
+        return {'id': self.flow.flow_id, 'hash': self.flow.content_hash, 'file': self.flow_spec}
 
     def run_dir(self, a: AgentSpec) -> pathlib.Path:
         """The gyre train folder that holds agent a: OUT/train, or OUT/train/<group>."""
@@ -125,7 +151,7 @@ class Experiment:
         self.out.mkdir(parents=True, exist_ok=True)
         meta = self.out / 'experiment.json'
         spec = {'grid': self.grid, 'budget': self.budget.training(), 'preset': self.preset,
-                'agents': [a.label for a in self.agents]}
+                'agents': [a.label for a in self.agents], 'flow': self.flow_record}
         old = read_json(meta)
         layout = {'ray_groups': self.group_by}
         if old is not None and old.get('ray_groups') != self.group_by:
@@ -137,13 +163,13 @@ class Experiment:
         if old is not None:
             old_budget = old.get('budget', {})
             was = {'grid': old.get('grid', 'paper'), 'preset': old.get('preset'),
-                   'agents': old.get('agents'),
+                   'agents': old.get('agents'), 'flow': old.get('flow'),
                    'budget': {k: old_budget.get(k, 0 if k == 'eval_every' else
                                                 200 if k == 'validation_episodes' else None)
                               for k in spec['budget']}}
             if was != spec:
                 raise ValueError(f'{self.out} holds an experiment with another grid, budget, '
-                                 'preset or agents; choose another --out')
+                                 'preset, agents or flow; choose another --out')
             old['budget_spec'] = dataclasses.asdict(self.budget)
             write_json(meta, old)
         else:
@@ -172,8 +198,10 @@ class Experiment:
             from gyre_trainer.experiments.report import write_outputs  # noqa: PLC0415
             write_outputs(self, results)
             return results
-        stages = [('baselines', self.baselines), ('other_preset', self.other_preset),
-                  ('robustness', lambda: self.robustness(with_agents=not baselines_only))]
+        stages = [('baselines', self.baselines)]
+        if self.has_params:
+            stages.append(('other_preset', self.other_preset))
+        stages.append(('robustness', lambda: self.robustness(with_agents=not baselines_only)))
         if not baselines_only:
             stages[:0] = [('train', self.train), ('evaluate_agents', self.evaluate_agents)]
             stages.append(('trajectory', self.trajectory))
@@ -210,7 +238,8 @@ class Experiment:
         b = self.budget
         run = RunConfig(out=str(out), preset=self.preset, eval_every=b.eval_every,
                         eval_episodes=b.validation_episodes, buffer_in_state=False,
-                        threads=self.threads, progress=False, device=self.device)
+                        threads=self.threads, progress=False, device=self.device,
+                        flow=self.flow_spec)
         # a finished run is skipped even without its state (results folders leave it out)
         if trainer_finished(out, agents, b.episodes):
             _log(f'train {out.name}: done before, skipped')
@@ -324,7 +353,7 @@ class Experiment:
                 'success_bits' in old and self.kept_policy(a).exists():
             return False
         policy = Policy.load(ckpt)
-        res = evaluate(policy, self.preset, n, name=a.label)
+        res = evaluate(policy, self.preset, n, name=a.label, flow=self.flow)
         rec = {**res.summary(), 'kind': a.spec.kind, 'memory': a.spec.memory,
                'with_params': a.spec.with_params, 'seed': a.seed,
                'set': {'name': TEST_SET, 'episodes': n}, 'actor': ckpt.name,
@@ -357,7 +386,7 @@ class Experiment:
                 'success_bits' in old:
             return
         t0 = time.perf_counter()
-        res = evaluate(actor, preset, n, name=name)
+        res = evaluate(actor, preset, n, name=name, flow=self.flow)
         write_json(path, {**res.summary(), 'preset': preset, 'config': config,
                            'set': {'name': TEST_SET, 'episodes': n},
                            'wall_s': round(time.perf_counter() - t0, 1),
@@ -389,11 +418,11 @@ class Experiment:
         for z in b.vorticity_noise:
             out.append((f'vorticity_noise={z}', {'sensor_noise': {'vorticity': z},
                                                  'episodes': n}))
-        for A in b.A_values:
+        for A in b.A_values if self.has_params else ():
             p = dataclasses.replace(base, name=f'{base.name}+A={A}', A=(A, A))
             out.append((f'A={A}', {'pinned': heldout_episodes(n, p, name='robustness'),
                                    'preset': p}))
-        for lo, hi in b.omega_ranges:
+        for lo, hi in b.omega_ranges if self.has_params else ():
             p = dataclasses.replace(base, name=f'{base.name}+omega', omega=(lo, hi))
             out.append((f'omega=[{lo:.2f},{hi:.2f}]',
                         {'pinned': heldout_episodes(n, p, name='robustness'), 'preset': p}))
@@ -420,7 +449,7 @@ class Experiment:
         res: dict[str, Any] = {}
         for cond, kw in self.conditions():
             kw = {'preset': self.preset, **kw}
-            res[cond] = evaluate(actor, name=label, **kw).summary()
+            res[cond] = evaluate(actor, name=label, flow=self.flow, **kw).summary()
         if sha is not None:
             res['policy_sha256'] = sha
         write_json(path, res)
@@ -442,8 +471,8 @@ class Experiment:
             return
         from gyre_trainer.experiments import plots  # noqa: PLC0415 - matplotlib
         traces = [evaluate(Policy.load(self.actor_of(a)[0]), self.preset, 1, name=a.label,
-                           keep_trace=True) for a in shown]
-        plots.plot_trajectories(figure, traces, 0)
+                           keep_trace=True, flow=self.flow) for a in shown]
+        plots.plot_trajectories(figure, traces, 0, flow=self.flow)
         write_json(stamp, shas)
 
     def collect(self) -> dict:

@@ -14,9 +14,9 @@ from typing import Sequence
 import numpy as np
 
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
-from gyre_sim.flow import sample_grid
+from gyre_sim.flows import DoubleGyre, Flow
+from gyre_sim.render import flow_vorticity_limit, vorticity_limit
 from gyre_sim.reward import DELTA
-from gyre_sim.render import vorticity_limit
 from gyre_trainer.evaluation import EvalResult
 from gyre_trainer.jsonl import read_records
 from gyre_trainer.labels import group_label
@@ -35,25 +35,35 @@ def _pyplot():
 
 
 def plot_trajectories(out: str | pathlib.Path, results: Sequence[EvalResult], episode: int = 0,
-                      field_time: float | None = None, title: str = '') -> pathlib.Path:
+                      field_time: float | None = None, title: str = '',
+                      flow: Flow | None = None) -> pathlib.Path:
     """Trajectories of episode `episode` of each result (traced evaluations of the same
-    episodes) over the vorticity field at field_time (default: the episode's end)."""
+    episodes) over the vorticity field at field_time (default: the episode's end). flow: the
+    flow they were evaluated in (None: the double gyre, at the episode's parameters)."""
     if not results or any(r.trace is None for r in results):
         raise ValueError('plot_trajectories needs results evaluated with keep_trace=True')
     ep = results[0].trace.episodes
     if not 0 <= episode < len(ep):
         raise ValueError(f'episode {episode} is not in the evaluated set (0..{len(ep) - 1})')
-    A, eps, omega = float(ep.A[episode]), float(ep.eps[episode]), float(ep.omega[episode])
+    flow = flow or DoubleGyre()
     steps = results[0].trace.commands.shape[0]
     t = steps * 0.1 if field_time is None else field_time
-    g = sample_grid(t, A, eps, omega, 401, 201)
-    lim = vorticity_limit(A, eps, omega)
+    gx, gy = np.meshgrid(np.linspace(0, DOMAIN_X, 401), np.linspace(0, DOMAIN_Y, 201))
+    if flow.param_names:
+        A, eps, omega = float(ep.A[episode]), float(ep.eps[episode]), float(ep.omega[episode])
+        params = (A, eps, omega)
+        lim = vorticity_limit(A, eps, omega)
+        what = f'A={A:.2f}, eps={eps:.2f}, omega={omega:.2f}'
+    else:
+        params, lim = None, flow_vorticity_limit(flow, steps * 0.1)
+        what = f'flow {flow.flow_id}'
+    f = flow.fields(gx, gy, t, params)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=TRAJECTORY_SIZE, dpi=DPI)
-    im = ax.imshow(g.vorticity, origin='lower', extent=(0, DOMAIN_X, 0, DOMAIN_Y),
+    im = ax.imshow(f.vorticity, origin='lower', extent=(0, DOMAIN_X, 0, DOMAIN_Y),
                    cmap='RdBu_r', vmin=-lim, vmax=lim, interpolation='bilinear')
-    ax.streamplot(g.x, g.y, g.vx, g.vy, color=(0.2, 0.2, 0.2, 0.5), density=1.2,
-                  linewidth=0.6, arrowsize=0.7)
+    ax.streamplot(gx[0], gy[:, 0], np.nan_to_num(f.vx), np.nan_to_num(f.vy),
+                  color=(0.2, 0.2, 0.2, 0.5), density=1.2, linewidth=0.6, arrowsize=0.7)
     for j, r in enumerate(results):
         p = r.trace.positions[:, episode]
         outcome = 'success' if r.success[episode] else 'failure'
@@ -69,8 +79,7 @@ def plot_trajectories(out: str | pathlib.Path, results: Sequence[EvalResult], ep
     ax.set_aspect('equal')
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
-    ax.set_title(title or f'episode {episode}: A={A:.2f}, eps={eps:.2f}, omega={omega:.2f}; '
-                          f'vorticity at t={t:.1f} s')
+    ax.set_title(title or f'episode {episode}: {what}; vorticity at t={t:.1f} s')
     fig.colorbar(im, ax=ax, fraction=0.025, pad=0.02, label='vorticity [1/s]')
     ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8,
               frameon=False)

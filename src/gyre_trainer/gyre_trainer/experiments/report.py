@@ -186,15 +186,27 @@ def robustness_table(results: dict) -> str:
         return ''
     conds = list(next(iter(groups.values()))[0])
     n = results['budget_spec']['robust_episodes']
+    pinned = (f', the flow parameters pinned (A, omega) on the first {n} of the set '
+              '`robustness`, drawn under the changed preset' if results.get('flow') is None
+              else '')
     lines = [f'Deterministic success, mean over seeds, {n} episodes per condition: sensor noise '
-             f'and action delay on the first {n} episodes of the test set `test`, the flow '
-             f'parameters pinned (A, omega) on the first {n} of the set `robustness`, drawn '
-             'under the changed preset.', '',
+             f'and action delay on the first {n} episodes of the test set `test`{pinned}.', '',
              '| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
     for key, runs in sorted(groups.items()):
         lines.append(f'| {key} | ' + ' | '.join(
             f'{np.mean([r[c]["success_rate"] for r in runs]):.3f}' for c in conds) + ' |')
     return '\n'.join(lines) + '\n'
+
+
+def flow_line(results: dict) -> str:
+    """Which flow the grid trained and was evaluated in."""
+    flow = results.get('flow')
+    if flow is None:
+        return ('Flow: the double gyre (closed form), its parameters drawn per episode by the '
+                'preset.')
+    return (f'Flow: `{flow["id"]}` (content hash {flow["hash"]}, file `{flow["file"]}`), in '
+            'training, evaluation, baselines and robustness; it has no parameters, so the other '
+            'preset and the A and omega robustness conditions are not run.')
 
 
 def oracle_lines(results: dict) -> list[str]:
@@ -333,9 +345,12 @@ def plot_memory(out: pathlib.Path, results: dict) -> pathlib.Path | None:
 
 def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) -> None:
     """Success against one stress parameter, per agent kind (mean over seeds)."""
+    groups = _groups(results)
+    if not any(c.startswith(prefix) for runs in groups.values() for c in runs[0]):
+        return  # a condition this flow has not (A, omega in a flow without parameters)
     plt = plots._pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=plots.DPI)
-    for key, runs in sorted(_groups(results).items()):
+    for key, runs in sorted(groups.items()):
         conds = [c for c in runs[0] if c.startswith(prefix)]
         if not conds:
             continue
@@ -395,6 +410,7 @@ def render_report(results: dict, b: Any, n_agents: int, figs: pathlib.Path) -> s
     fields = {
         'grid': results['grid'], 'preset': results['preset'], 'budget': results['budget'],
         'command': results['command'], 'train_line': train_line,
+        'flow_line': flow_line(results),
         'grid_line': (f'Grid: {n_agents} agents ({len(results["agents"])} kinds x seeds '
                       f'{", ".join(map(str, b.seeds))}), trained as one batch: {span} '
                       f'episodes each (budget {b.episodes}, {b.warmup_episodes} warm-up), UTD '

@@ -48,7 +48,7 @@ def collect_results(exp) -> dict:
     rows = {g: group_row(exp, g, members, evals) for g, members in groups.items()}
     baselines = {n: read_json(exp.out / 'baselines' / f'{n}.json') for n in BASELINES}
     other = {n: read_json(exp.out / 'baselines' / f'{n}@{exp.other}.json')
-             for n in BASELINES}
+             for n in BASELINES} if exp.has_params else None
     comparisons = pair_comparisons(groups, evals, rows, baselines)
     robust = {p.stem: json.loads(p.read_text())
               for p in sorted((exp.out / 'robustness').glob('*.json'))}
@@ -63,8 +63,10 @@ def collect_results(exp) -> dict:
         'agents': list(rows.values()), 'per_agent': {k: strip(v) for k, v in evals.items()},
         'comparisons': comparisons,
         'baselines': {k: strip(v) for k, v in baselines.items()},
-        'other_preset': {'preset': exp.other,
-                         'baselines': {k: strip(v) for k, v in other.items()}},
+        'flow': exp.flow_record,
+        'other_preset': ({'preset': exp.other,
+                          'baselines': {k: strip(v) for k, v in other.items()}}
+                         if other is not None else None),
         'robustness': robust, 'budget_spec': dataclasses.asdict(b),
         'stage_wall_s': exp.timings, 'command': exp.command,
         'train_from': str(exp.train_from) if exp.train_from else None,
