@@ -133,6 +133,10 @@ def test_the_blind_grid_in_a_flow_file_and_the_paper_grid_refused(tmp_path, caps
     # the straight controller in the steady current: the same as gyre eval --flow gives
     straight = json.loads((out / 'baselines' / 'straight.json').read_text())
     assert straight['success_rate'] > 0.5
+    # its agents are this flow's: taken into a double-gyre grid they are refused by name
+    assert main(['experiment', 'blind', '--budget', 'smoke', '--train-from', str(out / 'train'),
+                 '--out', str(tmp_path / 'elsewhere')]) == 2
+    assert 'was trained in flow gridded:current.nc' in capsys.readouterr().err
     # the folder is this flow's: the double gyre into it is refused by name
     capsys.readouterr()
     assert main(['experiment', 'blind', '--budget', 'smoke', '--out', str(out)]) == 2

@@ -38,7 +38,7 @@ import torch
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
 from gyre_sim.episodes import get_preset, heldout_episodes
-from gyre_sim.flows import load_flow
+from gyre_sim.flows import DoubleGyre, load_flow
 from gyre_trainer.configs import TD3Config
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.budgets import (BASELINES, BUDGETS, CONTROLLERS, TEST_SET,
@@ -264,6 +264,7 @@ class Experiment:
         if missing:
             raise FileNotFoundError(f'--train-from {src}: no metrics for agents {missing}')
         self._check_trained_as_budget(src)
+        self._check_trained_in_flow(src)
         dst = self.out / 'train'
         dst.mkdir(parents=True, exist_ok=True)
         if (src / 'run.json').exists():
@@ -291,6 +292,22 @@ class Experiment:
         if diffs:
             raise ValueError(f'--train-from {src}: trained with ' + '; '.join(
                 f'{k} {h!r} (budget {self.budget.name}: {w!r})' for k, w, h in diffs))
+
+    def _check_trained_in_flow(self, src: pathlib.Path) -> None:
+        """--train-from: every agent's actor was trained in this experiment's flow (by its
+        content hash; actors of earlier builds name none: the double gyre)."""
+        dg = DoubleGyre().content_hash
+        for a in self.agents:
+            path = next((p for p in (src / a.label / 'best.pt', src / a.label / 'policy.pt')
+                         if p.exists()), None)
+            if path is None:
+                continue
+            meta = Policy.load(path).metadata
+            if meta.get('flow_hash', dg) != self.flow.content_hash:
+                raise ValueError(
+                    f'--train-from {src}: {a.label}/{path.name} was trained in flow '
+                    f'{meta.get("flow", "double_gyre")} ({meta.get("flow_hash", dg)}); this '
+                    f'experiment runs in {self.flow.flow_id} ({self.flow.content_hash})')
 
     def policy_path(self, a: AgentSpec) -> pathlib.Path:
         """The agent's actor in its training folder (best.pt or policy.pt by budget)."""
