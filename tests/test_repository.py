@@ -3,6 +3,8 @@ intermediate is tracked (results/README.md says where outputs go)."""
 from __future__ import annotations
 
 import pathlib
+import posixpath
+import re
 import subprocess
 
 import pytest
@@ -56,3 +58,22 @@ def test_no_train_state_replay_or_snapshot_is_tracked():
     ('results/policies.pt', False)])
 def test_the_rule_for_torch_files(path, ok):
     assert allowed_torch_file(path) == ok
+
+
+def test_every_relative_link_of_the_readmes_and_docs_resolves():
+    """A moved study or doc leaves no dangling link behind (README, docs/, results/)."""
+    tracked = set(tracked_files())
+    folders = {'/'.join(p.split('/')[:i]) for p in tracked for i in range(1, p.count('/') + 1)}
+    docs = [p for p in tracked if p.endswith('.md') and
+            (p == 'README.md' or p.startswith(('docs/', 'results/', 'checkpoints/')))]
+    broken = []
+    for doc in docs:
+        for target in re.findall(r'\]\(([^)\s]+)\)', (ROOT / doc).read_text()):
+            if re.match(r'[a-z]+:', target) or target.startswith('#'):
+                continue  # a web address or an anchor in the same page
+            path = posixpath.normpath(
+                posixpath.join(posixpath.dirname(doc), target.split('#')[0]))
+            if path not in tracked and path.rstrip('/') not in folders:
+                broken.append(f'{doc}: {target}')
+    assert not broken, broken
+
