@@ -2,21 +2,44 @@
 merged into one table, the gridded copy tested against its closed form, bad input named."""
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
 import json
 import pathlib
-import subprocess
 import sys
+
+import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = REPO / 'scripts' / 'flow_transfer.py'
 
 
-def transfer(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True,
-                          text=True, timeout=300, cwd=REPO)
+@dataclasses.dataclass
+class Ran:
+    returncode: int
+    stdout: str
+    stderr: str
 
 
-def test_two_split_runs_merge_into_one_table(tmp_path):
+@pytest.fixture
+def transfer(monkeypatch, capsys):
+    """The script's main() in this process (torch is imported once, not per run)."""
+    spec = importlib.util.spec_from_file_location('flow_transfer', SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+
+    def run(*args) -> Ran:
+        monkeypatch.setattr(sys, 'argv', [str(SCRIPT), *map(str, args)])
+        try:
+            code = script.main()
+        except SystemExit as e:  # argparse's refusals: exit 2
+            code = e.code
+        out = capsys.readouterr()
+        return Ran(code, out.out, out.err)
+    return run
+
+
+def test_two_split_runs_merge_into_one_table(tmp_path, transfer):
     for name, json_name in (('straight', 'a.json'), ('naive', 'b.json')):
         out = transfer('--episodes', 12, '--only', name, '--out', tmp_path, '--json', json_name)
         assert out.returncode == 0, out.stderr
@@ -34,7 +57,7 @@ def test_two_split_runs_merge_into_one_table(tmp_path):
     assert '| straight |' in merged.stdout and '| naive |' in merged.stdout
 
 
-def test_bad_input_is_named(tmp_path):
+def test_bad_input_is_named(tmp_path, transfer):
     out = transfer('--out', tmp_path, '--only', 'nobody')
     assert out.returncode == 2 and "--only: no actor ['nobody']" in out.stderr
     out = transfer('--out', tmp_path, '--policy', 'x.pt')

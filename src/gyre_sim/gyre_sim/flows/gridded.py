@@ -25,6 +25,7 @@ frames.
 """
 from __future__ import annotations
 
+import bisect
 import collections
 import hashlib
 import math
@@ -97,6 +98,10 @@ class GriddedFlow(Flow):
         if self.wrap_y:
             self.ys = np.append(self.ys, 2 * self.ys[-1] - self.ys[-2])
         self.ts = self._times(ds)
+        self._ts_list = self.ts.tolist()
+        # the frame after the last is the first (periodic time), as _time_index's ext
+        self._ts_periodic = self._ts_list + (
+            [float(self.ts[-1] + (self.ts[-1] - self.ts[-2]))] if len(self.ts) > 1 else [])
         self._frames: collections.OrderedDict[int, tuple[np.ndarray, np.ndarray]] = \
             collections.OrderedDict()
         self.frames_read = 0
@@ -233,13 +238,15 @@ class GriddedFlow(Flow):
     @staticmethod
     def _locate(p: np.ndarray, c: np.ndarray, uniform: bool) -> tuple[np.ndarray, np.ndarray]:
         """Cell index i and fraction f in [0, 1] of points p on coordinate c (clamped)."""
+        # np.maximum / np.minimum: np.clip's Python wrapper costs more than the arithmetic
+        # at the few points of an episode step
         if uniform:  # no search: the cell and the fraction from the spacing
             s = (p - c[0]) * ((len(c) - 1) / (c[-1] - c[0]))
-            np.clip(s, 0.0, len(c) - 1, out=s)
+            np.minimum(np.maximum(s, 0.0, out=s), len(c) - 1, out=s)
             i = np.minimum(s.astype(np.int64), len(c) - 2)
             return i, s - i
-        pc = np.clip(p, c[0], c[-1])
-        i = np.clip(np.searchsorted(c, pc, 'right') - 1, 0, len(c) - 2)
+        pc = np.minimum(np.maximum(p, c[0]), c[-1])
+        i = np.minimum(np.maximum(np.searchsorted(c, pc, 'right') - 1, 0), len(c) - 2)
         lo = c[i]
         return i, (pc - lo) / (c[i + 1] - lo)
 
@@ -285,9 +292,6 @@ class GriddedFlow(Flow):
 
     def _time_index(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(frame index i, weight w of frame i + 1) for times t."""
-        if t.size > 1 and t[0] == t[-1] and (t == t[0]).all():  # one time: one lookup
-            i, w = self._time_index(t[:1])
-            return np.broadcast_to(i, t.shape), np.broadcast_to(w, t.shape)
         ts = self.ts
         if len(ts) == 1:
             return np.zeros(t.shape, dtype=np.int64), np.zeros(t.shape)
@@ -297,11 +301,26 @@ class GriddedFlow(Flow):
             t = ts[0] + np.mod(t - ts[0], period)
             ext = np.append(ts, ts[-1] + step)  # the frame after the last is the first
         else:
-            t = np.clip(t, ts[0], ts[-1])
+            t = np.minimum(np.maximum(t, ts[0]), ts[-1])
             ext = ts
-        i = np.clip(np.searchsorted(ext, t, 'right') - 1, 0, len(ext) - 2)
+        i = np.minimum(np.maximum(np.searchsorted(ext, t, 'right') - 1, 0), len(ext) - 2)
         w = (t - ext[i]) / (ext[i + 1] - ext[i])
         return i, w
+
+    def _one_time_index(self, t: float) -> tuple[int, float]:
+        """_time_index for one time, in Python floats (the same arithmetic in float64)."""
+        ts = self._ts_list
+        if len(ts) == 1:
+            return 0, 0.0
+        if self.time_mode == 'periodic':
+            step = ts[-1] - ts[-2]
+            t = ts[0] + (t - ts[0]) % (ts[-1] - ts[0] + step)
+            ext = self._ts_periodic
+        else:
+            t = min(max(t, ts[0]), ts[-1])
+            ext = ts
+        i = min(max(bisect.bisect_right(ext, t) - 1, 0), len(ext) - 2)
+        return i, (t - ext[i]) / (ext[i + 1] - ext[i])
 
     def fields(self, x, y, t, params=None) -> FlowFields:
         self.check_params(params)
@@ -315,28 +334,35 @@ class GriddedFlow(Flow):
     def _interpolate(self, x, y, t, vorticity: bool) -> FlowFields:
         """Bilinear in space within each frame, linear between the two frames about t; the
         vorticity (when asked) is the curl dv/dx - du/dy of that interpolant."""
-        x, y, t = np.broadcast_arrays(np.asarray(x, dtype=np.float64),
-                                      np.asarray(y, dtype=np.float64),
-                                      np.asarray(t, dtype=np.float64))
+        x, y, t = (np.asarray(a, dtype=np.float64) for a in (x, y, t))
+        if not x.shape == y.shape == t.shape:
+            x, y, t = np.broadcast_arrays(x, y, t)
         shape = x.shape
         x, y, t = x.ravel(), y.ravel(), t.ravel()
         xs, ys = self.xs, self.ys
         ix, fx = self._locate(x, xs, self._uniform[0])
         iy, fy = self._locate(y, ys, self._uniform[1])
-        it, wt = self._time_index(t)
         k00 = iy * len(xs) + ix
         n = len(x)
-        c = np.empty((n, 8))  # the cell corners' (u, v), blended in time
-        same = n > 0 and (it.strides == (0,) or (it[0] == it[-1] and (it == it[0]).all()))
-        groups = [(int(it[0]), slice(None))] if same else \
-            [(int(i), np.flatnonzero(it == i)) for i in np.unique(it)]
-        for i, rows in groups:  # robots at the same time share their two frames
-            f0 = self._frame(i)
-            a = f0[k00[rows]]
+        t0 = float(t[0]) if n else 0.0
+        if n and (t[-1] == t0 and (n < 3 or (t == t0).all())):
+            # every point at one time (the robots of a vector env, a planner's samples):
+            # one lookup and two gathers of (n, 8) corner rows
+            i, w = self._one_time_index(t0)
+            c = self._frame(i)[k00]
             if len(self.ts) > 1:
-                b = self._frame((i + 1) % len(self.ts))[k00[rows]]
-                a += wt[rows][:, None] * (b - a)
-            c[rows] = a
+                b = self._frame((i + 1) % len(self.ts))[k00]
+                c += w * (b - c)
+        else:
+            it, wt = self._time_index(t)
+            c = np.empty((n, 8))  # the cell corners' (u, v), blended in time
+            for i in np.unique(it):  # robots at the same time share their two frames
+                rows = np.flatnonzero(it == i)
+                a = self._frame(int(i))[k00[rows]]
+                if len(self.ts) > 1:
+                    b = self._frame((int(i) + 1) % len(self.ts))[k00[rows]]
+                    a += wt[rows][:, None] * (b - a)
+                c[rows] = a
         u00, v00, u10, v10, u01, v01, u11, v11 = c.T
         gx, gy = 1.0 - fx, 1.0 - fy
         vx = gy * (gx * u00 + fx * u10) + fy * (gx * u01 + fx * u11)
