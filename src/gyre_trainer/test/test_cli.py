@@ -37,6 +37,9 @@ def test_help_and_version_import_no_torch():
     (['--buffer-size', '10000000000000'], '--buffer-size 10000000000000: must be in'),
     (['--eval-every', '-5'], '--eval-every -5: must be in [0,'),
     (['--gamma', '1'], '--gamma 1.0: must be in [0, 0.9999]'),
+    # a memoryless kind would silently train with M = 1
+    (['--observation', 'velocity', '--memory', '10'],
+     '--memory 10: --observation velocity has no memory'),
 ])
 def test_out_of_range_settings_are_refused_by_flag(capsys, tmp_path, argv, message):
     err = refused(capsys, ['train', '--out', str(tmp_path / 'x'), *argv])

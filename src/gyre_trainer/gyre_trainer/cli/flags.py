@@ -276,6 +276,11 @@ def observation_specs(args: argparse.Namespace, preset: str) -> list:
                 spec = ObservationSpec(kind, memory, with_params, varied)
                 if spec not in specs:
                     specs.append(spec)
+    if args.memory is not None and not any(spec.is_history for spec in specs):
+        # a memoryless kind takes M = 1 whatever is asked: say so rather than train it
+        raise ValueError(f'--memory {" ".join(map(str, memories))}: --observation '
+                         f'{" ".join(kinds)} has no memory (only velocity_history and '
+                         'vorticity_history keep one)')
     return specs
 
 
