@@ -1,0 +1,106 @@
+"""Print a velocity-study part's table: its agents' validation success and training moving
+average at given episode counts beside the blind grid's agents of the same seeds
+(results/paper-blind/train), paired by seed, and the held-out figures of its evaluations.
+
+    python scripts/velocity_study_table.py results/velocity-study/warm-start \
+        --at 200 400 600 800 1000 1200 [--heldout 5000]
+
+PART holds one folder per agent (a gyre train run folder, or a study's copy of its logs).
+--heldout N (on a run folder) first evaluates each agent's validation-best (best.pt) and
+final (policy.pt) actor on the first N test episodes into PART/eval/ (summary and
+per-episode successes).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+from gyre_agent.policy import Policy
+from gyre_trainer.evaluation import evaluate
+from gyre_trainer.experiments.stats import mcnemar, t_interval
+from gyre_trainer.jsonl import read_records
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+BLIND = REPO / 'results' / 'paper-blind'
+
+
+def curve(agent_dir: pathlib.Path) -> tuple[dict[int, float], dict[int, float]]:
+    """Validation success and the 200-episode training moving average, by episode count."""
+    val = {e['train_episodes']: e['success_rate'] for e in read_records(agent_dir / 'evals.jsonl')}
+    ma = {m['episode'] + 1: m['success_ma200'] for m in read_records(agent_dir / 'metrics.jsonl')}
+    return val, ma
+
+
+def bits(path: pathlib.Path) -> list[bool]:
+    return [c == '1' for c in json.loads(path.read_text())['success_bits']]
+
+
+def evaluate_actors(part: pathlib.Path, agents: list[str], episodes: int) -> None:
+    (part / 'eval').mkdir(exist_ok=True)
+    for agent in agents:
+        for actor, file in (('best', 'best.pt'), ('final', 'policy.pt')):
+            res = evaluate(Policy.load(part / agent / file), 'paper', episodes,
+                           name=f'{agent}_{actor}')
+            record = {**res.summary(), 'actor': file, 'set': {'name': 'test',
+                                                              'episodes': episodes},
+                      'success_bits': ''.join('1' if s else '0' for s in res.success)}
+            (part / 'eval' / f'{agent}_{actor}.json').write_text(json.dumps(record) + '\n')
+            print(f'{agent} {file}: {record["success_rate"]:.3f}', file=sys.stderr)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('part', help='a folder of gyre train agent folders (e.g. velocity_s1/)')
+    p.add_argument('--at', type=int, nargs='+', default=[200, 400, 600, 800, 1000, 1200])
+    p.add_argument('--heldout', type=int, default=0, metavar='N',
+                   help='evaluate best.pt and policy.pt on the first N test episodes first')
+    args = p.parse_args()
+    part = pathlib.Path(args.part)
+    agents = sorted(d.name for d in part.iterdir() if (d / 'evals.jsonl').exists())
+    if not agents:
+        p.error(f'{part}: no agent folder with an evals.jsonl')
+    if args.heldout:
+        evaluate_actors(part, agents, args.heldout)
+    curves = {a: (curve(part / a), curve(BLIND / 'train' / a)) for a in agents}
+    diffs: dict[int, list[float]] = {n: [] for n in args.at}
+    for title, k in (('Validation success (200 validation episodes, deterministic)', 0),
+                     ('Training moving average (200 episodes, with exploration noise)', 1)):
+        print(f'{title}, this part and the blind grid, same seed:\n')
+        print('| agent | ' + ' | '.join(str(n) for n in args.at) + ' |')
+        print('|---' * (len(args.at) + 1) + '|')
+        for agent, (mine, blind) in curves.items():
+            for label, c in ((part.name, mine[k]), ('paper-blind', blind[k])):
+                print(f'| {agent} {label} | ' + ' | '.join(
+                    f'{c[n]:.3f}' if n in c else '-' for n in args.at) + ' |')
+            if k == 0:
+                for n in args.at:
+                    if n in mine[0] and n in blind[0]:
+                        diffs[n].append(mine[0][n] - blind[0][n])
+        print()
+    rows = [f'{n}: ' + ', '.join(f'{d:+.3f}' for d in diffs[n]) +
+            (f' (mean {t_interval(diffs[n]).mean:+.3f})' if diffs[n] else '')
+            for n in args.at]
+    print('Validation, this part minus the blind grid, per seed: ' + '; '.join(rows))
+    evals = sorted((part / 'eval').glob('*.json')) if (part / 'eval').exists() else []
+    if evals:
+        print('\nHeld-out (test set), each actor against the blind grid\'s validation-best '
+              'actor of the same seed on the same episodes (exact McNemar):\n')
+        print('| actor | episodes | success | blind grid, same seed | difference | p |')
+        print('|---|---|---|---|---|---|')
+    for f in evals:
+        d = json.loads(f.read_text())
+        agent = d['name'].removesuffix('_final').removesuffix('_best')
+        blind = BLIND / 'eval' / f'{agent}.json'
+        if not blind.exists():
+            continue
+        a, b = bits(f), bits(blind)[:len(bits(f))]
+        t = mcnemar(a, b)
+        print(f"| {d['name']} | {len(a)} | {sum(a) / len(a):.3f} | {sum(b) / len(b):.3f} | "
+              f"{t['difference']:+.3f} | {t['p']:.3g} |".replace('| 0 |', '| < 1e-300 |'))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
