@@ -74,12 +74,14 @@ def test_a_latched_episode_with_infinity_neither_kills_nor_stays_deadly(tmp_path
     with processes([pol, viz], ros_domain[1], tmp_path / 'logs') as procs:
         readers(2)
         assert [p.poll() for p in procs] == [None, None], 'a node died of the message'
-        late = subprocess.Popen(pol, env=ros_domain[1], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+        late_log = tmp_path / 'logs' / 'late_policy_node.log'
+        with open(late_log, 'w') as out:  # stop() SIGABRTs a hung node: its stacks land here
+            late = subprocess.Popen(pol, env=ros_domain[1], stdout=out,
+                                    stderr=subprocess.STDOUT)
         readers(3)
         assert late.poll() is None, 'a restarted policy_node died of the latched message'
         codes = [stop(p) for p in (*procs, late)]
-    assert codes == [0, 0, 0]
+    assert codes == [0, 0, 0], (codes, late_log.read_text()[-4000:])
     logs = ''.join(p.read_text() for p in (tmp_path / 'logs').glob('*.log'))
     assert 'Traceback' not in logs and 'episode: dropped a message' in logs
 
