@@ -28,12 +28,9 @@ $(STAMP): requirements.lock $(PKG_FILES) scripts/build_tf2_msgs.py
 # worker (--dist loadfile), so a module-scoped fixture (a trained grid, a recording) is built
 # once: pytest-xdist's loadgroup does not group under pytest 9 here (tried)
 TEST_WORKERS ?= 4
-# one OpenMP thread per process: 4 workers (and the trainings they spawn) at torch's default
-# of a thread per core would put 8+ spinning threads on 2 cores
-TEST_THREADS ?= 1
 
 test: $(STAMP)
-	OMP_NUM_THREADS=$(TEST_THREADS) $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 unit: $(STAMP)
 	$(BIN)/python -m pytest -m unit -n 2 --dist loadfile
