@@ -462,11 +462,6 @@ class StopRequest:
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self.install()
-
-    def install(self) -> None:
-        """(Again) make these handlers the process's: rclpy's EventsExecutor takes SIGINT and
-        SIGTERM for an asio signal set of its own when it is built."""
         if threading.current_thread() is threading.main_thread():
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, self._on_signal)
@@ -541,9 +536,6 @@ def spin_node(prog: str, make_node: Callable[[], N], args: list[str] | None = No
     stop = StopRequest()
     try:
         executor = make_executor()
-        # a signal that reached the executor's own handler instead of this flag was lost:
-        # the node spun on after SIGINT (seen under load, stop()'s SIGABRT ten seconds later)
-        stop.install()
         node = make_node()
     except (ValueError, TypeError, ParameterException) as e:
         # ValueError: the node's own check; rclpy's: a wrong type or a read-only override
