@@ -19,6 +19,7 @@ import sys
 
 from gyre_agent.policy import Policy
 from gyre_trainer.evaluation import evaluate
+from gyre_trainer.experiments.results import success_of
 from gyre_trainer.experiments.stats import mcnemar, t_interval
 from gyre_trainer.jsonl import read_records
 
@@ -31,10 +32,6 @@ def curve(agent_dir: pathlib.Path) -> tuple[dict[int, float], dict[int, float]]:
     val = {e['train_episodes']: e['success_rate'] for e in read_records(agent_dir / 'evals.jsonl')}
     ma = {m['episode'] + 1: m['success_ma200'] for m in read_records(agent_dir / 'metrics.jsonl')}
     return val, ma
-
-
-def bits(path: pathlib.Path) -> list[bool]:
-    return [c == '1' for c in json.loads(path.read_text())['success_bits']]
 
 
 def evaluate_actors(part: pathlib.Path, agents: list[str], episodes: int) -> None:
@@ -95,7 +92,8 @@ def main() -> int:
         blind = BLIND / 'eval' / f'{agent}.json'
         if not blind.exists():
             continue
-        a, b = bits(f), bits(blind)[:len(bits(f))]
+        a = success_of(d)
+        b = success_of(json.loads(blind.read_text()))[:len(a)]
         t = mcnemar(a, b)
         print(f"| {d['name']} | {len(a)} | {sum(a) / len(a):.3f} | {sum(b) / len(b):.3f} | "
               f"{t['difference']:+.3f} | {t['p']:.3g} |".replace('| 0 |', '| < 1e-300 |'))

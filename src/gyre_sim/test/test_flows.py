@@ -68,6 +68,20 @@ def gridded_dg(tmp_path_factory):
                              frames=161, dt=0.5, A=0.1, eps=0.25, omega=1.5)
 
 
+@pytest.mark.parametrize('time', ['clamp', 'periodic'])
+def test_points_at_one_time_take_the_general_paths_values(gridded_dg, time):
+    """The fast path for points sharing one time (every env step) gives, bit for bit, what
+    the per-point time lookup gives for the same points."""
+    g = GriddedFlow(gridded_dg, time=time)
+    x, y, _ = points(300, seed=4)
+    for t0 in (-3.0, 0.0, 17.25, 40.5, 79.9, 80.0, 123.4):
+        one = g.fields(x, y, np.full(300, t0))
+        # one point at another time sends the same points through the general path
+        mixed = g.fields(np.append(x, 1.0), np.append(y, 0.5), np.append(np.full(300, t0), 1.0))
+        for a, b in zip(one, mixed):
+            assert np.array_equal(a, b[:300])
+
+
 def test_a_gridded_double_gyre_is_within_its_interpolation_bound(gridded_dg):
     g = GriddedFlow(gridded_dg)
     x, y, t = points(2000, seed=1)
