@@ -38,9 +38,11 @@ def live(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('viz')
     bag, rrd = tmp / 'bag', tmp / 'live.rrd'
     extra = [node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)]),
-             # reliable: the checks below compare every step
+             # reliable: the checks below compare every step; no wall-time cap on field
+             # refreshes (a viz_node behind the loop takes a backlog within one cap period;
+             # the cap has its unit test in src/gyre_sim/test/test_viz.py)
              node_command('gyre_sim.viz_node', params={'sink': 'save', 'target': str(rrd),
-                                                       'reliable': True})]
+                                                       'reliable': True, 'field_max_hz': 0.0})]
     rows = run_closed_loop(['--controller', 'flow_compensating'], EPISODES, 3,
                            sim_params={'wait_subscribers': 3, 'horizon': HORIZON},
                            workdir=str(tmp / 'loop'), extra=extra, timeout=240)
@@ -63,7 +65,7 @@ def recorded_readings(bag):
             {k: np.array(v) for k, v in flow.items()}, applied)
 
 
-def check_episodes(rrd, bag, rows, track='robot', live=False):
+def check_episodes(rrd, bag, rows, track='robot'):
     paths = rrd_reader.entity_paths(str(rrd))
     positions, flows, applied = recorded_readings(bag)
     assert sorted(positions) == [r['episode'] for r in rows]
@@ -112,17 +114,15 @@ def check_episodes(rrd, bag, rows, track='robot', live=False):
         assert (fmt[0][0]['width'], fmt[0][0]['height']) == (120, 60)
         tf, buf = rrd_reader.read_entity(str(rrd), f'{root}/map/field', 'Image:buffer')
         assert len(buf[0][0]) == 120 * 60 * 3
-        grid = [int(t[0]) + k * 500_000_000 for k in range(int(HORIZON * 0.1 / 0.5) + 1)]
-        if live:  # at most 10 refreshes per wall second: gaps of 0.5 s or more, first at t = 0
-            assert tf[0] == grid[0] and len(tf) >= 2 and np.all(np.diff(tf) >= 500_000_000)
-        else:  # a replay draws every refresh: every 0.5 s of simulation time
-            assert list(tf) == grid
+        # every refresh drawn: every 0.5 s of simulation time
+        assert list(tf) == [int(t[0]) + k * 500_000_000
+                            for k in range(int(HORIZON * 0.1 / 0.5) + 1)]
 
 
 def test_viz_node_logs_live_episodes(live):
     tmp, bag, rrd, rows = live
     assert rrd.exists()
-    check_episodes(rrd, bag, rows, live=True)
+    check_episodes(rrd, bag, rows)
     # a saved file gets its blueprint once, at close: one map view per episode
     assert rrd_reader.blueprint_map_views(str(rrd)) == [viz.episode_root(r['episode'])
                                                         for r in rows]
