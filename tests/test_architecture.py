@@ -130,6 +130,21 @@ def test_training_and_evaluation_commands_load_no_ros_rerun_or_ray(argv, tmp_pat
     assert r.returncode == 0, r.stderr[-2000:]
 
 
+def test_a_controller_policy_node_starts_without_torch():
+    """torch (2 s to import here) only for a checkpoint: a node running a controller builds
+    without it."""
+    from gyre_trainer.closed_loop import ros_env
+    code = ('import sys\nimport rclpy\nfrom rclpy.parameter import Parameter\n'
+            'from gyre_agent.policy_node import PolicyNode\n'
+            'rclpy.init()\n'
+            "node = PolicyNode([Parameter('controller', Parameter.Type.STRING, 'oracle')])\n"
+            'node.destroy_node()\nrclpy.shutdown()\n'
+            "assert 'torch' not in sys.modules, 'torch loaded'\n")
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       env=ros_env(), timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
 def test_compose_records_exactly_the_contract_topics():
     import yaml
     compose = yaml.safe_load((ROOT / 'docker' / 'compose.yaml').read_text())

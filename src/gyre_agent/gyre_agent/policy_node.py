@@ -34,7 +34,6 @@ from gyre_agent.contract.constants import U_MAX
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.controllers import controller_names, make_controller, uses_readings
 from gyre_agent.observations import ObservationBuilder
-from gyre_agent.policy import Policy, resolve_checkpoint
 
 ANSWERED = 64
 """Commands kept for resends (the simulator resends the readings of the step it waits on)."""
@@ -64,7 +63,9 @@ def load_actor(ckpt: str, controller: str, torch_threads: int):
                          f'{controller_names()}); got ckpt={ckpt!r}, controller={controller!r}')
     if controller:
         return make_controller(controller), ''
-    import torch  # noqa: PLC0415 - Policy has imported it already
+    # torch only for a checkpoint: a controller's node starts without it (2 s less here)
+    import torch  # noqa: PLC0415
+    from gyre_agent.policy import Policy, resolve_checkpoint  # noqa: PLC0415
     torch.set_num_threads(torch_threads)
     path = resolve_checkpoint(ckpt)
     policy = Policy.load(path)
