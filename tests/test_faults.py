@@ -293,36 +293,36 @@ def test_corrupt_chunks_and_records_are_refused_by_name(tmp_path):
         list(read_messages([junk]))
 
 
-def _tiny_run(tmp_path, *extra, episodes=8):
-    return gyre('train', '--observation', 'naive', '--episodes', episodes,
+def _tiny_run(cli, tmp_path, *extra, episodes=8):
+    return cli('train', '--observation', 'naive', '--episodes', episodes,
                 '--warmup-episodes', 4, '--envs-per-agent', 4, '--hidden', 8, '--batch-size',
                 8, '--eval-every', 0, '--checkpoint-minutes', 0, '--no-progress', '--out',
                 tmp_path / 'run', *extra)
 
 
-def test_incompatible_resumes_are_refused_and_more_episodes_allowed(tmp_path):
-    assert _tiny_run(tmp_path).returncode == 0
-    r = _tiny_run(tmp_path, '--resume', '--preset', 'paper-literal')
+def test_incompatible_resumes_are_refused_and_more_episodes_allowed(tmp_path, cli):
+    assert _tiny_run(cli, tmp_path).returncode == 0
+    r = _tiny_run(cli, tmp_path, '--resume', '--preset', 'paper-literal')
     assert r.returncode == 2 and "--preset 'paper-literal' (the run has 'paper')" in r.stderr
-    r = _tiny_run(tmp_path, '--resume', '--hidden', 16)
+    r = _tiny_run(cli, tmp_path, '--resume', '--hidden', 16)
     assert r.returncode == 2 and '--hidden 16 (the run has 8)' in r.stderr
-    r = _tiny_run(tmp_path, '--resume', '--utd', 0.5)
+    r = _tiny_run(cli, tmp_path, '--resume', '--utd', 0.5)
     assert r.returncode == 2 and '--updates-per-step 0.5 (the run has 0.25)' in r.stderr
-    r = _tiny_run(tmp_path, '--resume', episodes=12)
+    r = _tiny_run(cli, tmp_path, '--resume', episodes=12)
     assert r.returncode == 0 and 'extending the run from 8 to 12 episodes' in r.stderr
     lines = (tmp_path / 'run' / 'naive_s1' / 'metrics.jsonl').read_text().splitlines()
     assert [json.loads(x)['episode'] for x in lines] == list(range(12))
     assert 'Traceback' not in r.stderr
 
 
-def test_a_run_stopped_before_its_first_save_can_be_restarted(tmp_path):
+def test_a_run_stopped_before_its_first_save_can_be_restarted(tmp_path, cli):
     (tmp_path / 'run' / 'naive_s1').mkdir(parents=True)
     (tmp_path / 'run' / 'run.json').write_text('{}')
-    r = _tiny_run(tmp_path, '--resume')
+    r = _tiny_run(cli, tmp_path, '--resume')
     assert r.returncode == 2 and '--restart' in r.stderr
-    r = _tiny_run(tmp_path)
+    r = _tiny_run(cli, tmp_path)
     assert r.returncode == 2 and '--restart' in r.stderr and '--resume' in r.stderr
-    r = _tiny_run(tmp_path, '--restart')
+    r = _tiny_run(cli, tmp_path, '--restart')
     assert r.returncode == 0, r.stderr
 
 
@@ -331,13 +331,13 @@ class Boom:
         return (os.system, ('echo pwned > /dev/null',))
 
 
-def test_bad_checkpoints_and_train_states_are_refused_by_name(tmp_path, ros_domain):
+def test_bad_checkpoints_and_train_states_are_refused_by_name(tmp_path, ros_domain, cli):
     _, env = ros_domain
     empty = tmp_path / 'empty.pt'
     empty.write_bytes(b'')
     with pytest.raises(CheckpointError, match='empty.pt: the file is empty'):
         Policy.load(empty)
-    r = gyre('eval', '--ckpt', empty, '--episodes', 2, env=env)
+    r = cli('eval', '--ckpt', empty, '--episodes', 2)
     assert r.returncode == 2 and 'the file is empty' in r.stderr
     evil = tmp_path / 'evil.pt'
     torch.save({'format': 'gyre.policy/1', 'x': Boom()}, evil)
@@ -364,13 +364,13 @@ def test_bad_checkpoints_and_train_states_are_refused_by_name(tmp_path, ros_doma
     r = subprocess.run(node_command('gyre_agent.policy_node', ['--ckpt', str(empty)]),
                        env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and 'the file is empty' in r.stderr
-    assert _tiny_run(tmp_path).returncode == 0
+    assert _tiny_run(cli, tmp_path).returncode == 0
     torch.save({'state': Boom()}, tmp_path / 'run' / 'train_state.pt')
-    r = _tiny_run(tmp_path, '--resume')
+    r = _tiny_run(cli, tmp_path, '--resume')
     assert r.returncode == 2 and 'train_state.pt' in r.stderr and 'posix.system' in r.stderr
     assert 'Traceback' not in r.stderr
     (tmp_path / 'run' / 'train_state.pt').write_bytes(pickle.dumps(Boom()))
-    r = _tiny_run(tmp_path, '--resume')
+    r = _tiny_run(cli, tmp_path, '--resume')
     assert r.returncode == 2 and 'train_state.pt' in r.stderr and 'Traceback' not in r.stderr
-    literal = gyre('eval', '--ckpt', 'checkpoints/velhist_literal.pt', '--episodes', 2, env=env)
+    literal = cli('eval', '--ckpt', 'checkpoints/velhist_literal.pt', '--episodes', 2)
     assert literal.returncode == 0  # blind: no parameter to misread under the other preset

@@ -357,12 +357,12 @@ def test_physical_ranges_of_the_simulator(tmp_path):
             config_from({**values, name: value})
 
 
-def test_bad_train_states_are_refused_by_name(tmp_path):
+def test_bad_train_states_are_refused_by_name(tmp_path, cli):
     run = tmp_path / 'run'
     args = ['train', '--observation', 'naive', '--seeds', '3', '--episodes', '16',
             '--warmup-episodes', '8', '--hidden', '16', '--batch-size', '32', '--eval-every',
             '0', '--no-progress', '--threads', '1', '--out', run]
-    assert gyre(*args).returncode == 0
+    assert cli(*args).returncode == 0
     good = torch.load(run / 'train_state.pt', weights_only=True)
     lines = (run / 'naive_s3' / 'metrics.jsonl').read_text()
     for change, said in ((lambda s: s.update(round=-5), 'round = -5 is not a count'),
@@ -376,7 +376,7 @@ def test_bad_train_states_are_refused_by_name(tmp_path):
                                                           good['td3']['actor']]}}
         change(state)
         torch.save(state, run / 'train_state.pt')
-        r = gyre('train', '--out', run, '--resume', '--episodes', 24, '--no-progress')
+        r = cli('train', '--out', run, '--resume', '--episodes', 24, '--no-progress')
         assert r.returncode == 2 and 'train_state.pt: not a usable train state' in r.stderr
         assert said in r.stderr and 'Traceback' not in r.stderr, r.stderr
         assert (run / 'naive_s3' / 'metrics.jsonl').read_text() == lines  # unchanged
