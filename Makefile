@@ -26,11 +26,12 @@ $(STAMP): requirements.lock $(PKG_FILES) scripts/build_tf2_msgs.py
 # pytest-xdist workers, each in a ROS domain range of its own (tests/conftest.py); the ROS
 # tests mostly wait on discovery and peers, so 4 workers keep 2 cores busy. One file per
 # worker (--dist loadfile), so a module-scoped fixture (a trained grid, a recording) is built
-# once: pytest-xdist's loadgroup does not group under pytest 9 here (tried)
+# once: pytest-xdist's loadgroup does not group under pytest 9 here (tried). Files in the
+# order conftest.py gives (the longest first), not xdist's own (the most tests first)
 TEST_WORKERS ?= 4
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 unit: $(STAMP)
 	$(BIN)/python -m pytest -m unit -n 2 --dist loadfile
