@@ -34,6 +34,7 @@ def current_field(path, units='m/s', drop_v=False):
     return str(path)
 
 
+@pytest.mark.slow  # trains
 def test_a_users_current_field_through_check_eval_and_train(tmp_path, capsys):
     f = current_field(tmp_path / 'current.nc')
     assert main(['flow', 'check', f]) == 0
@@ -110,6 +111,7 @@ def test_the_paper_blind_test_figures_reproduce_behind_the_flow_interface(agent)
     assert got == stored['success_bits'][:200]
 
 
+@pytest.mark.slow  # an experiment grid
 def test_the_blind_grid_in_a_flow_file_and_the_paper_grid_refused(tmp_path, capsys):
     f = current_field(tmp_path / 'current.nc')
     out = tmp_path / 'grid'
