@@ -53,10 +53,6 @@ def good_episode(**change) -> dict:
 
 # ----------------------------------------------------------------------------- messages
 @pytest.mark.ros
-# a known defect, not fixed: under the full suite the late policy_node now and then spins on
-# past SIGINT (stop()'s SIGABRT after 10 s; its stacks in late_log, inside the events
-# executor's spin_once); the messages' handling, which this test is about, held every time
-@pytest.mark.flaky(reruns=4)
 def test_a_latched_episode_with_infinity_neither_kills_nor_stays_deadly(tmp_path, ros_domain,
                                                                        listener_factory):
     """The probe of the issue: index Infinity (valid for Python's json, not JSON), latched, so
@@ -68,9 +64,13 @@ def test_a_latched_episode_with_infinity_neither_kills_nor_stays_deadly(tmp_path
     pol = node_command('gyre_agent.policy_node', ['--controller', 'straight'])
     viz = node_command('gyre_sim.viz_node', params={'sink': 'save',
                                                     'target': str(tmp_path / 'v.rrd')})
+
     def readers(n: int) -> None:
+        """n nodes subscribed, besides the listener's own subscription to episode (counting
+        it, readers(3) could pass before the late node had subscribed, and stop() reached it
+        while it was still starting)."""
         deadline = time.monotonic() + 60
-        while pub.get_subscription_count() < n:
+        while pub.get_subscription_count() < 1 + n:
             assert time.monotonic() < deadline, f'{n} nodes never subscribed to episode'
             time.sleep(0.1)
         time.sleep(2.0)  # the latched message reaches them
