@@ -93,11 +93,14 @@ class Listener:
         return have
 
     def wait_for_readers(self, publishers, timeout: float) -> list:
-        """Block until every publisher is matched with a subscription (DDS discovers each
-        topic on its own); returns the topics still unmatched at the deadline."""
+        """Block until every publisher is matched with a subscription other than this
+        listener's own (DDS discovers each topic on its own); returns the topics still
+        unmatched at the deadline."""
+        own = {sub.topic_name for sub in self.node.subscriptions}
         deadline = time.monotonic() + timeout
         while True:
-            missing = [p.topic_name for p in publishers if p.get_subscription_count() < 1]
+            missing = [p.topic_name for p in publishers
+                       if p.get_subscription_count() < 1 + (p.topic_name in own)]
             if not missing or time.monotonic() >= deadline:
                 return missing
             time.sleep(0.05)
