@@ -1,6 +1,7 @@
-"""Print a velocity-study part's table: its agents' validation success and training moving
-average at given episode counts beside the blind grid's agents of the same seeds
-(results/paper-blind/train), paired by seed, and the held-out figures of its evaluations.
+"""Print a study part's table: its agents' validation success and training moving average at
+given episode counts beside the blind grid's agents of the same kind and seed
+(results/paper-blind/train; an agent with parameters, velocity_params_s1, beside velocity_s1),
+paired by seed, and the held-out figures of its evaluations.
 
     python scripts/velocity_study_table.py results/velocity-study/warm-start \
         --at 200 400 600 800 1000 1200 [--heldout 5000]
@@ -25,6 +26,11 @@ from gyre_trainer.jsonl import read_records
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind'
+
+
+def blind_label(agent: str) -> str:
+    """The blind grid's agent of the same kind and seed."""
+    return agent.replace('_params', '')
 
 
 def curve(agent_dir: pathlib.Path) -> tuple[dict[int, float], dict[int, float]]:
@@ -60,7 +66,8 @@ def main() -> int:
         p.error(f'{part}: no agent folder with an evals.jsonl')
     if args.heldout:
         evaluate_actors(part, agents, args.heldout)
-    curves = {a: (curve(part / a), curve(BLIND / 'train' / a)) for a in agents}
+    curves = {a: (curve(part / a), curve(BLIND / 'train' / blind_label(a)))
+              for a in agents}
     diffs: dict[int, list[float]] = {n: [] for n in args.at}
     for title, k in (('Validation success (200 validation episodes, deterministic)', 0),
                      ('Training moving average (200 episodes, with exploration noise)', 1)):
@@ -68,8 +75,9 @@ def main() -> int:
         print('| agent | ' + ' | '.join(str(n) for n in args.at) + ' |')
         print('|---' * (len(args.at) + 1) + '|')
         for agent, (mine, blind) in curves.items():
-            for label, c in ((part.name, mine[k]), ('paper-blind', blind[k])):
-                print(f'| {agent} {label} | ' + ' | '.join(
+            for label, c in ((f'{agent} {part.name}', mine[k]),
+                             (f'{blind_label(agent)} paper-blind', blind[k])):
+                print(f'| {label} | ' + ' | '.join(
                     f'{c[n]:.3f}' if n in c else '-' for n in args.at) + ' |')
             if k == 0:
                 for n in args.at:
@@ -89,7 +97,7 @@ def main() -> int:
     for f in evals:
         d = json.loads(f.read_text())
         agent = d['name'].removesuffix('_final').removesuffix('_best')
-        blind = BLIND / 'eval' / f'{agent}.json'
+        blind = BLIND / 'eval' / f'{blind_label(agent)}.json'
         if not blind.exists():
             continue
         a = success_of(d)
