@@ -295,9 +295,9 @@ def test_corrupt_chunks_and_records_are_refused_by_name(tmp_path):
 
 def _tiny_run(cli, tmp_path, *extra, episodes=8):
     return cli('train', '--observation', 'naive', '--episodes', episodes,
-                '--warmup-episodes', 4, '--envs-per-agent', 4, '--hidden', 8, '--batch-size',
-                8, '--eval-every', 0, '--checkpoint-minutes', 0, '--no-progress', '--out',
-                tmp_path / 'run', *extra)
+               '--warmup-episodes', 4, '--envs-per-agent', 4, '--hidden', 8, '--batch-size', 8,
+               '--eval-every', 0, '--checkpoint-minutes', 0, '--no-progress', '--out',
+               tmp_path / 'run', *extra)
 
 
 def test_incompatible_resumes_are_refused_and_more_episodes_allowed(tmp_path, cli):

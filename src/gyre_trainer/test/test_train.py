@@ -175,7 +175,6 @@ def test_changed_settings_names_each_difference_but_the_episode_count():
     assert changed_settings(recorded, recorded) == []
 
 
-@pytest.mark.slow
 def test_cli_rejects_bad_input(tmp_path, cli):
     r = cli('train', '--observation', 'sonar', '--out', tmp_path / 'x')
     assert r.returncode == 2 and "invalid choice: 'sonar'" in r.stderr
