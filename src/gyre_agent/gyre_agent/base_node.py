@@ -514,12 +514,16 @@ def print_help(prog: str, doc: str | None, params: list[tuple], argv: list[str])
     own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
     if not ({'-h', '--help'} & set(own)):
         return False
-    print(f'usage: {prog} [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE]\n')
-    print((doc or '').strip().split('\n\n')[0] + '\n')
-    print('parameters (ros2 param describe shows the same):')
+    lines = [f'usage: {prog} [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE]\n',
+             (doc or '').strip().split('\n\n')[0] + '\n',
+             'parameters (ros2 param describe shows the same):']
     for name, kind, default, description, read_only in params:
         ro = ', read-only at runtime' if read_only else ''
-        print(f'  {name} ({kind}, default {default!r}{ro})\n      {description}')
+        lines.append(f'  {name} ({kind}, default {default!r}{ro})\n      {description}')
+    try:
+        print('\n'.join(lines), flush=True)
+    except BrokenPipeError:  # `--help | head`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return True
 
 

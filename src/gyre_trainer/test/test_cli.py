@@ -111,3 +111,18 @@ def test_resume_takes_the_recorded_settings_and_names_a_conflict(capsys, tmp_pat
     assert '--learning-rate 0.001 (the run has 0.0003)' in err
     err = refused(capsys, ['train', '--out', str(tmp_path / 'none'), '--resume'])
     assert 'does not exist (no run in --out' in err
+
+
+@pytest.mark.slow  # spawns commands
+@pytest.mark.parametrize('argv, code', [
+    (['-m', 'gyre_trainer.cli', 'eval', '--controller', 'straight', '--episodes', '4',
+      '--no-progress'], 141),
+    (['-m', 'gyre_agent.policy_node', '--help'], 0),
+], ids=['gyre-eval', 'node-help'])
+def test_a_closed_output_pipe_ends_quietly(argv, code):
+    """`... | head`: the reader went away before the output was written (EPIPE)."""
+    p = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    p.stdout.close()
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == code and 'Traceback' not in err, err

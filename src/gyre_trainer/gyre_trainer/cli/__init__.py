@@ -80,3 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     except ClosedLoopError as e:  # a node of demo, loop or a ROS benchmark failed
         print(f'gyre {args.cmd}: {e}', file=sys.stderr)
         return 1
+    except BrokenPipeError:  # `gyre eval ... | head`: the reader of the output went away
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error at exit
+        print(f'gyre {args.cmd}: its output was closed (broken pipe)', file=sys.stderr)
+        return 128 + signal.SIGPIPE
