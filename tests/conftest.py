@@ -153,4 +153,33 @@ def listener_factory(ros_domain):
         lst.close()
 
 
+
+@pytest.fixture
+def script(monkeypatch, capsys):
+    """script('flow_transfer.py') -> a runner of that scripts/ file's main() in this process
+    (torch imported once, not per run), returning a subprocess.CompletedProcess."""
+    import importlib.util
+    import pathlib
+    import subprocess
+    import sys
+
+    def load(name: str):
+        path = pathlib.Path(__file__).resolve().parents[1] / 'scripts' / name
+        spec = importlib.util.spec_from_file_location(path.stem, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+
+        def run(*args) -> subprocess.CompletedProcess:
+            argv = [str(path), *map(str, args)]
+            monkeypatch.setattr(sys, 'argv', argv)
+            try:
+                code = module.main()
+            except SystemExit as e:  # argparse's refusals: exit 2
+                code = e.code
+            out = capsys.readouterr()
+            return subprocess.CompletedProcess(argv, code, out.out, out.err)
+        return run
+    return load
+
+
 __all__ = ['Listener', 'Twist']

@@ -2,41 +2,17 @@
 merged into one table, the gridded copy tested against its closed form, bad input named."""
 from __future__ import annotations
 
-import dataclasses
-import importlib.util
 import json
 import pathlib
-import sys
 
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SCRIPT = REPO / 'scripts' / 'flow_transfer.py'
-
-
-@dataclasses.dataclass
-class Ran:
-    returncode: int
-    stdout: str
-    stderr: str
 
 
 @pytest.fixture
-def transfer(monkeypatch, capsys):
-    """The script's main() in this process (torch is imported once, not per run)."""
-    spec = importlib.util.spec_from_file_location('flow_transfer', SCRIPT)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-
-    def run(*args) -> Ran:
-        monkeypatch.setattr(sys, 'argv', [str(SCRIPT), *map(str, args)])
-        try:
-            code = script.main()
-        except SystemExit as e:  # argparse's refusals: exit 2
-            code = e.code
-        out = capsys.readouterr()
-        return Ran(code, out.out, out.err)
-    return run
+def transfer(script):
+    return script('flow_transfer.py')
 
 
 def test_two_split_runs_merge_into_one_table(tmp_path, transfer):

@@ -2,36 +2,22 @@
 of the committed logs and evaluations, and bad input is named."""
 from __future__ import annotations
 
-import importlib.util
 import pathlib
-import sys
 
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SCRIPT = REPO / 'scripts' / 'velocity_study_table.py'
 
 
 @pytest.fixture
-def table(monkeypatch, capsys):
-    spec = importlib.util.spec_from_file_location('velocity_study_table', SCRIPT)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-
-    def run(*args) -> tuple[int, str, str]:
-        monkeypatch.setattr(sys, 'argv', [str(SCRIPT), *map(str, args)])
-        try:
-            code = script.main()
-        except SystemExit as e:  # argparse's refusals: exit 2
-            code = e.code
-        out = capsys.readouterr()
-        return code, out.out, out.err
-    return run
+def table(script):
+    return script('velocity_study_table.py')
 
 
 def test_the_warm_start_table_is_the_one_its_readme_quotes(table):
-    code, out, _ = table(REPO / 'results' / 'velocity-study' / 'warm-start')
-    assert code == 0
+    r = table(REPO / 'results' / 'velocity-study' / 'warm-start')
+    out = r.stdout
+    assert r.returncode == 0
     # validation at 200..1,200, the warm start and the blind grid's agent of the same seed
     assert '| velocity_s1 warm-start | 0.600 | 0.145 | 0.210 | 0.340 | 0.300 | 0.270 |' in out
     assert '| velocity_s10 paper-blind | 0.000 | 0.030 | 0.065 | 0.090 | 0.120 | 0.110 |' in out
@@ -42,5 +28,5 @@ def test_the_warm_start_table_is_the_one_its_readme_quotes(table):
 
 
 def test_a_folder_without_agents_is_refused_by_name(table, tmp_path):
-    code, _, err = table(tmp_path)
-    assert code == 2 and f'{tmp_path}: no agent folder with an evals.jsonl' in err
+    r = table(tmp_path)
+    assert r.returncode == 2 and f'{tmp_path}: no agent folder with an evals.jsonl' in r.stderr
