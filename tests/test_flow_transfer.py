@@ -3,11 +3,9 @@ merged into one table, the gridded copy tested against its closed form, bad inpu
 from __future__ import annotations
 
 import json
-import pathlib
 
 import pytest
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
