@@ -5,7 +5,8 @@
 #   2. ros2 launch of the closed loop with the recorder (zstd chunks),
 #   3. ros2 bag info, and gyre's reader on that bag,
 #   4. ros2 bag play of it into a late policy_node: the latched topics (episode, goal_pose,
-#      flow/params) reach it because the bag records their transient-local QoS, and it answers.
+#      flow/params) reach it because the bag records their transient-local QoS, and it answers,
+#   5. ros2 launch of a fleet of 3 robots served by one policy_node.
 #   bash docker/smoke.sh            (from the repository root)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,5 +43,8 @@ PY
   timeout 60 ros2 topic echo --once /cmd_vel/stamped > /out/answer.txt
   kill -INT $late $play 2>/dev/null || true
   grep -q "linear" /out/answer.txt && echo "smoke: a late policy_node answered the played bag"
+  # 5. a fleet: 3 robots in one flow, one policy_node for all
+  ros2 launch gyre_sim fleet.launch.py robots:=3 ckpt:=velhist.pt episodes:=1
+  echo "smoke: ros2 launch of a fleet of 3 robots"
 '
 ls -la "$out"

@@ -303,12 +303,12 @@ class GyreNode(Node):
         self.create_subscription(msg_type, topic, on_data, qos, raw=True)
 
     def subscribe_episode(self, assembler: ReadingAssembler, then: Callable[[], None],
-                          on_episode: Callable[[EpisodeInfo, bool], None] | None = None
-                          ) -> None:
-        """The latched episode and goal_pose topics into a ReadingAssembler, then() after
-        each; on_episode(info, new_run) first for every episode message (new_run: it begins
-        a new run). A bad episode message (malformed, another contract version) is logged
-        and dropped."""
+                          on_episode: Callable[[EpisodeInfo, bool], None] | None = None,
+                          namespace: str = '') -> None:
+        """The latched episode and goal_pose topics (of the robot under `namespace`) into a
+        ReadingAssembler, then() after each; on_episode(info, new_run) first for every
+        episode message (new_run: it begins a new run). A bad episode message (malformed,
+        another contract version) is logged and dropped."""
         def on_message(msg) -> None:
             try:
                 info = EpisodeInfo.from_json(msg.data)
@@ -328,8 +328,10 @@ class GyreNode(Node):
             assembler.on_goal(codec.stamp_to_ns(msg.header.stamp), goal)
             then()
 
-        self.subscribe_messages(topics.EPISODE, on_message, LATCHED_QOS)
-        self.subscribe_messages(topics.GOAL, on_goal, LATCHED_QOS)
+        self.subscribe_messages(topics.robot_topic(namespace, topics.EPISODE), on_message,
+                                LATCHED_QOS)
+        self.subscribe_messages(topics.robot_topic(namespace, topics.GOAL), on_goal,
+                                LATCHED_QOS)
 
     def polled_subscription(self, topic: str, callback: Callable[[Any], None],
                             qos: QoSProfile, raw: bool = True) -> Callable[[], int]:

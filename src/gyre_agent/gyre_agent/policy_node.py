@@ -15,11 +15,17 @@ for each complete set of readings of one stamp publishes cmd_vel (Twist) and cmd
 (TwistStamped with the readings' stamp). The memory is reset at every episode start.
 Undecodable messages are counted and dropped; readings that can never complete (an episode
 cut short by a reset) are dropped and counted, never waited for.
+
+A fleet (robots:=N, or robot_names, as sim_node's): one node serves N robots, each on its own
+namespace's topics (robot_0/odom -> robot_0/cmd_vel/stamped) with its own memory, and one
+actor call answers every robot whose readings of a step are complete (batched inference);
+a robot whose readings are late is answered on its own within fleet_wait seconds.
 """
 from __future__ import annotations
 
 import collections
 import sys
+import time
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -52,6 +58,14 @@ TABLE = ParamTable([
     Param('frame_id', 'str', codec.FRAME_ID, 'frame of cmd_vel/stamped: the odometry frame '
           "(under a namespace prefixed by it, as sim_node's frames: robot1/odom)",
           read_only=True),
+    Param('robots', 'int', 1, 'robots served (a fleet: namespaces robot_0 .. robot_{N-1}, '
+          "as sim_node's; 1: the node's own topics)", read_only=True, low=1,
+          high=topics.MAX_ROBOTS),
+    Param('robot_names', 'strs', [''], "the fleet's namespaces, relative to the node's "
+          "(['']: robot_0 .. robot_{N-1} for robots > 1)", read_only=True),
+    Param('fleet_wait', 'float', 0.002, 'a fleet: wall seconds to wait for the other robots '
+          'of a step before answering those that are ready', read_only=True, low=0.0,
+          high=1.0),
     BUSY_POLL_PARAM,
 ])
 
@@ -73,6 +87,32 @@ def load_actor(ckpt: str, controller: str, torch_threads: int):
     return policy, str(path.resolve())
 
 
+class Seat:
+    """One robot the node serves: its namespace, readings, memory and answers."""
+
+    def __init__(self, node: 'PolicyNode', index: int, namespace: str, frame_id: str) -> None:
+        self.index, self.namespace = index, namespace
+        self.label = namespace or node.get_name()
+        prefix = '/'.join(p for p in (node.get_namespace().strip('/'), namespace) if p)
+        self.encoder = codec.Encoder(f'{prefix}/{frame_id}' if prefix else frame_id)
+        self.assembler = ReadingAssembler(node.spec.needs)
+        self.builder = ObservationBuilder(node.spec, 1)
+        self.actor = node.actor
+        self.episode_start: EpisodeInfo | None = None  # the episode of the memory
+        self.episode = None  # the last episode message
+        self.last_k = -1
+        self.answered: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
+        """The commands of the stamps answered last (a resend of their readings gets the
+        same command again); bounded."""
+        self.pub_cmd = node.create_publisher(topic_class(topics.CMD_VEL),
+                                             self.topic(topics.CMD_VEL), READINGS_QOS)
+        self.pub_stamped = node.create_publisher(topic_class(topics.CMD_STAMPED),
+                                                 self.topic(topics.CMD_STAMPED), READINGS_QOS)
+
+    def topic(self, name: str) -> str:
+        return topics.robot_topic(self.namespace, name)
+
+
 class PolicyNode(GyreNode):
     def __init__(self, overrides: list[Parameter] | None = None) -> None:
         super().__init__('policy_node', parameter_overrides=overrides or [])
@@ -83,6 +123,7 @@ class PolicyNode(GyreNode):
         get = values.__getitem__
         self.use_busy_poll(values['busy_poll'])
         self.noise_std = values['noise_std']
+        namespaces = topics.fleet_namespaces(get('robots'), get('robot_names'))
         actor, path = load_actor(get('ckpt'), get('controller'), get('torch_threads'))
         self.declare_parameter('checkpoint_path', path, ParameterDescriptor(
             description='the checkpoint file this node runs (empty: a controller)',
@@ -92,36 +133,42 @@ class PolicyNode(GyreNode):
         self.spec = actor.spec
         self.noise = np.random.default_rng(get('noise_seed'))
         self.u_max = U_MAX
-        ns = self.get_namespace().strip('/')
-        self.encoder = codec.Encoder(f'{ns}/{get("frame_id")}' if ns else get('frame_id'))
-        self.assembler = ReadingAssembler(self.spec.needs)
-        self.builder = ObservationBuilder(self.spec, 1)
-        self.episode_start: EpisodeInfo | None = None  # the episode of the memory
-        self.episode = None  # the last episode message
-        self.last_k = -1
-        self.answered: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
-        """The commands of the stamps answered last (a resend of their readings gets the
-        same command again); bounded."""
         self.gaps = 0
-        self.pub_cmd = self.create_publisher(topic_class(topics.CMD_VEL), topics.CMD_VEL,
-                                             READINGS_QOS)
-        self.pub_stamped = self.create_publisher(topic_class(topics.CMD_STAMPED),
-                                                 topics.CMD_STAMPED, READINGS_QOS)
-        self.subscribe_episode(self.assembler, self._drain, self._on_episode)
-        # per-step readings serialized, read straight from CDR (no message objects)
-        self.subscribe_readings(topics.ODOM, self._on_odom)
-        sensor = self.spec.sensor
-        if sensor is not None:
-            self.subscribe_readings(sensor.topic, lambda ns, value, name=sensor.name:
-                                    self._on_sensor(name, ns, value))
+        self.seats = [Seat(self, i, ns, get('frame_id')) for i, ns in enumerate(namespaces)]
+        self.fleet = len(self.seats) > 1
+        for seat in self.seats:
+            # a controller that plans from readings keeps a plan per robot: one each
+            seat.actor = load_actor('', get('controller'), 1)[0] \
+                if self.fleet and uses_readings(actor) else actor
+        self.fleet_wait = get('fleet_wait')
+        self.pending: dict[int, tuple] = {}  # a fleet: seat -> (stamp, readings, obs) to answer
+        self.pending_since = 0.0
         needs = self.spec.needs
-        if 'params' in needs:
-            self.subscribe_messages(topics.PARAMS, self._on_params, LATCHED_QOS)
+        sensor = self.spec.sensor
+        for seat in self.seats:
+            self.subscribe_episode(seat.assembler, lambda seat=seat: self._drain(seat),
+                                   lambda info, new_run, seat=seat:
+                                   self._on_episode(seat, info, new_run), seat.namespace)
+            # per-step readings serialized, read straight from CDR (no message objects)
+            self.subscribe_readings(seat.topic(topics.ODOM),
+                                    lambda ns, pos, seat=seat: self._on_odom(seat, ns, pos),
+                                    read_as=topics.ODOM)
+            if sensor is not None:
+                self.subscribe_readings(
+                    seat.topic(sensor.topic), lambda ns, value, seat=seat, name=sensor.name:
+                    self._on_sensor(seat, name, ns, value), read_as=sensor.topic)
+            if 'params' in needs:
+                self.subscribe_messages(seat.topic(topics.PARAMS),
+                                        lambda msg, seat=seat: self._on_params(seat, msg),
+                                        LATCHED_QOS)
+        if self.fleet:
+            self.steady_timer(max(self.fleet_wait / 2, 1e-4), self._flush_late)
         s = self.spec
+        fleet = f'; serves {len(self.seats)} robots' if self.fleet else ''
         self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
-                               f'with_params={s.with_params}; reads {sorted(needs)}')
+                               f'with_params={s.with_params}; reads {sorted(needs)}' + fleet)
 
-    def _on_episode(self, info, new_run: bool) -> None:
+    def _on_episode(self, seat: Seat, info, new_run: bool) -> None:
         """A new episode message: what was answered belongs to the episode before (stamps
         never repeat within a run, and a new run, a restarted simulator, counts from 0
         again)."""
@@ -129,12 +176,13 @@ class PolicyNode(GyreNode):
             self.get_logger().error(f'this policy observes the flow parameters, and the '
                                     f'simulator runs flow {info.flow}, which has none')
             raise SystemExit(2)
-        if info != self.episode:
-            self.answered.clear()
+        if info != seat.episode:
+            seat.answered.clear()
         if new_run:
-            self.episode_start = None
-            self.get_logger().info('a new run began (the simulator restarted?): following it')
-        self.episode = info
+            seat.episode_start = None
+            self.get_logger().info(f'{"" if not self.fleet else seat.label + ": "}a new run '
+                                   'began (the simulator restarted?): following it')
+        seat.episode = info
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for p in params:  # checked by the table before this runs
@@ -142,80 +190,107 @@ class PolicyNode(GyreNode):
                 self.noise_std = float(p.value)
         return SetParametersResult(successful=True)
 
-    def _on_params(self, msg) -> None:
+    def _on_params(self, seat: Seat, msg) -> None:
         try:
             values = codec.flow_params(msg)
             if not np.isfinite(values).all():
                 raise ValueError(f'non-finite values {values}')
         except ValueError as e:
-            self.dropped_message(topics.PARAMS, str(e))
+            self.dropped_message(seat.topic(topics.PARAMS), str(e))
             return
-        self.assembler.on_params(*values)
-        self._drain()
+        seat.assembler.on_params(*values)
+        self._drain(seat)
 
-    def _on_sensor(self, name: str, stamp_ns: int, value: np.ndarray) -> None:
-        self.assembler.on_sensor(name, stamp_ns, value)
-        self._drain()
+    def _on_sensor(self, seat: Seat, name: str, stamp_ns: int, value: np.ndarray) -> None:
+        seat.assembler.on_sensor(name, stamp_ns, value)
+        self._drain(seat)
 
-    def _on_odom(self, ns: int, position: np.ndarray) -> None:
-        done = self.answered.get(ns)
+    def _on_odom(self, seat: Seat, ns: int, position: np.ndarray) -> None:
+        done = seat.answered.get(ns)
         if done is not None:
             # A resend of readings already answered: repeat the same command (idempotent).
             # Stamps are answered by identity, not by order, so a forged future stamp never
             # silences the real step before it.
-            self._publish(ns, done)
+            self._publish(seat, ns, done)
             return
-        self.assembler.on_odom(ns, position)
-        self._drain()
+        seat.assembler.on_odom(ns, position)
+        self._drain(seat)
 
-    def _drain(self) -> None:
-        dropped = self.assembler.dropped
-        steps = self.assembler.pop_ready()
-        if self.assembler.dropped > dropped:
+    def _drain(self, seat: Seat) -> None:
+        assembler = seat.assembler
+        dropped = assembler.dropped
+        steps = assembler.pop_ready()
+        if assembler.dropped > dropped:
             self.get_logger().warning(
-                f'dropped {self.assembler.dropped - dropped} readings that can never complete '
-                f'(an episode cut short, a lost episode message); {self.assembler.dropped} '
-                'so far', throttle_duration_sec=5.0)
+                f'{"" if not self.fleet else seat.label + ": "}dropped '
+                f'{assembler.dropped - dropped} readings that can never complete (an episode '
+                f'cut short, a lost episode message); {assembler.dropped} so far',
+                throttle_duration_sec=5.0)
         for step in steps:
             # a new episode, compared by value: a restarted simulator's first episode starts
             # at the same stamp as the old one's
-            if step.episode != self.episode_start:
+            if step.episode != seat.episode_start:
                 if step.k != 0:
                     self.get_logger().warning(f'joined episode {step.episode.index} at step '
                                               f'{step.k}; memory padded from here')
-                self.episode_start = step.episode
-                self.actor.reset()
-                obs = self.builder.reset(step.readings)
+                seat.episode_start = step.episode
+                if not self.fleet or seat.actor is not self.actor:
+                    seat.actor.reset()
+                obs = seat.builder.reset(step.readings)
             else:
-                if step.k != self.last_k + 1:
+                if step.k != seat.last_k + 1:
                     self.gaps += 1
-                    self.get_logger().warning(f'missing steps {self.last_k + 1}..{step.k - 1} '
+                    self.get_logger().warning(f'missing steps {seat.last_k + 1}..{step.k - 1} '
                                               f'in episode {step.episode.index}',
                                               throttle_duration_sec=1.0)
-                obs = self.builder.push(step.readings)
-            self.last_k = step.k
+                obs = seat.builder.push(step.readings)
+            seat.last_k = step.k
             if step.k >= step.episode.horizon:
                 continue  # final readings of the episode: nothing to command
             if not np.isfinite(obs).all():
-                self.dropped_message(topics.ODOM, f'non-finite readings at stamp '
-                                                  f'{step.stamp_ns}: no command')
+                self.dropped_message(seat.topic(topics.ODOM), f'non-finite readings at stamp '
+                                                              f'{step.stamp_ns}: no command')
                 continue
-            if uses_readings(self.actor):
-                u = self.actor.act_readings(step.readings)[0]
-            else:
-                u = self.actor.act(obs.astype(np.float32))[0]
-            if self.noise_std > 0:
-                u = np.clip(u + self.noise.normal(0.0, self.noise_std, 2), -self.u_max,
-                            self.u_max)
-            self.answered[step.stamp_ns] = u
-            while len(self.answered) > ANSWERED:
-                self.answered.popitem(last=False)
-            self._publish(step.stamp_ns, u)
+            if not self.fleet:
+                self._answer([(seat, step.stamp_ns, step.readings, obs)])
+                continue
+            if seat.index in self.pending:  # a newer step of a robot not answered yet
+                self._answer([(self.seats[seat.index], *self.pending.pop(seat.index))])
+            if not self.pending:
+                self.pending_since = time.monotonic()
+            self.pending[seat.index] = (step.stamp_ns, step.readings, obs)
+        if self.fleet and len(self.pending) == len(self.seats):
+            self._flush()
 
-    def _publish(self, ns: int, u: np.ndarray) -> None:
+    def _flush_late(self) -> None:
+        if self.pending and time.monotonic() - self.pending_since >= self.fleet_wait:
+            self._flush()
+
+    def _flush(self) -> None:
+        batch = [(self.seats[i], *item) for i, item in sorted(self.pending.items())]
+        self.pending.clear()
+        self._answer(batch)
+
+    def _answer(self, batch: list[tuple]) -> None:
+        """Commands for (seat, stamp, readings, obs) items in one actor call, published."""
+        if uses_readings(self.actor):
+            u = np.concatenate([seat.actor.act_readings(r) for seat, _, r, _ in batch])
+        else:
+            obs = np.concatenate([o for _, _, _, o in batch]).astype(np.float32)
+            u = self.actor.act(obs)
+        for (seat, stamp_ns, _, _), ui in zip(batch, u):
+            if self.noise_std > 0:
+                ui = np.clip(ui + self.noise.normal(0.0, self.noise_std, 2), -self.u_max,
+                             self.u_max)
+            seat.answered[stamp_ns] = ui
+            while len(seat.answered) > ANSWERED:
+                seat.answered.popitem(last=False)
+            self._publish(seat, stamp_ns, ui)
+
+    def _publish(self, seat: Seat, ns: int, u: np.ndarray) -> None:
         # serialized straight from u (no message objects)
-        self.pub_stamped.publish(self.encoder.twist_stamped(ns, u))
-        self.pub_cmd.publish(codec.twist_cdr(u))
+        seat.pub_stamped.publish(seat.encoder.twist_stamped(ns, u))
+        seat.pub_cmd.publish(codec.twist_cdr(u))
         self.await_reply()
 
 

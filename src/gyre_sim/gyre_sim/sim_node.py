@@ -1,16 +1,23 @@
-"""sim_node: the double-gyre simulator as a ROS 2 node (docs/design.md, docs/ros.md).
+"""sim_node: the flow simulator as a ROS 2 node (docs/design.md, docs/ros.md).
 
 Publishes the global /clock, odom, one topic per sensor of the sensor table (flow/velocity,
 flow/vorticity), the latched goal_pose, flow/params and episode, and cmd_vel/applied;
 subscribes cmd_vel/stamped (or cmd_vel); serves `reset` (std_srvs/Trigger).
 
-lockstep: publish the readings of step k (one stamp), wait for the command that answers them
-(cmd_vel/stamped with that stamp; or, with lockstep_source:=cmd_vel, the first cmd_vel after
-them), step, repeat. Stale and duplicate commands are dropped and counted. If no answer comes
-within lockstep_resend seconds the readings are sent again (same stamp); what it waits for is
-logged every few seconds, and with lockstep_timeout > 0 the episode ends as aborted.
-realtime: a wall timer at real_time_factor / dt; zero-order hold of the latest cmd_vel,
-zero after cmd_timeout seconds without one.
+A fleet (robots:=N, or robot_names): N robots in one flow with one /clock, each on the
+contract's topics under its own namespace (robot_0/odom, ...) with its own frames
+(robot_0/odom, robot_0/base_link), start, goal and episode record. One robot (the default)
+uses the node's own topics.
+
+lockstep: publish the readings of step k (one stamp), wait for the command of every robot
+that answers them (cmd_vel/stamped with that stamp; or, with lockstep_source:=cmd_vel, the
+first cmd_vel after them), step, repeat. Stale and duplicate commands are dropped and counted.
+If an answer does not come within lockstep_resend seconds the readings are sent again (same
+stamp); what it waits for is logged every few seconds. With lockstep_timeout > 0 one robot's
+episode ends as aborted; a fleet robot that has not answered by then holds its command at
+zero for that step (counted as timed_out and logged), and the fleet goes on.
+realtime: a wall timer at real_time_factor / dt; zero-order hold of each robot's latest
+cmd_vel, zero after cmd_timeout seconds without one.
 
 No peer's fault stops the node: undecodable messages are counted and dropped, non-finite
 commands rejected, several answering publishers named, an unwritable summary file logged.
@@ -67,6 +74,11 @@ TABLE = ParamTable([
             "preset's", nan=True) for k in RANGE_KEYS],
     Param('flow', 'str', 'double_gyre', 'the flow: double_gyre, or the path of a CF NetCDF / '
           'Zarr file of u, v over (time, y, x) (gyre flow check FILE)', read_only=True),
+    Param('robots', 'int', 1, 'robots in the flow (a fleet: namespaces robot_0 .. '
+          'robot_{N-1}; 1: the node\'s own topics)', read_only=True, low=1,
+          high=topics.MAX_ROBOTS),
+    Param('robot_names', 'strs', [''], "the fleet's namespaces, relative to the node's "
+          "(['']: robot_0 .. robot_{N-1} for robots > 1)", read_only=True),
     Param('dt', 'float', DT, 'control step in s', low=1e-6, high=10.0),
     Param('horizon', 'int', HORIZON, 'steps per episode', low=1, high=10**7),
     Param('integrator', 'str', 'rk4', ' | '.join(INTEGRATORS), choices=tuple(INTEGRATORS)),
@@ -134,7 +146,8 @@ def config_from(raw: dict) -> SimConfig:
         pinned=tuple(pinned), ranges=tuple(ranges), dt=values['dt'],
         horizon=values['horizon'], integrator=values['integrator'],
         sensor_noise=tuple((name, values[s.noise_parameter]) for name, s in SENSORS.items()),
-        cmd_timeout=values['cmd_timeout'], flow=values['flow'])
+        cmd_timeout=values['cmd_timeout'], flow=values['flow'],
+        robots=topics.fleet_namespaces(values['robots'], values['robot_names']))
 
 
 def check_summary_path(path: str) -> None:
@@ -158,6 +171,35 @@ def frame_prefix(setting: str, namespace: str) -> str:
 
 
 EPISODE_COUNTS = ('rejected_nonfinite', 'stale', 'duplicate', 'resent')
+FLEET_COUNTS = ('timed_out',)
+"""A fleet robot's steps without an answer within lockstep_timeout (held at zero)."""
+
+
+class Robot:
+    """One robot's end of the node: its topics (under its namespace), frames, publishers,
+    and what its lockstep waits for."""
+
+    def __init__(self, node: 'SimNode', index: int, namespace: str, prefix: str) -> None:
+        self.index, self.namespace = index, namespace
+        self.label = namespace or node.get_name()
+        frames = prefix + (f'{namespace}/' if namespace else '')
+        self.odom_frame = frames + node.values['odom_frame']
+        self.encoder = codec.Encoder(self.odom_frame, frames + node.values['base_frame'])
+        self.fleet = namespace != ''
+        self.counts = dict.fromkeys(EPISODE_COUNTS + (FLEET_COUNTS if self.fleet else ()), 0)
+        self.latencies: list[float] = []  # readings sent -> answer received, this episode
+        self.waiting = False  # lockstep: the readings of the current step await its answer
+        self.last_answered = -1
+        self.latest_cmd = np.zeros(2)
+        self.latest_cmd_time = -math.inf
+        self.messages: list[tuple[str, bytes]] = []  # the current step's readings
+
+    def topic(self, name: str) -> str:
+        return topics.robot_topic(self.namespace, name)
+
+    def reset_counts(self) -> None:
+        self.counts = dict.fromkeys(self.counts, 0)
+        self.latencies = []
 
 
 class SimNode(GyreNode):
@@ -168,25 +210,25 @@ class SimNode(GyreNode):
         self.use_busy_poll(self.values['busy_poll'])
         self.sim = Simulator(self.cfg)
         prefix = frame_prefix(self.values['frame_prefix'], self.get_namespace())
-        self.odom_frame = prefix + self.values['odom_frame']
-        self.encoder = codec.Encoder(self.odom_frame, prefix + self.values['base_frame'])
+        self.robots = [Robot(self, i, name, prefix) for i, name in enumerate(self.cfg.robots)]
+        self.fleet = self.sim.n > 1
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         def publisher(name: str, qos=READINGS_QOS):
             return self.create_publisher(topic_class(name), name, qos)
 
-        self.pub_odom = publisher(topics.ODOM)
-        self.pub_applied = publisher(topics.CMD_APPLIED)
-        self.publishers_by_topic = {
-            topics.ODOM: self.pub_odom, topics.CMD_APPLIED: self.pub_applied,
-            **{s.topic: publisher(s.topic) for s in SENSORS.values()},
-            **{name: publisher(name, LATCHED_QOS)
-               for name in (topics.EPISODE, topics.GOAL, topics.PARAMS)}}
+        # (robot index, contract topic) -> publisher; the global ones under index None
+        self.publishers_by_topic: dict[tuple[int | None, str], object] = {}
+        for r in self.robots:
+            for name in (topics.ODOM, topics.CMD_APPLIED, *(s.topic for s in SENSORS.values())):
+                self.publishers_by_topic[r.index, name] = publisher(r.topic(name))
+            for name in (topics.EPISODE, topics.GOAL, topics.PARAMS):
+                self.publishers_by_topic[r.index, name] = publisher(r.topic(name), LATCHED_QOS)
         if self.values['publish_clock']:
-            self.publishers_by_topic[topics.CLOCK] = publisher(topics.CLOCK)
+            self.publishers_by_topic[None, topics.CLOCK] = publisher(topics.CLOCK)
         if self.values['publish_tf']:
             try:
-                self.publishers_by_topic[topics.TF] = publisher(topics.TF)
+                self.publishers_by_topic[None, topics.TF] = publisher(topics.TF)
             except ImportError:  # tf2_msgs: not a PyPI wheel; make setup builds it
                 self.get_logger().warning('tf2_msgs is not importable: /tf is not broadcast '
                                           '(python scripts/build_tf2_msgs.py builds it)')
@@ -194,22 +236,23 @@ class SimNode(GyreNode):
         # cost both nodes a delivery per step for a message that is dropped
         source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
         self.command_topic = topics.CMD_VEL if source == 'cmd_vel' else topics.CMD_STAMPED
-        if source != 'stamped':
-            self.subscribe_messages(topics.CMD_VEL, self._on_cmd_vel, COMMANDS_QOS)
-        if source != 'cmd_vel':
-            # read straight from the CDR bytes, like the readings in policy_node
-            self.subscribe_readings(topics.CMD_STAMPED, self._on_cmd_stamped, qos=COMMANDS_QOS)
+        for r in self.robots:
+            if source != 'stamped':
+                self.subscribe_messages(r.topic(topics.CMD_VEL),
+                                        lambda msg, r=r: self._on_cmd_vel(r, msg),
+                                        COMMANDS_QOS)
+            if source != 'cmd_vel':
+                # read straight from the CDR bytes, like the readings in policy_node
+                self.subscribe_readings(r.topic(topics.CMD_STAMPED),
+                                        lambda ns, u, r=r: self._on_cmd_stamped(r, ns, u),
+                                        read_as=topics.CMD_STAMPED, qos=COMMANDS_QOS)
         self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
 
         self.done = Future()
-        self.counts = dict.fromkeys(EPISODE_COUNTS, 0)
-        self.latencies: list[float] = []  # readings sent -> answer received, this episode
         self.episode_wall = time.monotonic()
-        self.waiting = False  # lockstep: readings of the current step are out, no answer yet
         self.last_sent = 0.0
-        self.wait_since = 0.0  # lockstep: when the readings now awaiting an answer went out
-        self.latest_cmd = np.zeros(2)
-        self.latest_cmd_time = -math.inf
+        self.wait_since = 0.0  # lockstep: when the readings now awaiting answers went out
+        self.answers = np.zeros((self.sim.n, 2))  # lockstep: the current step's commands
         self.created = time.monotonic()
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.wall = wall
@@ -220,10 +263,20 @@ class SimNode(GyreNode):
                                            self._realtime_tick, clock=wall)
         self.started = False
         self.ready_since: float | None = None
-        self._last_answered = -1
-        self._last_messages: list[tuple[str, bytes]] = []
+        self._clock_message: bytes | None = None
+        fleet = f', a fleet of {self.sim.n} robots' if self.fleet else ''
         self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
-                               f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}')
+                               f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}'
+                               + fleet)
+
+    @property
+    def waiting(self) -> bool:
+        """lockstep: some robot's answer to the current step is still awaited."""
+        return any(r.waiting for r in self.robots)
+
+    def _await_all(self) -> None:
+        for r in self.robots:
+            r.waiting = self.cfg.mode == 'lockstep'
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -247,64 +300,85 @@ class SimNode(GyreNode):
     # ------------------------------------------------------------------ publishing
     def _publish_episode(self) -> None:
         self.sim.begin_episode()
-        self._publish_latched()
+        for r in self.robots:
+            self._publish_latched(r)
 
-    def _publish_latched(self) -> None:
-        for name, msg in self.sim.episode_messages(self.odom_frame):
-            self.publishers_by_topic[name].publish(msg)
+    def _publish_latched(self, r: Robot) -> None:
+        for name, msg in self.sim.episode_messages(r.odom_frame, r.index):
+            self.publishers_by_topic[r.index, name].publish(msg)
 
     def _publish_readings(self) -> None:
         # serialized straight from the values: no message objects on the per-step path
-        self._last_messages = self.sim.reading_messages(self.encoder)
-        self._send_last_messages()
+        per_robot = self.sim.robot_messages([r.encoder for r in self.robots])
+        for r, messages in zip(self.robots, per_robot):
+            r.messages = messages
+        self._clock_message = self.robots[0].encoder.clock(self.sim.stamp_ns)
+        self._send_last_messages(self.robots)
         self.wait_since = self.last_sent
 
-    def _send_last_messages(self) -> None:
-        # the readings first (odom last of them), /clock while the policy computes
-        for name, data in self._last_messages:
-            if name == topics.CLOCK:
-                self.last_sent = time.monotonic()
-            pub = self.publishers_by_topic.get(name)
-            if pub is not None:
-                pub.publish(data)
+    def _send_last_messages(self, robots: list[Robot]) -> None:
+        # the readings first (odom last of each robot's), /clock while the policies compute
+        for r in robots:
+            for name, data in r.messages:
+                pub = self.publishers_by_topic.get((None if name == topics.TF else r.index,
+                                                    name))
+                if pub is not None:
+                    pub.publish(data)
+        self.last_sent = time.monotonic()
+        pub = self.publishers_by_topic.get((None, topics.CLOCK))
+        if pub is not None:
+            pub.publish(self._clock_message)
         if self.cfg.mode == 'lockstep':
             self.await_reply()
 
     def _advance(self, u: np.ndarray) -> None:
-        """Apply u to the current step, publish what follows (next step or next episode)."""
+        """Apply u (N, 2) to the current step, publish what follows (next step or next
+        episode)."""
         applied_ns = self.sim.stamp_ns
-        result = self.sim.step(u)
+        result = self.sim.step_fleet(u)
         self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
-        self.pub_applied.publish(self.encoder.twist_stamped(applied_ns, result.applied))
+        for r in self.robots:
+            self.publishers_by_topic[r.index, topics.CMD_APPLIED].publish(
+                r.encoder.twist_stamped(applied_ns, result.applied[r.index]))
         if result.done:
-            self._finish_episode(self.sim.finished[-1])
+            self._finish_episode(self.sim.finished[-self.sim.n:])
 
-    def _summary(self, base: dict) -> dict:
-        s = dict(base, **self.counts)
+    def _summary(self, r: Robot, base: dict) -> dict:
+        s = dict(base, **r.counts)
         s['wall_s'] = time.monotonic() - self.episode_wall
-        s['command_publishers'] = self.publisher_names(self.command_topic)
+        s['command_publishers'] = self.publisher_names(r.topic(self.command_topic))
         s['undecodable'] = dict(self.undecodable)
-        if self.latencies:
-            lat = np.array(self.latencies)
+        if r.latencies:
+            lat = np.array(r.latencies)
             s['latency_p50_ms'] = float(np.percentile(lat, 50) * 1e3)
             s['latency_p99_ms'] = float(np.percentile(lat, 99) * 1e3)
         return s
 
-    def _finish_episode(self, base: dict, then_next: bool = True) -> None:
-        """Log and record the episode that ended, reset the per-episode counters, and start
-        the next episode (or stop when all are done)."""
-        s = self._summary(base)
-        self.latencies = []
-        self.counts = dict.fromkeys(EPISODE_COUNTS, 0)
+    def _finish_episode(self, rows: list[dict], then_next: bool = True) -> None:
+        """Log and record the episode that ended (a row per robot), reset the per-episode
+        counters, and start the next episode (or stop when all are done)."""
+        rows = [self._summary(r, row) for r, row in zip(self.robots, rows)]
+        for r in self.robots:
+            r.reset_counts()
         self.episode_wall = time.monotonic()
+        s = rows[0]
         why = f" ABORTED ({s['aborted']})" if 'aborted' in s else ''
-        self.get_logger().info(
-            f"episode {s['episode']}{why}: success={s['success']} hits={s['hits']} "
-            f"return={s['return']:.2f} distance_cost={s['distance_cost']:.2f} "
-            f"control_cost={s['control_cost']:.2f}")
-        self._write_summary(s)
+        if self.fleet:
+            self.get_logger().info(
+                f"episode {s['episode']}{why}: {sum(x['success'] for x in rows)} of "
+                f"{len(rows)} robots succeeded, mean return "
+                f"{np.mean([x['return'] for x in rows]):.2f}, smallest separation "
+                f"{s['min_separation']:.3f} m, {sum(x['timed_out'] for x in rows)} "
+                'robot-steps timed out')
+        else:
+            self.get_logger().info(
+                f"episode {s['episode']}{why}: success={s['success']} hits={s['hits']} "
+                f"return={s['return']:.2f} distance_cost={s['distance_cost']:.2f} "
+                f"control_cost={s['control_cost']:.2f}")
+        self._write_summary(rows)
         if self.sim.all_done:
-            self.waiting = False
+            for r in self.robots:
+                r.waiting = False
             self.timer.cancel()
             self._drain()
             if not self.done.done():
@@ -313,15 +387,15 @@ class SimNode(GyreNode):
         if then_next:
             self._publish_episode()
             self._publish_readings()
-            self.waiting = self.cfg.mode == 'lockstep'
+            self._await_all()
 
-    def _write_summary(self, s: dict) -> None:
+    def _write_summary(self, rows: list[dict]) -> None:
         path = self.values['summary_path']
         if not path:
             return
         try:
             with open(path, 'a') as f:
-                f.write(json.dumps(s) + '\n')
+                f.write(''.join(json.dumps(s) + '\n' for s in rows))
         except OSError as e:  # a full disk, a folder removed since: the run goes on
             self.get_logger().error(f'cannot write the episode summary to {path}: {e}',
                                     throttle_duration_sec=10.0)
@@ -345,16 +419,23 @@ class SimNode(GyreNode):
         want = self.values['wait_subscribers']
         if want == 0:
             return True  # at once, whoever listens or answers
-        have = self.pub_odom.get_subscription_count()
-        answers = self.cfg.mode == 'realtime' or \
-            self.count_publishers(self.resolve_topic_name(self.command_topic)) > 0
-        if have < want or not answers:
+        missing = []
+        for r in self.robots:
+            have = self.publishers_by_topic[r.index, topics.ODOM].get_subscription_count()
+            topic = r.topic(self.command_topic)
+            answers = self.cfg.mode == 'realtime' or \
+                self.count_publishers(self.resolve_topic_name(topic)) > 0
+            if have < want:
+                missing.append(f'{r.topic(topics.ODOM)} has {have} of {want} subscribers')
+            if not answers:
+                missing.append(f'nobody publishes {topic}')
+        if missing:
             waited = time.monotonic() - self.created
             if waited > 5.0:
-                missing = ([f'odom has {have} of {want} subscribers'] if have < want else []) \
-                    + ([] if answers else [f'nobody publishes {self.command_topic}'])
+                more = f' (and {len(missing) - 4} more)' if len(missing) > 4 else ''
                 self.get_logger().warning(f'waiting {waited:.0f} s to start: '
-                                          + ', '.join(missing), throttle_duration_sec=10.0)
+                                          + ', '.join(missing[:4]) + more,
+                                          throttle_duration_sec=10.0)
             return False
         return True
 
@@ -377,7 +458,7 @@ class SimNode(GyreNode):
             self.episode_wall = time.monotonic()
             self._publish_episode()
             self._publish_readings()
-            self.waiting = self.cfg.mode == 'lockstep'
+            self._await_all()
         return True
 
     # ------------------------------------------------------------------ lockstep
@@ -386,94 +467,125 @@ class SimNode(GyreNode):
             return
         now = time.monotonic()
         waited = now - self.wait_since
+        late = [r for r in self.robots if r.waiting]
         timeout = self.values['lockstep_timeout']
         if timeout > 0 and waited > timeout:
-            self.waiting = False
-            self._finish_episode(self.sim.abort(
-                f'no valid answer on {self.command_topic} to stamp {self.sim.stamp_ns} in '
-                f'{waited:.1f} s (lockstep_timeout)'))
+            if not self.fleet:
+                self.robots[0].waiting = False
+                self._finish_episode(self.sim.abort(
+                    f'no valid answer on {self.command_topic} to stamp {self.sim.stamp_ns} in '
+                    f'{waited:.1f} s (lockstep_timeout)'))
+                return
+            for r in late:
+                r.waiting = False
+                r.counts['timed_out'] += 1
+                self.answers[r.index] = 0.0
+            self.get_logger().warning(
+                f'no answer to stamp {self.sim.stamp_ns} within {timeout:g} s from '
+                f'{", ".join(r.label for r in late[:8])}'
+                + (f' and {len(late) - 8} more' if len(late) > 8 else '')
+                + ': they hold still (zero command) for this step', throttle_duration_sec=5.0)
+            self._step_fleet()
             return
         if now - self.last_sent > self.values['lockstep_resend']:
-            self.counts['resent'] += 1
-            self._publish_readings_again()
-            names = self.publisher_names(self.command_topic)
+            for r in late:
+                r.counts['resent'] += 1
+            self._publish_readings_again(late)
+            r = late[0]
+            names = self.publisher_names(r.topic(self.command_topic))
+            who = f'{len(late)} of {self.sim.n} robots ({", ".join(x.label for x in late[:8])})' \
+                if self.fleet else ''
             self.get_logger().warning(
-                f'waiting {waited:.0f} s for the answer on {self.command_topic} to stamp '
-                f'{self.sim.stamp_ns} (episode {self.sim.episode_index}, step {self.sim.k}); '
-                f'publishers: {", ".join(names) or "none"}; this episode '
-                f"{self.counts['rejected_nonfinite']} non-finite, {self.counts['stale']} stale "
-                f"commands; resent {self.counts['resent']} times"
-                + (f'; aborts at {timeout:g} s' if timeout > 0 else ''),
+                f'waiting {waited:.0f} s for the answer on {r.topic(self.command_topic)} to '
+                f'stamp {self.sim.stamp_ns} (episode {self.sim.episode_index}, step '
+                f'{self.sim.k}){" from " + who if who else ""}; publishers: '
+                f'{", ".join(names) or "none"}; this episode '
+                f"{r.counts['rejected_nonfinite']} non-finite, {r.counts['stale']} stale "
+                f"commands; resent {r.counts['resent']} times"
+                + (f'; {"holds it still" if self.fleet else "aborts"} at {timeout:g} s'
+                   if timeout > 0 else ''),
                 throttle_duration_sec=5.0)
 
-    def _publish_readings_again(self) -> None:
+    def _publish_readings_again(self, robots: list[Robot]) -> None:
         # The same messages again (same stamp, same noise draw); the latched ones too, for a
         # late joiner.
-        self._publish_latched()
-        self._send_last_messages()
+        for r in robots:
+            self._publish_latched(r)
+        self._send_last_messages(robots)
 
-    def _finite(self, u: np.ndarray) -> bool:
+    def _finite(self, r: Robot, u: np.ndarray) -> bool:
         if np.all(np.isfinite(u)):
             return True
-        self.counts['rejected_nonfinite'] += 1
+        r.counts['rejected_nonfinite'] += 1
         self.get_logger().warning(f'rejected non-finite command {u.tolist()} '
-                                  f"({self.counts['rejected_nonfinite']} this episode)",
+                                  f'{"from " + r.label + " " if self.fleet else ""}'
+                                  f"({r.counts['rejected_nonfinite']} this episode)",
                                   throttle_duration_sec=1.0)
         return False
 
-    def _on_cmd_stamped(self, ns: int, u: np.ndarray) -> None:
+    def _on_cmd_stamped(self, r: Robot, ns: int, u: np.ndarray) -> None:
         if self.cfg.mode == 'realtime':
-            self._hold(u)
+            self._hold(r, u)
             return
         if self.values['lockstep_source'] != 'stamped' or not self.started:
             return
-        if not self.waiting or ns != self.sim.stamp_ns:
-            key = 'duplicate' if ns == self._last_answered else 'stale'
-            self.counts[key] += 1
-            if key == 'duplicate' and self.counts['duplicate'] > self.counts['resent'] + 1:
+        if not r.waiting or ns != self.sim.stamp_ns:
+            key = 'duplicate' if ns == r.last_answered else 'stale'
+            r.counts[key] += 1
+            if key == 'duplicate' and r.counts['duplicate'] > r.counts['resent'] + 1:
                 # more answers to a step than the step was sent: a second policy answers
-                names = self.publisher_names(self.command_topic)
+                topic = r.topic(self.command_topic)
+                names = self.publisher_names(topic)
                 self.get_logger().warning(
-                    f'{self.counts["duplicate"]} duplicate answers in this episode: more than '
-                    f'one node answers the readings on {self.command_topic} '
+                    f'{r.counts["duplicate"]} duplicate answers in this episode: more than '
+                    f'one node answers the readings on {topic} '
                     f'({", ".join(names)}); the first answer to each step wins',
                     throttle_duration_sec=10.0)
             return
-        if not self._finite(u):
+        if not self._finite(r, u):
             return
-        self._answer(u)
+        self._answer(r, u)
 
-    def _on_cmd_vel(self, msg) -> None:
+    def _on_cmd_vel(self, r: Robot, msg) -> None:
         u = codec.twist_command(msg)
         if self.cfg.mode == 'realtime':
-            self._hold(u)
+            self._hold(r, u)
             return
         if self.values['lockstep_source'] != 'cmd_vel' or not self.started:
             return
-        if not self.waiting:
-            self.counts['stale'] += 1
+        if not r.waiting:
+            r.counts['stale'] += 1
             return
-        if self._finite(u):
-            self._answer(u)
+        if self._finite(r, u):
+            self._answer(r, u)
 
-    def _answer(self, u: np.ndarray) -> None:
-        self.latencies.append(time.monotonic() - self.last_sent)
-        self.waiting = False
-        self._last_answered = self.sim.stamp_ns
-        self._advance(u)
-        self.waiting = not self.done.done()  # the next readings are out, await their answer
+    def _answer(self, r: Robot, u: np.ndarray) -> None:
+        r.latencies.append(time.monotonic() - self.last_sent)
+        r.waiting = False
+        r.last_answered = self.sim.stamp_ns
+        self.answers[r.index] = u
+        if not self.waiting:
+            self._step_fleet()
+
+    def _step_fleet(self) -> None:
+        """Every robot answered (or timed out): step, and await the next answers."""
+        self._advance(self.answers.copy())
+        if not self.done.done():
+            self._await_all()  # the next readings are out, await their answers
 
     # ------------------------------------------------------------------ realtime
-    def _hold(self, u: np.ndarray) -> None:
-        if self._finite(u):
-            self.latest_cmd = u
-            self.latest_cmd_time = time.monotonic()
+    def _hold(self, r: Robot, u: np.ndarray) -> None:
+        if self._finite(r, u):
+            r.latest_cmd = u
+            r.latest_cmd_time = time.monotonic()
 
     def _realtime_tick(self) -> None:
         if self.done.done() or self._start():
             return
-        fresh = time.monotonic() - self.latest_cmd_time <= self.cfg.cmd_timeout
-        self._advance(self.latest_cmd if fresh else np.zeros(2))
+        now = time.monotonic()
+        u = np.array([r.latest_cmd if now - r.latest_cmd_time <= self.cfg.cmd_timeout
+                      else np.zeros(2) for r in self.robots])
+        self._advance(u)
 
     # ------------------------------------------------------------------ reset service
     def _on_reset(self, request, response):
@@ -485,7 +597,7 @@ class SimNode(GyreNode):
         self._finish_episode(self.sim.abort('reset service', counts=False), then_next=False)
         self._publish_episode()
         self._publish_readings()
-        self.waiting = self.cfg.mode == 'lockstep'
+        self._await_all()
         response.success = True
         response.message = self.sim.info.to_json()
         return response

@@ -1,14 +1,17 @@
 """The simulator behind sim_node, without ROS: config, episode sequence, stamps, readings.
 
-It drives the env's own NavigationCore (N = 1), and draws episodes exactly as
-DoubleGyreNavEnv does: reset(seed=seed) for the first, reset() for the following ones, so a
-lockstep ROS run reproduces the in-process rollout of the same seed.
+It drives the env's own NavigationCore for a fleet of N robots in one flow (N = 1: one
+robot). One robot draws its episodes exactly as DoubleGyreNavEnv does: reset(seed=seed) for
+the first, reset() for the following ones, so a lockstep ROS run reproduces the in-process
+rollout of the same seed. A fleet episode draws one episode per robot from the same stream,
+robot 0 first, and every robot takes robot 0's flow parameters: one flow, one clock, each
+robot its own start and goal; all robots start and end their episodes together.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 from gymnasium.utils import seeding
@@ -22,12 +25,10 @@ from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.env import NavigationCore, check_actions
 from gyre_sim.flows import load_flow
-from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, draw_episode, get_preset
+from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, Episodes, draw_episode, get_preset
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
 MODES = ('lockstep', 'realtime')
-
-
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Validated settings of one simulator (sim_node parameters map 1:1 onto these)."""
@@ -51,8 +52,11 @@ class SimConfig:
     """realtime: seconds (wall) after the last command at which the command drops to zero."""
     flow: str = 'double_gyre'
     """double_gyre, or a CF NetCDF / Zarr flow file (gyre_sim.flows)."""
+    robots: tuple[str, ...] = ('',)
+    """The fleet: one namespace per robot ('' once: one robot on the simulator's topics)."""
 
     def __post_init__(self) -> None:
+        topics.check_namespaces(self.robots)
         if self.mode not in MODES:
             raise ValueError(f'mode {self.mode!r} is not one of {MODES}')
         if not (self.real_time_factor > 0 and math.isfinite(self.real_time_factor)):
@@ -87,6 +91,8 @@ class SimConfig:
 
 
 class StepResult(NamedTuple):
+    """One robot's step."""
+
     reward: float
     distance_cost: float
     control_cost: float
@@ -94,31 +100,62 @@ class StepResult(NamedTuple):
     done: bool
 
 
+class FleetStep(NamedTuple):
+    """A fleet's step: per-robot terms (N,) and applied commands (N, 2)."""
+
+    reward: np.ndarray
+    distance_cost: np.ndarray
+    control_cost: np.ndarray
+    applied: np.ndarray
+    done: bool
+
+
+def min_pairwise_distance(position: np.ndarray) -> float:
+    """The smallest distance between two of the robots at (N, 2) positions (inf for N < 2)."""
+    if len(position) < 2:
+        return math.inf
+    d = np.sqrt(((position[:, None, :] - position[None, :, :]) ** 2).sum(-1))
+    return float(d[np.triu_indices(len(position), 1)].min())
+
+
 class Simulator:
-    """Episode sequence of one robot. Stamps are monotonic across episodes: episode e+1
-    starts one tick after step `horizon` of episode e."""
+    """Episode sequence of a fleet (N = 1: one robot). Stamps are monotonic across
+    episodes: episode e+1 starts one tick after step `horizon` of episode e."""
 
     def __init__(self, cfg: SimConfig) -> None:
         self.cfg = cfg
+        self.n = len(cfg.robots)
         self.preset = cfg.preset_obj()
-        self.core = NavigationCore(1, ObservationSpec('naive'), self.preset, cfg.dt,
+        self.core = NavigationCore(self.n, ObservationSpec('naive'), self.preset, cfg.dt,
                                    cfg.horizon, cfg.integrator, flow=load_flow(cfg.flow))
         self.rng = seeding.np_random(cfg.seed)[0]
         self.noise_rng = noise_rng(cfg.seed)
         self.episode_index = -1
         self.next_start_ns = 0
-        self.info: EpisodeInfo | None = None
-        self.last_applied = np.zeros(2)
-        self.totals = np.zeros(3)  # return, distance cost, control cost
+        self.infos: list[EpisodeInfo] = []
+        """The running episode's record of each robot (the same index, stamps and flow)."""
+        self.last_applied = np.zeros((self.n, 2))
+        self.totals = np.zeros((self.n, 3))  # return, distance cost, control cost
+        self.min_separation = math.inf
+        """The fleet's smallest pairwise distance so far in the running episode."""
         self.finished: list[dict[str, Any]] = []
+        """Summaries of the finished episodes, one per robot (robot order)."""
+        self.episodes_done = 0
 
     def reconfigure(self, cfg: SimConfig) -> None:
         """New settings take effect at the next episode (the physics of a running one stays)."""
+        if cfg.robots != self.cfg.robots:
+            raise ValueError('the fleet cannot change while the simulator runs')
         if cfg.flow != self.cfg.flow:
             self.core.flow = load_flow(cfg.flow)
         self.cfg = cfg
         self.preset = cfg.preset_obj()
         self.core.preset = self.preset
+
+    @property
+    def info(self) -> EpisodeInfo | None:
+        """The running episode's record (robot 0's for a fleet: stamps and flow are shared)."""
+        return self.infos[0] if self.infos else None
 
     @property
     def k(self) -> int:
@@ -131,28 +168,39 @@ class Simulator:
 
     @property
     def all_done(self) -> bool:
-        return self.cfg.episodes > 0 and len(self.finished) >= self.cfg.episodes
+        return self.cfg.episodes > 0 and self.episodes_done >= self.cfg.episodes
+
+    def draw_fleet_episode(self) -> Episodes:
+        """The next episode of every robot: one draw each in robot order, all in the flow
+        of robot 0's draw."""
+        pinned = dict(self.cfg.pinned)
+        drawn = Episodes.concatenate([draw_episode(self.rng, self.preset, pinned)
+                                      for _ in range(self.n)])
+        n = self.n
+        return Episodes(drawn.start, drawn.goal, *(np.full(n, f[0]) for f in drawn[2:]))
 
     def begin_episode(self) -> EpisodeInfo:
-        ep = draw_episode(self.rng, self.preset, dict(self.cfg.pinned))
+        """Start the next episode of every robot; returns robot 0's record."""
+        ep = self.draw_fleet_episode()
         self.core.dt = self.cfg.dt
         self.core.horizon = self.cfg.horizon
         self.core.integrator = self.cfg.integrator
-        self.core.start(ep, np.ones(1, dtype=bool))
+        self.core.start(ep, np.ones(self.n, dtype=bool))
         self.episode_index += 1
         flow = self.core.flow
         ep = self.core.episodes  # as placed in the flow's domain
         A, eps, omega = (float(ep.A[0]), float(ep.eps[0]), float(ep.omega[0])) \
             if flow.param_names else (0.0, 0.0, 0.0)
-        self.info = EpisodeInfo(
+        self.infos = [EpisodeInfo(
             index=self.episode_index, start_ns=self.next_start_ns, dt_ns=self.cfg.dt_ns,
-            horizon=self.cfg.horizon, start=tuple(map(float, ep.start[0])),
-            goal=tuple(map(float, ep.goal[0])), A=A, eps=eps, omega=omega,
+            horizon=self.cfg.horizon, start=tuple(map(float, ep.start[i])),
+            goal=tuple(map(float, ep.goal[i])), A=A, eps=eps, omega=omega,
             preset=self.preset.name, seed=self.cfg.seed, flow=flow.flow_id,
-            flow_hash=flow.content_hash)
+            flow_hash=flow.content_hash) for i in range(self.n)]
         self.next_start_ns = self.info.start_ns + (self.cfg.horizon + 1) * self.cfg.dt_ns
-        self.last_applied = np.zeros(2)
+        self.last_applied = np.zeros((self.n, 2))
         self.totals[:] = 0.0
+        self.min_separation = min_pairwise_distance(self.core.position)
         return self.info
 
     def readings(self) -> Readings:
@@ -160,59 +208,92 @@ class Simulator:
         return add_sensor_noise(self.core.last_readings, self.noise_rng,
                                 check_noise(dict(self.cfg.sensor_noise)))
 
-    def reading_messages(self, encoder: codec.Encoder) -> list[tuple[str, bytes]]:
-        """The per-step messages of the current step as (topic, CDR bytes), in the order
-        sim_node publishes them: every sensor of the table, odom (a policy that has odom for
-        a stamp has all of that stamp's readings), then /clock."""
+    def robot_messages(self, encoders: Sequence[codec.Encoder]) -> list[list[tuple[str, bytes]]]:
+        """Each robot's per-step messages of the current step as (topic, CDR bytes), in the
+        order sim_node publishes them: every sensor of the table, odom (a policy that has
+        odom for a stamp has all of that stamp's readings), its /tf. encoders: one per robot
+        (its frame ids)."""
         ns = self.stamp_ns
         r = self.readings()
-        out = [(s.topic, encoder.sensor(s, ns, r.sensors[name][0]))
-               for name, s in SENSORS.items()]
-        out.append((topics.ODOM, encoder.odom(ns, r.position[0], self.ground_velocity())))
-        out.append((topics.TF, encoder.tf(ns, r.position[0])))
-        out.append((topics.CLOCK, encoder.clock(ns)))
-        return out
+        ground = self.ground_velocity_all()
+        return [[*((s.topic, enc.sensor(s, ns, r.sensors[name][i]))
+                   for name, s in SENSORS.items()),
+                 (topics.ODOM, enc.odom(ns, r.position[i], ground[i])),
+                 (topics.TF, enc.tf(ns, r.position[i]))] for i, enc in enumerate(encoders)]
 
-    def episode_messages(self, frame_id: str = codec.FRAME_ID) -> list[tuple[str, object]]:
-        """The latched messages of the running episode as (topic, message object)."""
-        info = self.info
+    def reading_messages(self, encoder: codec.Encoder) -> list[tuple[str, bytes]]:
+        """One robot's per-step messages (robot_messages), then /clock."""
+        self._one_robot()
+        return self.robot_messages([encoder])[0] + [(topics.CLOCK, encoder.clock(self.stamp_ns))]
+
+    def episode_messages(self, frame_id: str = codec.FRAME_ID,
+                         robot: int = 0) -> list[tuple[str, object]]:
+        """The latched messages of a robot's running episode as (topic, message object)."""
+        info = self.infos[robot]
         out = [(topics.EPISODE, codec.episode_msg(info)),
                (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal), frame_id))]
         if info.has_params:
             out.append((topics.PARAMS, codec.flow_params_msg(info.A, info.eps, info.omega)))
         return out
 
-    def ground_velocity(self) -> np.ndarray:
-        """Flow (true, noise-free) at the robot plus the command held over the last step."""
-        return self.core.last_readings.velocity[0] + self.last_applied
+    def ground_velocity_all(self) -> np.ndarray:
+        """(N, 2): flow (true, noise-free) at each robot plus its command held over the last
+        step."""
+        return self.core.last_readings.velocity + self.last_applied
 
-    def summary(self, steps: int, hits: int, success: bool) -> dict[str, Any]:
-        """The record of the running episode after `steps` steps (sim_node's summary line)."""
-        return {'episode': self.episode_index, 'steps': steps,
-                'return': float(self.totals[0]), 'distance_cost': float(self.totals[1]),
-                'control_cost': float(self.totals[2]), 'hits': hits, 'success': success,
-                'start': list(self.info.start), 'goal': list(self.info.goal),
-                'A': self.info.A, 'eps': self.info.eps, 'omega': self.info.omega,
-                'flow': self.info.flow}
+    def ground_velocity(self, robot: int = 0) -> np.ndarray:
+        return self.ground_velocity_all()[robot]
 
-    def abort(self, reason: str, counts: bool = True) -> dict[str, Any]:
-        """End the running episode before its horizon; its summary says why and how far it
-        got (not a success, whatever its hits). counts: it takes one of the `episodes` (a
-        timeout does; an episode a reset replaced does not)."""
-        summary = {**self.summary(self.k, int(self.core.hits[0]), False), 'aborted': reason}
+    def summary(self, robot: int, steps: int, hits: int, success: bool) -> dict[str, Any]:
+        """A robot's record of the running episode after `steps` steps (sim_node's summary
+        line); a fleet's rows name the robot and the fleet's smallest separation so far."""
+        info, totals = self.infos[robot], self.totals[robot]
+        out = {'episode': self.episode_index, 'steps': steps,
+               'return': float(totals[0]), 'distance_cost': float(totals[1]),
+               'control_cost': float(totals[2]), 'hits': hits, 'success': success,
+               'start': list(info.start), 'goal': list(info.goal),
+               'A': info.A, 'eps': info.eps, 'omega': info.omega, 'flow': info.flow}
+        if self.n > 1:
+            out.update(robot=self.cfg.robots[robot], min_separation=self.min_separation)
+        return out
+
+    def abort(self, reason: str, counts: bool = True) -> list[dict[str, Any]]:
+        """End the running episode of every robot before its horizon; the summaries say why
+        and how far it got (not a success, whatever the hits). counts: it takes one of the
+        `episodes` (a timeout does; an episode a reset replaced does not)."""
+        rows = [{**self.summary(i, self.k, int(self.core.hits[i]), False), 'aborted': reason}
+                for i in range(self.n)]
         if counts:
-            self.finished.append(summary)
-        return summary
+            self.finished.extend(rows)
+            self.episodes_done += 1
+        return rows
 
-    def step(self, u) -> StepResult:
-        """Apply command u (m/s; saturated here) for one step. u must be finite."""
-        _, info = self.core.step(check_actions(np.asarray(u, dtype=np.float64)[None], 1))
-        self.last_applied = info['applied_action'][0].copy()
-        terms = (float(info['reward'][0]), float(info['distance_cost'][0]),
-                 float(info['control_cost'][0]))
-        self.totals += terms
+    def step_fleet(self, u) -> FleetStep:
+        """Apply commands u (N, 2) (m/s; saturated here) for one step. u must be finite."""
+        _, info = self.core.step(check_actions(np.asarray(u, dtype=np.float64), self.n))
+        self.last_applied = info['applied_action'].copy()
+        terms = (info['reward'].copy(), info['distance_cost'].copy(),
+                 info['control_cost'].copy())
+        self.totals += np.stack(terms, axis=1)
+        if self.n > 1:
+            self.min_separation = min(self.min_separation,
+                                      min_pairwise_distance(self.core.position))
         done = self.k >= self.info.horizon
         if done:
-            self.finished.append(self.summary(self.info.horizon, int(info['hits'][0]),
-                                              bool(info['is_success'][0])))
-        return StepResult(*terms, self.last_applied, done)
+            self.finished.extend(self.summary(i, self.info.horizon, int(info['hits'][i]),
+                                              bool(info['is_success'][i]))
+                                 for i in range(self.n))
+            self.episodes_done += 1
+        return FleetStep(*terms, self.last_applied, done)
+
+    def step(self, u) -> StepResult:
+        """One robot: apply command u (2,) (m/s; saturated here). u must be finite."""
+        self._one_robot()
+        res = self.step_fleet(np.asarray(u, dtype=np.float64)[None])
+        return StepResult(float(res.reward[0]), float(res.distance_cost[0]),
+                          float(res.control_cost[0]), res.applied[0], res.done)
+
+    def _one_robot(self) -> None:
+        if self.n != 1:
+            raise ValueError(f'this call is for one robot; the fleet has {self.n} '
+                             '(robot_messages, step_fleet)')

@@ -129,7 +129,7 @@ def processes(cmds: Sequence[list[str]], env: dict[str, str],
             stop(p)
 
 
-def _exited(cmd: list[str], proc: subprocess.Popen, log: pathlib.Path) -> str:
+def exit_message(cmd: list[str], proc: subprocess.Popen, log: pathlib.Path) -> str:
     """'recorder_node exited with 2: <its last log line> (log: PATH)'."""
     lines = log.read_text(errors='replace').strip().splitlines() if log.exists() else []
     last = f': {lines[-1].strip()}' if lines else ''
@@ -162,10 +162,10 @@ def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0
                                       f'{timeout:.0f} s (logs in {work / "logs"})')
             for i, (cmd, proc) in enumerate(zip(cmds, procs)):
                 if proc is not sim_proc and proc.poll() is not None:
-                    raise ClosedLoopError(_exited(cmd, proc, log_path(work / 'logs', i, cmd)))
+                    raise ClosedLoopError(exit_message(cmd, proc, log_path(work / 'logs', i, cmd)))
             time.sleep(0.05)
         if sim_proc.returncode != 0:
-            raise ClosedLoopError(_exited(sim, sim_proc,
+            raise ClosedLoopError(exit_message(sim, sim_proc,
                                           log_path(work / 'logs', len(cmds) - 1, sim)))
         if extra:
             time.sleep(1.0)  # let a recorder take in the last messages still in flight

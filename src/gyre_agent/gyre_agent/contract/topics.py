@@ -9,6 +9,7 @@ this table is importable without ROS. Sensor topics come from the sensor table
 from __future__ import annotations
 
 import dataclasses
+import re
 
 from gyre_agent.contract import sensors
 
@@ -76,10 +77,17 @@ def table() -> dict[str, Topic]:
 
 
 def topic(name: str) -> Topic:
-    try:
-        return table()[name]
-    except KeyError:
-        raise ValueError(f'{name!r} is not a topic of the contract') from None
+    """The contract's row of a topic, by its name or under a robot's namespace
+    ('robot_0/odom' is odom)."""
+    rows = table()
+    if name in rows:
+        return rows[name]
+    parts = name.strip('/').split('/')
+    for i in range(1, len(parts)):
+        row = rows.get('/'.join(parts[i:]))
+        if row is not None and not row.name.startswith('/'):
+            return row
+    raise ValueError(f'{name!r} is not a topic of the contract')
 
 
 def latched() -> frozenset[str]:
@@ -102,3 +110,42 @@ CMD_STAMPED = 'cmd_vel/stamped'
 CMD_APPLIED = 'cmd_vel/applied'
 RESET_SERVICE = 'reset'
 """std_srvs/srv/Trigger: start a new episode."""
+
+
+MAX_ROBOTS = 1000
+_NAMESPACE = re.compile(r'[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*')
+
+
+def fleet_namespaces(robots: int, names=()) -> tuple[str, ...]:
+    """The namespaces of a fleet's robots, relative to the node's (sim_node and policy_node
+    parameters robots and robot_names): the names given, else robot_0 .. robot_{N-1} for
+    N > 1, else ('',): one robot on the node's own topics. A ValueError names a bad one."""
+    names = tuple(n for n in names if n)
+    if names:
+        if robots not in (1, len(names)):
+            raise ValueError(f'parameter robots = {robots} but robot_names lists {len(names)}')
+    elif not 1 <= robots <= MAX_ROBOTS:
+        raise ValueError(f'parameter robots must lie in [1, {MAX_ROBOTS}], got {robots}')
+    else:
+        names = ('',) if robots == 1 else tuple(f'robot_{i}' for i in range(robots))
+    check_namespaces(names)
+    return names
+
+
+def check_namespaces(names: tuple[str, ...]) -> None:
+    if not 1 <= len(names) <= MAX_ROBOTS:
+        raise ValueError(f'a fleet has 1 to {MAX_ROBOTS} robots, got {len(names)}')
+    if names == ('',):
+        return
+    for name in names:
+        if not isinstance(name, str) or not _NAMESPACE.fullmatch(name):
+            raise ValueError(f'robot namespace {name!r} is not a relative ROS name '
+                             '(letters, digits, _ and /, starting with a letter)')
+    if len(set(names)) != len(names):
+        dup = sorted({r for r in names if names.count(r) > 1})
+        raise ValueError(f'robot namespaces must differ, {dup} repeat')
+
+
+def robot_topic(namespace: str, name: str) -> str:
+    """A contract topic of the robot under `namespace` (global topics stay global)."""
+    return name if name.startswith('/') or not namespace else f'{namespace}/{name}'

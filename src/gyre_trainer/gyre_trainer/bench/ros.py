@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pathlib
 import re
+import subprocess
 import tempfile
 import time
 
@@ -14,7 +15,9 @@ from gyre_agent.contract.constants import BUSY_POLL, HORIZON
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy
 from gyre_sim.env import DoubleGyreNavEnv
-from gyre_trainer.closed_loop import node_command, run_closed_loop
+from gyre_trainer.closed_loop import (ClosedLoopError, exit_message, log_path, node_command,
+                                      processes, ros_env, run_closed_loop)
+from gyre_trainer.jsonl import read_records
 
 
 def in_process_steps_per_s(actor, seed: int, episodes: int) -> float:
@@ -124,3 +127,83 @@ def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: 
         node_command('gyre_sim.viz_node', params={'sink': 'save',
                                                   'target': str(w / f'round{r}.rrd')})])
     return print_cost('viz_node', args, episodes, rounds, rates, cpu)
+
+
+def _fleet_rates(policy_args: list[str], robots: int, episodes: int, horizon: int, seed: int,
+                 work: pathlib.Path) -> list[float]:
+    """Robot-steps/s of each episode after the first: one fleet sim_node + one fleet
+    policy_node."""
+    summary = work / 'summary.jsonl'
+    cmds = [node_command('gyre_agent.policy_node', policy_args,
+                         params={'robots': robots, 'fleet_wait': 0.01}),
+            node_command('gyre_sim.sim_node', params={
+                'robots': robots, 'episodes': episodes, 'horizon': horizon, 'seed': seed,
+                'summary_path': str(summary)})]
+    _run_until_sims_exit(cmds, 1, work)
+    rows = read_records(summary)
+    by_episode: dict[int, dict] = {}
+    for row in rows:
+        by_episode.setdefault(row['episode'], row)
+    walls = [by_episode[e]['wall_s'] for e in sorted(by_episode)][1:] or \
+        [by_episode[0]['wall_s']]
+    return [robots * horizon / w for w in walls]
+
+
+def _pair_rates(policy_args: list[str], robots: int, episodes: int, horizon: int, seed: int,
+                work: pathlib.Path) -> list[float]:
+    """Robot-steps/s of N separate sim_node + policy_node pairs running side by side (one
+    namespace each, as two robots are run today): per episode after the first, the sum over
+    the pairs of each pair's steps/s."""
+    cmds = []
+    for i in range(robots):
+        ns = ['-r', f'__ns:=/robot_{i}']
+        cmds.append(node_command('gyre_agent.policy_node', [*policy_args, '--ros-args', *ns]))
+    for i in range(robots):
+        cmds.append(node_command('gyre_sim.sim_node', params={
+            'episodes': episodes, 'horizon': horizon, 'seed': seed + i,
+            'publish_clock': i == 0, 'summary_path': str(work / f'summary{i}.jsonl')},
+            ros_args=['-r', f'__ns:=/robot_{i}']))
+    _run_until_sims_exit(cmds, robots, work)
+    per_pair = [[r['steps'] / r['wall_s'] for r in read_records(work / f'summary{i}.jsonl')]
+                for i in range(robots)]
+    return [float(sum(p[e] for p in per_pair)) for e in range(1, episodes)] or \
+        [float(sum(p[0] for p in per_pair))]
+
+
+def _run_until_sims_exit(cmds: list[list[str]], sims: int, work: pathlib.Path,
+                         timeout: float = 600.0) -> None:
+    """Run the commands; the last `sims` of them are simulators that exit when done."""
+    with processes(cmds, ros_env(), work / 'logs') as procs:
+        deadline = time.monotonic() + timeout
+        for i, proc in enumerate(procs[-sims:], start=len(cmds) - sims):
+            left = max(1.0, deadline - time.monotonic())
+            try:
+                rc = proc.wait(timeout=left)
+            except subprocess.TimeoutExpired:
+                raise ClosedLoopError(f'a simulator did not finish in {timeout:.0f} s (logs in '
+                                      f'{work / "logs"})') from None
+            if rc != 0:
+                raise ClosedLoopError(exit_message(cmds[i], proc, log_path(work / 'logs', i,
+                                                                      cmds[i])))
+
+
+def bench_fleet(ckpt: str | None = None, controller: str | None = None,
+                robots: tuple[int, ...] = (1, 10), episodes: int = 3, rounds: int = 1,
+                horizon: int = HORIZON, seed: int = 0) -> dict:
+    """Lockstep robot-steps/s of a fleet (one sim_node and one policy_node for N robots)
+    against N separate sim_node + policy_node pairs, interleaved, for each N."""
+    args = ['--ckpt', ckpt] if ckpt else ['--controller', controller or 'flow_compensating']
+    work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-fleet-'))
+    out = {}
+    print(f'policy {args[1]}; lockstep, {episodes} episodes of {horizon} steps per run (the '
+          f'first left out: discovery), {rounds} interleaved round(s); robot-steps/s')
+    print(f"{'robots':>7}{'fleet':>12}{'N pairs':>12}{'fleet / pairs':>15}")
+    for n in robots:
+        fleet, pairs = [], []
+        for r in range(rounds):
+            fleet += _fleet_rates(args, n, episodes, horizon, seed, work / f'fleet{n}_{r}')
+            pairs += _pair_rates(args, n, episodes, horizon, seed, work / f'pairs{n}_{r}')
+        f, p = float(np.median(fleet)), float(np.median(pairs))
+        print(f'{n:>7}{f:>12,.0f}{p:>12,.0f}{f / p:>14.2f}x')
+        out[n] = {'fleet': f, 'pairs': p, 'ratio': f / p}
+    return out

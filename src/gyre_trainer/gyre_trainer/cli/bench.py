@@ -31,12 +31,14 @@ def cmd_bench(args) -> int:
             raise CliError(str(e)) from None
     elif args.what == 'ros':
         from gyre_agent.policy import resolve_checkpoint
-        from gyre_trainer.bench.ros import bench_ros, bench_viz
+        from gyre_trainer.bench.ros import bench_fleet, bench_ros, bench_viz
         ckpt = None if args.controller else resolve_checkpoint(args.ckpt)
         if ckpt is not None and not os.path.exists(ckpt):
             raise CliError(f'--ckpt {args.ckpt}: no such checkpoint')
-        rounds = args.rounds or (8 if args.viz else 2)
-        if args.viz:
+        rounds = args.rounds or (8 if args.viz else 1 if args.robots else 2)
+        if args.robots:
+            bench_fleet(ckpt, args.controller, tuple(args.robots), args.episodes, rounds)
+        elif args.viz:
             bench_viz(ckpt, args.controller, args.episodes, rounds)
         else:
             bench_ros(ckpt, args.controller, args.episodes, rounds=rounds)
@@ -57,8 +59,11 @@ def add_parsers(sub) -> None:
     b.add_argument('--episodes', type=int_at_least(1), default=3, help='episodes (bench ros)')
     b.add_argument('--viz', action='store_true',
                    help='bench ros: lockstep rate with and without a live viz_node')
+    b.add_argument('--robots', type=int_at_least(1), nargs='+', metavar='N',
+                   help='bench ros: robot-steps/s of a fleet of N robots (one sim_node, one '
+                   'policy_node) against N separate sim_node + policy_node pairs')
     b.add_argument('--rounds', type=int_at_least(1), help='interleaved rounds (bench td3: 5, '
-                   'bench ros: 2, with --viz: 8; bench bag: 3)')
+                   'bench ros: 2, with --viz: 8, with --robots: 1; bench bag: 3)')
     b.add_argument('--n', type=int_at_least(1), nargs='+', help='env counts (bench env)')
     b.add_argument('--env-agents', type=int_at_least(1), metavar='K',
                    help='bench env: the trainer\'s envs of K agents x 8 as one physics batch '

@@ -1,0 +1,173 @@
+"""A fleet in one sim_node: N robots in one flow, one /clock, per-robot topics and frames,
+lockstep over real processes (Fast DDS, localhost rule, own domain)."""
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from gyre_agent.controllers import make_controller
+from gyre_sim.env import NavigationCore
+from gyre_agent.contract.topics import fleet_namespaces
+from gyre_sim.simulator import SimConfig, Simulator, min_pairwise_distance
+from gyre_trainer.closed_loop import node_command, processes
+
+pytestmark = pytest.mark.ros
+
+
+def fleet_rollout(actor, seed: int, robots: tuple[str, ...], horizon: int) -> np.ndarray:
+    """Positions (N, horizon + 1, 2) of the fleet's first episode rolled out in-process:
+    the simulator's draw, the env's NavigationCore, the actor on every robot."""
+    sim = Simulator(SimConfig(seed=seed, horizon=horizon, robots=robots))
+    core = NavigationCore(len(robots), actor.spec, sim.preset, horizon=horizon)
+    obs = core.start(sim.draw_fleet_episode(), np.ones(len(robots), dtype=bool))
+    pos = [core.position.copy()]
+    for _ in range(horizon):
+        obs, _ = core.step(actor.act(obs.astype(np.float32)))
+        pos.append(core.position.copy())
+    return np.stack(pos, axis=1)
+
+
+def trajectory(listener, ns: str, horizon: int) -> np.ndarray:
+    info = listener.episodes[ns][0]
+    out = np.full((horizon + 1, 2), np.nan)
+    with listener.lock:
+        for stamp, pos, _ in listener.odom[ns]:
+            k = info.step_of(stamp)
+            if k is not None:
+                out[k] = pos
+    return out
+
+
+def test_fleet_names_and_config():
+    assert fleet_namespaces(1) == ('',)
+    assert fleet_namespaces(3) == ('robot_0', 'robot_1', 'robot_2')
+    assert fleet_namespaces(1, ['a', 'b']) == ('a', 'b')
+    for kw, match in [({'robots': ('a', 'a')}, 'repeat'), ({'robots': ('1x',)}, 'relative'),
+                      ({'robots': ()}, '1 to')]:
+        with pytest.raises(ValueError, match=match):
+            SimConfig(**kw)
+    with pytest.raises(ValueError, match='robot_names lists 2'):
+        fleet_namespaces(3, ['a', 'b'])
+    assert min_pairwise_distance(np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 1.0]])) == 1.0
+
+
+def test_a_fleet_shares_the_flow_and_one_robot_is_todays_simulator():
+    one, fleet = Simulator(SimConfig(seed=4)), Simulator(SimConfig(seed=4, robots=('a', 'b')))
+    one.begin_episode()
+    fleet.begin_episode()
+    a, b = fleet.infos
+    assert (a.A, a.eps, a.omega) == (b.A, b.eps, b.omega) == \
+        (one.info.A, one.info.eps, one.info.omega)  # robot 0 draws as one robot does
+    assert a.start == one.info.start and a.start != b.start
+    res = fleet.step_fleet(np.array([[0.5, 0.0], [0.0, -0.5]]))
+    assert res.applied.tolist() == [[0.2, 0.0], [0.0, -0.2]] and res.reward.shape == (2,)
+    with pytest.raises(ValueError, match='fleet has 2'):
+        fleet.step(np.zeros(2))
+    rows = fleet.abort('test')
+    assert [r['robot'] for r in rows] == ['a', 'b'] and rows[0]['min_separation'] > 0
+
+
+def test_lockstep_fleet_each_robot_equals_the_in_process_rollout(tmp_path, ros_domain,
+                                                                 listener_factory):
+    """Three robots, one per-robot policy_node each (as on real robots), two controllers."""
+    _, env = ros_domain
+    robots, horizon, seed = ('robot_0', 'robot_1', 'robot_2'), 120, 5
+    names = [f'/{r}' for r in robots]
+    listener = listener_factory(namespaces=tuple(names))
+    controllers = ['flow_compensating', 'straight', 'flow_compensating']
+    summary = tmp_path / 'summary.jsonl'
+    cmds = [node_command('gyre_agent.policy_node', ['--controller', c],
+                         ros_args=['-r', f'__ns:={ns}']) for c, ns in zip(controllers, names)]
+    cmds.append(node_command('gyre_sim.sim_node', params={
+        'robots': 3, 'episodes': 1, 'seed': seed, 'horizon': horizon, 'wait_subscribers': 2,
+        'summary_path': str(summary)}))
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        assert procs[-1].wait(timeout=120) == 0
+    rows = [json.loads(line) for line in summary.read_text().splitlines()]
+    assert [r['robot'] for r in rows] == list(robots)
+    assert all(r['steps'] == horizon and r['timed_out'] == 0 and r['stale'] == 0
+               for r in rows)
+    assert len({r['min_separation'] for r in rows}) == 1
+    for i, (ns, c) in enumerate(zip(names, controllers)):
+        assert listener.wait_for_odom(ns, horizon + 1) >= horizon + 1, ns
+        ros = trajectory(listener, ns, horizon)
+        ref = fleet_rollout(make_controller(c), seed, robots, horizon)[i]
+        assert not np.isnan(ros).any(), f'{ns}: a step is missing from odom'
+        # every robot moves in the shared flow under its own policy, as in-process; a
+        # controller that is not its own would give another trajectory
+        assert np.max(np.abs(ros - ref)) <= 1e-9, ns
+    positions = np.stack([trajectory(listener, ns, horizon) for ns in names], axis=1)
+    want = min(min_pairwise_distance(p) for p in positions)
+    assert rows[0]['min_separation'] == pytest.approx(want, abs=1e-12)
+
+
+@pytest.mark.parametrize('policy', ['flow_compensating', 'velhist.pt'])
+def test_one_policy_node_serves_the_fleet_batched(policy, tmp_path, ros_domain,
+                                                 listener_factory):
+    """One policy_node for three robots, one actor call per step for all of them (a long
+    fleet_wait: every batch complete, so the rows equal the in-process batch bit for bit)."""
+    _, env = ros_domain
+    robots, horizon, seed = ('robot_0', 'robot_1', 'robot_2'), 100, 8
+    names = [f'/{r}' for r in robots]
+    listener = listener_factory(namespaces=tuple(names))
+    flag = '--ckpt' if policy.endswith('.pt') else '--controller'
+    cmds = [node_command('gyre_agent.policy_node', [flag, policy],
+                         params={'robots': 3, 'fleet_wait': 1.0}),
+            node_command('gyre_sim.sim_node', params={
+                'robots': 3, 'episodes': 1, 'seed': seed, 'horizon': horizon,
+                'wait_subscribers': 2})]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        assert procs[1].wait(timeout=120) == 0
+    log = (tmp_path / 'logs' / '0_gyre_agent.policy_node.log').read_text()
+    assert 'serves 3 robots' in log
+    if flag == '--ckpt':
+        from gyre_agent.policy import Policy, resolve_checkpoint
+        actor = Policy.load(resolve_checkpoint(policy))
+    else:
+        actor = make_controller(policy)
+    ref = fleet_rollout(actor, seed, robots, horizon)
+    for i, ns in enumerate(names):
+        assert listener.wait_for_odom(ns, horizon + 1) >= horizon + 1, ns
+        ros = trajectory(listener, ns, horizon)
+        assert not np.isnan(ros).any(), f'{ns}: a step is missing from odom'
+        assert np.max(np.abs(ros - ref[i])) <= 1e-9, ns
+
+
+def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, ros_domain,
+                                                                     listener_factory):
+    """robot_1's policy is killed mid-episode and restarted: robot_0 keeps stepping (no step
+    waits longer than lockstep_timeout), robot_1's missing answers are counted as timed_out,
+    and it answers again after the restart."""
+    _, env = ros_domain
+    listener = listener_factory(namespaces=('/robot_0', '/robot_1'))
+    summary = tmp_path / 'summary.jsonl'
+    policy = [node_command('gyre_agent.policy_node', ['--controller', 'straight'],
+                           ros_args=['-r', f'__ns:=/robot_{i}']) for i in range(2)]
+    sim = node_command('gyre_sim.sim_node', params={
+        'robots': 2, 'episodes': 1, 'wait_subscribers': 2, 'lockstep_timeout': 0.2,
+        'summary_path': str(summary)})
+
+    def steps() -> int:
+        with listener.lock:
+            return len(listener.odom['/robot_0'])
+
+    with processes([*policy, sim], env, tmp_path / 'logs') as procs:
+        deadline = time.monotonic() + 60
+        while steps() < 50 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        procs[1].send_signal(signal.SIGINT)
+        assert procs[1].wait(timeout=20) == 0
+        before = steps()
+        time.sleep(1.5)
+        assert steps() - before >= 3, 'robot_0 stalled with robot_1'
+        with processes([policy[1]], env, tmp_path / 'logs2'):
+            assert procs[2].wait(timeout=180) == 0
+    rows = {r['robot']: r for r in map(json.loads, summary.read_text().splitlines())}
+    assert rows['robot_0']['timed_out'] == 0 and rows['robot_0']['steps'] == 800
+    assert rows['robot_1']['timed_out'] >= 5
+    assert rows['robot_1']['timed_out'] < 500, 'the restarted policy answers again'
+    assert 'hold still' in (tmp_path / 'logs' / '2_gyre_sim.sim_node.log').read_text()
