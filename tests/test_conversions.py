@@ -127,7 +127,9 @@ def test_raw_cdr_encoders_equal_rclpy_serialization():
         ns = int(rng.integers(0, 2**31 * 10**9))
         pos, vel, u = rng.uniform(-2, 2, 2), rng.normal(size=2), rng.uniform(-0.2, 0.2, 2)
         zeta = float(rng.normal())
-        for frames in (('map', 'base_link'), ('odom', 'base_link'), ('odom', 'robot1/base_link')):
+        # ('map', 'robot1/base'): strings whose ends fall on the doubles' 8-byte alignment
+        for frames in (('map', 'robot1/base'), ('odom', 'base_link'),
+                       ('odom', 'robot1/base_link')):
             e = enc.Encoder(*frames)
             vs, zs = SENSORS['velocity'], SENSORS['vorticity']
             pairs = [(e.clock(ns), enc.clock_msg(ns)),
@@ -137,7 +139,7 @@ def test_raw_cdr_encoders_equal_rclpy_serialization():
                      (e.twist_stamped(ns, u), enc.twist_stamped_msg(ns, u, frames[0])),
                      (dec.twist_cdr(u), dec.fill_twist(Twist(), u))]
             for raw, msg in pairs:
-                if frames == ('map', 'base_link'):  # no alignment padding: byte for byte
+                if frames[0] == 'map':  # no alignment padding: byte for byte
                     assert raw == bytes(serialize_message(msg)), type(msg).__name__
                 # padding bytes are left unset by Fast CDR: compare what a reader decodes
                 assert deserialize_message(raw, type(msg)) == msg, type(msg).__name__
@@ -145,3 +147,12 @@ def test_raw_cdr_encoders_equal_rclpy_serialization():
             assert deserialize_message(e.tf(ns, pos), type(tf)) == tf
     with pytest.raises(ValueError, match='does not fit'):
         enc.Encoder().odom(2**31 * 10**9, pos, vel)
+
+
+def test_a_fleets_tf_batch_decodes_as_one_transform_per_robot():
+    frames = [('odom', 'base_link'), ('robot_1/odom', 'robot_1/base_link'), ('o', 'b')]
+    positions = np.array([[0.1, 0.2], [1.9, 0.7], [1.0, 0.5]])
+    raw = enc.TfBatch(frames).encode(12345678901, positions)
+    want = tf_msg(12345678901, positions[0], *frames[0])
+    want.transforms = [tf_msg(12345678901, p, *f).transforms[0] for p, f in zip(positions, frames)]
+    assert deserialize_message(raw, type(want)) == want

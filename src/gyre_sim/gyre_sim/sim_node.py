@@ -184,7 +184,8 @@ class Robot:
         self.label = namespace or node.get_name()
         frames = prefix + (f'{namespace}/' if namespace else '')
         self.odom_frame = frames + node.values['odom_frame']
-        self.encoder = codec.Encoder(self.odom_frame, frames + node.values['base_frame'])
+        self.base_frame = frames + node.values['base_frame']
+        self.encoder = codec.Encoder(self.odom_frame, self.base_frame)
         self.fleet = namespace != ''
         self.counts = dict.fromkeys(EPISODE_COUNTS + (FLEET_COUNTS if self.fleet else ()), 0)
         self.latencies: list[float] = []  # readings sent -> answer received, this episode
@@ -264,6 +265,9 @@ class SimNode(GyreNode):
         self.started = False
         self.ready_since: float | None = None
         self._clock_message: bytes | None = None
+        self._tf_batch = codec.TfBatch([(r.odom_frame, r.base_frame) for r in self.robots])
+        self._tf_message: bytes | None = None
+        self.unanswered = 0  # lockstep: robots whose answer to the current step is awaited
         fleet = f', a fleet of {self.sim.n} robots' if self.fleet else ''
         self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
                                f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}'
@@ -272,11 +276,18 @@ class SimNode(GyreNode):
     @property
     def waiting(self) -> bool:
         """lockstep: some robot's answer to the current step is still awaited."""
-        return any(r.waiting for r in self.robots)
+        return self.unanswered > 0
 
     def _await_all(self) -> None:
+        lockstep = self.cfg.mode == 'lockstep'
         for r in self.robots:
-            r.waiting = self.cfg.mode == 'lockstep'
+            r.waiting = lockstep
+        self.unanswered = len(self.robots) if lockstep else 0
+
+    def _answered(self, r: Robot) -> None:
+        if r.waiting:
+            r.waiting = False
+            self.unanswered -= 1
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -312,22 +323,26 @@ class SimNode(GyreNode):
         per_robot = self.sim.robot_messages([r.encoder for r in self.robots])
         for r, messages in zip(self.robots, per_robot):
             r.messages = messages
-        self._clock_message = self.robots[0].encoder.clock(self.sim.stamp_ns)
+        ns = self.sim.stamp_ns
+        if (None, topics.TF) in self.publishers_by_topic:
+            self._tf_message = self._tf_batch.encode(ns, self.sim.core.position)
+        self._clock_message = self.robots[0].encoder.clock(ns)
         self._send_last_messages(self.robots)
         self.wait_since = self.last_sent
 
     def _send_last_messages(self, robots: list[Robot]) -> None:
-        # the readings first (odom last of each robot's), /clock while the policies compute
+        # the readings first (odom last of each robot's), /tf (every robot's transform in one
+        # message), /clock while the policies compute
         for r in robots:
             for name, data in r.messages:
-                pub = self.publishers_by_topic.get((None if name == topics.TF else r.index,
-                                                    name))
-                if pub is not None:
-                    pub.publish(data)
+                self.publishers_by_topic[r.index, name].publish(data)
+        tf = self.publishers_by_topic.get((None, topics.TF))
+        if tf is not None:
+            tf.publish(self._tf_message)
         self.last_sent = time.monotonic()
-        pub = self.publishers_by_topic.get((None, topics.CLOCK))
-        if pub is not None:
-            pub.publish(self._clock_message)
+        clock = self.publishers_by_topic.get((None, topics.CLOCK))
+        if clock is not None:
+            clock.publish(self._clock_message)
         if self.cfg.mode == 'lockstep':
             self.await_reply()
 
@@ -378,7 +393,7 @@ class SimNode(GyreNode):
         self._write_summary(rows)
         if self.sim.all_done:
             for r in self.robots:
-                r.waiting = False
+                self._answered(r)
             self.timer.cancel()
             self._drain()
             if not self.done.done():
@@ -471,13 +486,13 @@ class SimNode(GyreNode):
         timeout = self.values['lockstep_timeout']
         if timeout > 0 and waited > timeout:
             if not self.fleet:
-                self.robots[0].waiting = False
+                self._answered(self.robots[0])
                 self._finish_episode(self.sim.abort(
                     f'no valid answer on {self.command_topic} to stamp {self.sim.stamp_ns} in '
                     f'{waited:.1f} s (lockstep_timeout)'))
                 return
             for r in late:
-                r.waiting = False
+                self._answered(r)
                 r.counts['timed_out'] += 1
                 self.answers[r.index] = 0.0
             self.get_logger().warning(
@@ -514,7 +529,7 @@ class SimNode(GyreNode):
         self._send_last_messages(robots)
 
     def _finite(self, r: Robot, u: np.ndarray) -> bool:
-        if np.all(np.isfinite(u)):
+        if math.isfinite(u[0]) and math.isfinite(u[1]):
             return True
         r.counts['rejected_nonfinite'] += 1
         self.get_logger().warning(f'rejected non-finite command {u.tolist()} '
@@ -561,7 +576,7 @@ class SimNode(GyreNode):
 
     def _answer(self, r: Robot, u: np.ndarray) -> None:
         r.latencies.append(time.monotonic() - self.last_sent)
-        r.waiting = False
+        self._answered(r)
         r.last_answered = self.sim.stamp_ns
         self.answers[r.index] = u
         if not self.waiting:

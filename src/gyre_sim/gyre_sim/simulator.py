@@ -210,21 +210,24 @@ class Simulator:
 
     def robot_messages(self, encoders: Sequence[codec.Encoder]) -> list[list[tuple[str, bytes]]]:
         """Each robot's per-step messages of the current step as (topic, CDR bytes), in the
-        order sim_node publishes them: every sensor of the table, odom (a policy that has
-        odom for a stamp has all of that stamp's readings), its /tf. encoders: one per robot
-        (its frame ids)."""
+        order sim_node publishes them: every sensor of the table, then odom (a policy that has
+        odom for a stamp has all of that stamp's readings). encoders: one per robot (its
+        frame ids)."""
         ns = self.stamp_ns
         r = self.readings()
         ground = self.ground_velocity_all()
         return [[*((s.topic, enc.sensor(s, ns, r.sensors[name][i]))
                    for name, s in SENSORS.items()),
-                 (topics.ODOM, enc.odom(ns, r.position[i], ground[i])),
-                 (topics.TF, enc.tf(ns, r.position[i]))] for i, enc in enumerate(encoders)]
+                 (topics.ODOM, enc.odom(ns, r.position[i], ground[i]))]
+                for i, enc in enumerate(encoders)]
 
     def reading_messages(self, encoder: codec.Encoder) -> list[tuple[str, bytes]]:
-        """One robot's per-step messages (robot_messages), then /clock."""
+        """One robot's per-step messages (robot_messages), its /tf, then /clock."""
         self._one_robot()
-        return self.robot_messages([encoder])[0] + [(topics.CLOCK, encoder.clock(self.stamp_ns))]
+        ns = self.stamp_ns
+        return self.robot_messages([encoder])[0] + [
+            (topics.TF, encoder.tf(ns, self.core.position[0])),
+            (topics.CLOCK, encoder.clock(ns))]
 
     def episode_messages(self, frame_id: str = codec.FRAME_ID,
                          robot: int = 0) -> list[tuple[str, object]]:

@@ -394,6 +394,31 @@ class CdrTemplate:
         return bytes(buf)
 
 
+class TfBatch:
+    """One tf2_msgs/TFMessage holding a transform per robot (odom frame -> robot frame at
+    its position), for a fleet: one /tf message per step instead of one per robot."""
+
+    def __init__(self, frames: list[tuple[str, str]]) -> None:
+        self._t = CdrTemplate().count(len(frames))
+        self._stamps, self._translations = [], []
+        for frame_id, child_frame_id in frames:
+            self._t.header(frame_id).string(child_frame_id)
+            self._stamps.append(self._t.stamp_at)
+            self._translations.append(self._t.doubles(0, 0, 0, 0, 0, 0, 1.0))
+
+    def encode(self, ns: int, positions: np.ndarray) -> bytes:
+        """The message at stamp ns with the robots at positions (N, 2)."""
+        sec, nanosec = divmod(int(ns), NS_PER_S)
+        if not 0 <= sec < 2**31:
+            raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
+        buf = self._t.buf[:]
+        for at in self._stamps:
+            _STAMP.pack_into(buf, at, sec, nanosec)
+        for at, (x, y) in zip(self._translations, positions.tolist()):
+            _XY.pack_into(buf, at, x, y)
+        return bytes(buf)
+
+
 _TWIST = CdrTemplate()
 _TWIST_LINEAR = _TWIST.doubles(0, 0, 0)
 _TWIST.doubles(0, 0, 0)  # angular
