@@ -171,3 +171,32 @@ def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, r
     assert rows['robot_1']['timed_out'] >= 5
     assert rows['robot_1']['timed_out'] < 500, 'the restarted policy answers again'
     assert 'hold still' in (tmp_path / 'logs' / '2_gyre_sim.sim_node.log').read_text()
+
+
+def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, ros_domain):
+    """recorder_node robots:=2 writes both robots' topics into one bag; the offline dataset
+    reads each robot's episodes from it (gyre train-offline --namespace robot_0,robot_1)."""
+    from gyre_agent.observations import ObservationSpec
+    from gyre_trainer.data.dataset import build_transitions
+    from gyre_trainer.data.mcap import read_messages
+    from gyre_trainer.training.offline import load_transitions
+    _, env = ros_domain
+    bag, horizon = tmp_path / 'bag', 60
+    cmds = [node_command('gyre_agent.policy_node', ['--controller', 'flow_compensating'],
+                         params={'robots': 2}),
+            node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)],
+                         params={'robots': 2}),
+            node_command('gyre_sim.sim_node', params={
+                'robots': 2, 'episodes': 2, 'horizon': horizon, 'wait_subscribers': 2})]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        assert procs[2].wait(timeout=120) == 0
+        time.sleep(1.0)  # the recorder takes in the last messages
+    spec = ObservationSpec('velocity_history', 3)
+    actions = []
+    for ns in ('robot_0', 'robot_1'):
+        (trans,), report = build_transitions(read_messages([bag]), [spec], ns)
+        assert report['episodes_complete'] == 2 and len(trans) == 2 * horizon, (ns, report)
+        actions.append(trans.action)
+    assert not np.array_equal(actions[0], actions[1])  # two robots, two trajectories
+    both, report = load_transitions([str(bag)], spec, 'robot_0,robot_1')
+    assert len(both) == 4 * horizon and report['episodes_complete'] == 4

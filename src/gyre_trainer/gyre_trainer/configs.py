@@ -202,7 +202,8 @@ class OfflineConfig:
     seed: int = 0
     """Seed of the networks and of the replay sampling."""
     namespace: str = ''
-    """Robot namespace inside the bags ('' : the root)."""
+    """Robot namespace inside the bags ('': the root); several, comma-separated, read every
+    one's transitions (a fleet's bag: robot_0,robot_1)."""
     preset: str = dataclasses.field(default='paper', metadata={'choices': preset_names})
     """The preset the recordings were made under (the input normalisation)."""
     progress: bool = True

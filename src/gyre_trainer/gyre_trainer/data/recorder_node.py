@@ -119,6 +119,11 @@ TABLE = ParamTable([
     Param('compression', 'str', 'none', 'MCAP chunk compression: none, or zstd (about a fifth '
           'of the size; docs/performance.md)', read_only=True, choices=COMPRESSIONS,
           flag=True),
+    Param('robots', 'int', 1, "a fleet's robots: every topic under each robot's namespace "
+          "(robot_0 .. robot_{N-1}, as sim_node's; /clock and /tf once)", read_only=True,
+          low=1, high=topics.MAX_ROBOTS),
+    Param('robot_names', 'strs', [''], "the fleet's namespaces (['']: robot_0 .. "
+          'robot_{N-1} for robots > 1)', read_only=True),
     Param('poll_period', 'float', 0.05, 'wall seconds between takes of the queued messages '
           '(0: a callback per message, which costs more CPU)', low=0.0, high=1.0,
           read_only=True, flag=True),
@@ -132,6 +137,9 @@ class RecorderNode(GyreNode):
         if not values['out']:
             raise ValueError('parameter out (--out): the bag directory to create is needed')
         names, poll_period = values['topics'], values['poll_period']
+        namespaces = topics.fleet_namespaces(values['robots'], values['robot_names'])
+        names = list(dict.fromkeys(topics.robot_topic(ns, t) for ns in namespaces
+                                   for t in names))
         try:
             self.sink = BagSink(pathlib.Path(values['out']),
                                 int(values['split_size_mb'] * 2**20), values['split_duration'],
@@ -152,18 +160,18 @@ class RecorderNode(GyreNode):
         self._unflushed = False
         self._last_write = 0.0
         self.drains: list = []
-        table = topics.table()
         self.latched = topics.latched()
         # latched topics first: in a batch, an episode message is written before its steps
-        for topic in sorted(names, key=lambda t: t not in self.latched):
-            msgtype = table[topic].msg_type
-            qos = LATCHED_QOS if topic in self.latched else READINGS_QOS
+        for topic in sorted(names, key=lambda t: topics.topic(t).name not in self.latched):
+            base = topics.topic(topic).name  # the contract's name (robot_0/odom: odom)
+            msgtype = topics.topic(topic).msg_type
+            qos = LATCHED_QOS if base in self.latched else READINGS_QOS
             name = self.resolve_topic_name(topic)
             if poll_period > 0:
-                on_data = (lambda data, n=name, t=msgtype, b=topic: self._on(n, t, b, data))
+                on_data = (lambda data, n=name, t=msgtype, b=base: self._on(n, t, b, data))
                 self.drains.append(self.polled_subscription(topic, on_data, qos))
             else:  # one message is a batch
-                def on_message(data: bytes, n=name, t=msgtype, b=topic) -> None:
+                def on_message(data: bytes, n=name, t=msgtype, b=base) -> None:
                     self._on(n, t, b, data)
                     self._after_batch()
                 self.create_subscription(topic_class(topic), topic, on_message, qos, raw=True)

@@ -27,13 +27,15 @@ from gyre_trainer.training.agents import agent_normalisation, export_policy, nor
 def load_transitions(bags: Sequence[str], spec: ObservationSpec, namespace: str = ''
                      ) -> tuple[Transitions, dict]:
     """Transitions of every bag (each bag, or folder of split parts, is its own stream: stamps
-    start again in every recording), concatenated."""
+    start again in every recording) and of every robot namespace of the comma-separated
+    `namespace` ('' : the root), concatenated."""
     parts, report = [], {'episodes_complete': 0, 'skipped': []}
     for bag in bags:
-        trans, rep = build_transitions(read_messages([bag]), [spec], namespace)
-        parts.append(trans[0])
-        report['episodes_complete'] += rep['episodes_complete']
-        report['skipped'] += [dict(s, bag=str(bag)) for s in rep['skipped']]
+        for ns in namespace.split(','):
+            trans, rep = build_transitions(read_messages([bag]), [spec], ns.strip())
+            parts.append(trans[0])
+            report['episodes_complete'] += rep['episodes_complete']
+            report['skipped'] += [dict(s, bag=str(bag), namespace=ns) for s in rep['skipped']]
     data = Transitions.concatenate(parts)
     if len(data) == 0:
         raise ValueError(f'no complete episode in {list(bags)} ({report["skipped"]})')
