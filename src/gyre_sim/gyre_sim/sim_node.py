@@ -268,6 +268,7 @@ class SimNode(GyreNode):
         self._tf_batch = codec.TfBatch([(r.odom_frame, r.base_frame) for r in self.robots])
         self._tf_message: bytes | None = None
         self.unanswered = 0  # lockstep: robots whose answer to the current step is awaited
+        self.sent_at: dict[int, float] = {}  # realtime: stamp -> when its readings went out
         fleet = f', a fleet of {self.sim.n} robots' if self.fleet else ''
         self.get_logger().info(f'{self.cfg.mode} simulator, preset {self.cfg.preset}, seed '
                                f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}'
@@ -340,6 +341,10 @@ class SimNode(GyreNode):
         if tf is not None:
             tf.publish(self._tf_message)
         self.last_sent = time.monotonic()
+        if self.cfg.mode == 'realtime':  # when each recent stamp went out: the latencies
+            self.sent_at[self.sim.stamp_ns] = self.last_sent
+            while len(self.sent_at) > 64:
+                del self.sent_at[next(iter(self.sent_at))]
         clock = self.publishers_by_topic.get((None, topics.CLOCK))
         if clock is not None:
             clock.publish(self._clock_message)
@@ -540,6 +545,10 @@ class SimNode(GyreNode):
 
     def _on_cmd_stamped(self, r: Robot, ns: int, u: np.ndarray) -> None:
         if self.cfg.mode == 'realtime':
+            sent = self.sent_at.get(ns)
+            if sent is not None and ns > r.last_answered:  # its latency, once per stamp
+                r.latencies.append(time.monotonic() - sent)
+                r.last_answered = ns
             self._hold(r, u)
             return
         if self.values['lockstep_source'] != 'stamped' or not self.started:
