@@ -46,6 +46,7 @@ def policy_step_us(ckpt: str, steps: int, repeats: int) -> list[float]:
     from gyre_agent.policy_node import PolicyNode  # noqa: PLC0415
     rclpy.init()
     node = PolicyNode([Parameter('ckpt', value=ckpt)])
+    seat = node.seats[0]  # the one robot
     try:
         sensor = node.spec.sensor
         dt_ns = 100_000_000
@@ -53,8 +54,8 @@ def policy_step_us(ckpt: str, steps: int, repeats: int) -> list[float]:
         info = EpisodeInfo(index=0, start_ns=0, dt_ns=dt_ns, horizon=total + 1,
                            start=(0.5, 0.5), goal=(1.5, 0.5), A=0.1, eps=0.2, omega=0.63,
                            preset='paper', seed=0)
-        node.assembler.on_episode(info)
-        node.assembler.on_goal(0, np.array(info.goal))
+        seat.assembler.on_episode(info)
+        seat.assembler.on_goal(0, np.array(info.goal))
         rng = np.random.default_rng(0)
         enc = codec.Encoder()
         messages = iter([
@@ -66,12 +67,12 @@ def policy_step_us(ckpt: str, steps: int, repeats: int) -> list[float]:
         def one() -> None:
             odom, reading = next(messages)
             if reading is not None:
-                node._on_sensor(sensor.name, *codec.fast_decode(sensor.topic, reading))
-            node._on_odom(*codec.fast_decode('odom', odom))
+                node._on_sensor(seat, sensor.name, *codec.fast_decode(sensor.topic, reading))
+            node._on_odom(seat, *codec.fast_decode('odom', odom))
 
         out = _blocks(one, steps, repeats)
-        if node.last_k != total - 1:
-            raise RuntimeError(f'the policy answered up to step {node.last_k} of {total}')
+        if seat.last_k != total - 1:
+            raise RuntimeError(f'the policy answered up to step {seat.last_k} of {total}')
         return out
     finally:
         node.destroy_node()

@@ -29,6 +29,8 @@ from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, Episodes, draw_episode, get_
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
 MODES = ('lockstep', 'realtime')
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Validated settings of one simulator (sim_node parameters map 1:1 onto these)."""
