@@ -173,9 +173,11 @@ def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, r
     assert 'hold still' in (tmp_path / 'logs' / '2_gyre_sim.sim_node.log').read_text()
 
 
-def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, ros_domain):
+def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, ros_domain,
+                                                                      cli):
     """recorder_node robots:=2 writes both robots' topics into one bag; the offline dataset
-    reads each robot's episodes from it (gyre train-offline --namespace robot_0,robot_1)."""
+    reads each robot's episodes from it (gyre train-offline --namespace robot_0,robot_1);
+    gyre viz draws each fleet episode once with a track per robot."""
     from gyre_agent.observations import ObservationSpec
     from gyre_trainer.data.dataset import build_transitions
     from gyre_trainer.data.mcap import read_messages
@@ -200,3 +202,12 @@ def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, 
     assert not np.array_equal(actions[0], actions[1])  # two robots, two trajectories
     both, report = load_transitions([str(bag)], spec, 'robot_0,robot_1')
     assert len(both) == 4 * horizon and report['episodes_complete'] == 4
+    rrd = tmp_path / 'fleet.rrd'
+    assert cli('viz', str(bag), '--out', str(rrd)).returncode == 0
+    import rrd_reader  # tests/rrd_reader.py
+    paths = rrd_reader.entity_paths(str(rrd))
+    for e in ('episode_0000', 'episode_0001'):
+        assert {f'{e}/map/field', f'{e}/map/robot_0/position',
+                f'{e}/map/robot_1/position'} <= paths, e
+    assert not any(p.startswith('robot_') for p in paths)  # no scene per robot
+    assert rrd_reader.blueprint_map_views(str(rrd)) == ['episode_0000', 'episode_0001']

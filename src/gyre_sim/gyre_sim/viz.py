@@ -298,12 +298,22 @@ class Track:
     instead of one log call per step: the live node keeps up with the lockstep loop).
     """
 
-    def __init__(self, scene: EpisodeScene, name: str = 'robot', colour=None) -> None:
+    def __init__(self, scene: EpisodeScene, name: str = 'robot', colour=None,
+                 info: EpisodeInfo | None = None) -> None:
+        """info: this robot's episode record where it is not the scene's (a fleet's robots
+        share one scene, each with its own start and goal, drawn with its path)."""
         self.scene, self.rec, self.name = scene, scene.rec, name
         self.path = f'{scene.map}/{name}'
         self.metrics = f'{scene.root}/metrics/{name}'
         self.colour = tuple(colour or TRACK_COLOURS[0])
-        self.goal = np.asarray(scene.info.goal, dtype=np.float64)
+        goal = (info or scene.info).goal
+        self.goal = np.asarray(goal, dtype=np.float64)
+        if info is not None and (info.start, info.goal) != (scene.info.start, scene.info.goal):
+            self.rec.log(f'{self.path}/start', rr.Points2D(
+                [info.start], radii=0.012, colors=[(255, 255, 255)], labels=[f'{name} start']),
+                static=True)
+            self.rec.log(f'{self.path}/goal', rr.LineStrips2D(
+                [_circle(goal, DELTA)], colors=[self.colour], radii=0.004), static=True)
         self.horizon = scene.info.horizon
         self.positions: list[np.ndarray] = []
         self.ks: list[int] = []
@@ -464,23 +474,48 @@ class Track:
         self.flush()
 
 
+class FleetScenes:
+    """The scenes that the loggers of several robots share: the robots of one fleet episode
+    (the same stamps and flow) are one scene (root episode_NNNN), a track each; a robot in an
+    episode of its own (another flow draw: a simulator of its own) keeps its namespace's."""
+
+    def __init__(self) -> None:
+        self.scenes: dict[tuple, EpisodeScene] = {}
+
+    def scene(self, rec: rr.RecordingStream, info: EpisodeInfo, namespace: str,
+              config: VizConfig) -> EpisodeScene:
+        key = (info.index, info.start_ns, info.dt_ns, info.horizon, info.A, info.eps,
+               info.omega, info.flow, info.flow_hash)
+        scene = self.scenes.get(key)
+        if scene is None:
+            shared = episode_root(info.index)
+            taken = any(s.root == shared for s in self.scenes.values())
+            scene = EpisodeScene(rec, info, namespace if taken else '', config)
+            self.scenes[key] = scene
+        return scene
+
+
 class StreamLogger:
     """Assembled steps in stamp order (and applied commands) -> one scene and track per
     episode: the live viz_node and the bag replay of `gyre viz` share this."""
 
     def __init__(self, rec: rr.RecordingStream, namespace: str = '',
                  config: VizConfig = VizConfig(), blueprint: str = 'episode',
-                 sensed_flow: bool = False) -> None:
+                 sensed_flow: bool = False, fleet: FleetScenes | None = None,
+                 colour=None) -> None:
         """blueprint: when the blueprint of the last blueprint_tabs episodes is sent: at
         every episode start (`episode`, what a watching viewer needs), once at finish()
         (`finish`: a file, looked at once written: one send instead of one per episode), or
         never (`none`: the caller sends its own). sensed_flow: draw the flow/velocity
-        readings (steps must carry them) instead of the model's flow at the robot."""
+        readings (steps must carry them) instead of the model's flow at the robot.
+        fleet: the scenes shared by the loggers of a fleet's robots: the robots of one fleet
+        episode are tracks named by their namespace in one scene, the field drawn once."""
         if blueprint not in BLUEPRINT_WHEN:
             raise ValueError(f'blueprint = {blueprint!r} is not one of {BLUEPRINT_WHEN}')
         self.rec, self.namespace, self.config = rec, namespace.strip('/'), config
         self.sensed_flow = sensed_flow
         self.blueprint = blueprint
+        self.fleet, self.colour = fleet, colour
         self.track: Track | None = None
         self.roots: list[str] = []
         self.steps = 0
@@ -501,8 +536,13 @@ class StreamLogger:
         if track is None or track.scene.info.start_ns != info.start_ns:
             if track is not None:
                 track.finish()
-            scene = EpisodeScene(self.rec, info, self.namespace, self.config)
-            self.track = track = Track(scene)
+            if self.fleet is None:
+                scene = EpisodeScene(self.rec, info, self.namespace, self.config)
+                self.track = track = Track(scene, colour=self.colour)
+            else:
+                scene = self.fleet.scene(self.rec, info, self.namespace, self.config)
+                self.track = track = Track(scene, self.namespace or 'robot', self.colour,
+                                           info)
             self.roots.append(scene.root)
             if self.blueprint == 'episode':
                 self._send_blueprint()

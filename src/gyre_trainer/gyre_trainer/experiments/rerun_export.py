@@ -7,6 +7,8 @@ import re
 from typing import Iterable, Sequence
 
 import rerun as rr
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
 
 from gyre_agent.contract import topics
 from gyre_agent.contract.constants import NS_PER_S
@@ -24,14 +26,36 @@ def bag_namespaces(paths: Sequence[str | pathlib.Path]) -> list[str]:
     return sorted(spaces)
 
 
+def is_fleet(paths: Sequence[str | pathlib.Path], spaces: Sequence[str]) -> bool:
+    """True when every robot of the recording has the same episodes (index, stamps, flow and
+    its parameters): the robots of one fleet sim_node."""
+    episodes: dict[str, set] = {ns: set() for ns in spaces}
+    names = {('/' + ns + '/' if ns else '/') + topics.EPISODE: ns for ns in spaces}
+    for m in read_messages(paths):
+        ns = names.get(m.topic)
+        if ns is not None:
+            try:
+                info = EpisodeInfo.from_json(deserialize_message(m.data, String).data)
+            except Exception:  # noqa: BLE001 - undecodable: the replay reports it
+                continue
+            episodes[ns].add((info.index, info.start_ns, info.dt_ns, info.horizon, info.A,
+                              info.eps, info.omega, info.flow, info.flow_hash))
+    first = episodes[spaces[0]]
+    return bool(first) and all(e == first for e in episodes.values())
+
+
 def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
             namespaces: Iterable[str] | None = None,
             config: viz.VizConfig = viz.VizConfig()) -> dict[str, int]:
     """Replay recorded bag(s) into rec; returns the steps logged per namespace."""
     spaces = list(namespaces) if namespaces is not None else bag_namespaces(paths)
     steps, roots = {}, []
-    for ns in spaces:
-        logger = viz.StreamLogger(rec, ns, config, blueprint='none')
+    # a fleet's robots (every episode the same stamps and flow): one scene per episode with a
+    # track per robot; robots in simulators of their own keep a scene each
+    fleet = viz.FleetScenes() if len(spaces) > 1 and is_fleet(paths, spaces) else None
+    for i, ns in enumerate(spaces):
+        logger = viz.StreamLogger(rec, ns, config, blueprint='none', fleet=fleet,
+                                  colour=viz.TRACK_COLOURS[i % len(viz.TRACK_COLOURS)])
         for event in replay_steps(read_messages(paths), frozenset(), ns):
             if isinstance(event, Applied):
                 logger.on_applied(event.stamp_ns, event.command)
@@ -40,7 +64,8 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
         logger.finish()
         steps[ns or '/'] = logger.steps
         roots += logger.roots
-    rec.send_blueprint(viz.episode_blueprint(roots))
+    rec.send_blueprint(viz.episode_blueprint(list(dict.fromkeys(roots)),
+                                             tracks=('robot', *spaces)))
     return steps
 
 
