@@ -211,3 +211,27 @@ def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, 
                 f'{e}/map/robot_1/position'} <= paths, e
     assert not any(p.startswith('robot_') for p in paths)  # no scene per robot
     assert rrd_reader.blueprint_map_views(str(rrd)) == ['episode_0000', 'episode_0001']
+
+
+def test_viz_node_draws_a_live_fleet_in_one_scene(tmp_path, ros_domain):
+    """viz_node robots:=2 beside a fleet: each fleet episode one subtree, the field once, a
+    track per robot."""
+    import rrd_reader  # tests/rrd_reader.py
+    _, env = ros_domain
+    rrd = tmp_path / 'live.rrd'
+    cmds = [node_command('gyre_agent.policy_node', ['--controller', 'straight'],
+                         params={'robots': 2}),
+            node_command('gyre_sim.viz_node', params={'robots': 2, 'sink': 'save',
+                                                      'target': str(rrd), 'reliable': True}),
+            node_command('gyre_sim.sim_node', params={
+                'robots': 2, 'episodes': 1, 'horizon': 50, 'wait_subscribers': 2})]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        assert procs[2].wait(timeout=120) == 0
+        time.sleep(1.0)
+    paths = rrd_reader.entity_paths(str(rrd))
+    assert {'episode_0000/map/field', 'episode_0000/map/robot_0/position',
+            'episode_0000/map/robot_1/position'} <= paths
+    t, pos = rrd_reader.read_entity(str(rrd), 'episode_0000/map/robot_1/position',
+                                    'Points2D:positions')
+    assert len(t) == 51
+    assert rrd_reader.blueprint_map_views(str(rrd)) == ['episode_0000']

@@ -481,6 +481,8 @@ class FleetScenes:
 
     def __init__(self) -> None:
         self.scenes: dict[tuple, EpisodeScene] = {}
+        self.tracks: list[str] = []
+        """Every logger's track name (the blueprint's metrics views show them all)."""
 
     def scene(self, rec: rr.RecordingStream, info: EpisodeInfo, namespace: str,
               config: VizConfig) -> EpisodeScene:
@@ -516,6 +518,8 @@ class StreamLogger:
         self.sensed_flow = sensed_flow
         self.blueprint = blueprint
         self.fleet, self.colour = fleet, colour
+        if fleet is not None:
+            fleet.tracks.append(self.namespace or 'robot')
         self.track: Track | None = None
         self.roots: list[str] = []
         self.steps = 0
@@ -571,7 +575,9 @@ class StreamLogger:
             self.track.command(k, command)
 
     def _send_blueprint(self) -> None:
-        self.rec.send_blueprint(episode_blueprint(self.roots[-self.config.blueprint_tabs:]))
+        tracks = ('robot',) if self.fleet is None else tuple(self.fleet.tracks)
+        self.rec.send_blueprint(episode_blueprint(self.roots[-self.config.blueprint_tabs:],
+                                                  tracks))
 
     def finish(self) -> None:
         if self.track is not None:

@@ -9,7 +9,8 @@ pop_ready), and draws each episode with gyre_sim.viz: vorticity background compu
 the episode's flow parameters, flow arrows, trajectory coloured by time, position, goal and
 target circle, command and local flow arrows (the flow model at the robot), and the scalars
 distance, control effort, cumulative reward and hits. One subtree per episode under the
-node's namespace. sink: spawn a viewer, connect to a running one
+node's namespace; a fleet (robots:=N or robot_names, as sim_node's): one subtree per fleet
+episode, the field once, a track per robot. sink: spawn a viewer, connect to a running one
 (target = url), serve the web viewer, or save an .rrd (target = path; the default where there
 is no display).
 """
@@ -64,6 +65,10 @@ TABLE = ParamTable([
           'it serves the viewer app only, the data stays on bind; off by default'),
     Start('reliable', 'bool', False, 'odom QoS: reliable (every step, also when the viewer '
           'falls behind; the loop pays for the acknowledgements) or best effort (default)'),
+    Start('robots', 'int', 1, "a fleet's robots (namespaces robot_0 .. robot_{N-1}, as "
+          "sim_node's; 1: the node's own topics)", low=1, high=topics.MAX_ROBOTS),
+    Start('robot_names', 'strs', [''], "the fleet's namespaces (['']: robot_0 .. "
+          'robot_{N-1} for robots > 1)'),
     Start('poll_period', 'float', POLL_PERIOD, 'wall seconds between takes of the queued odom '
           'messages (0: one callback per message, which costs the loop more CPU)', low=0.0,
           high=1.0),
@@ -79,72 +84,24 @@ class VizNodeConfig:
     reliable: bool = False
     bind: str = '127.0.0.1'
     web_viewer: bool = False
+    robots: tuple[str, ...] = ('',)
 
 
-class VizNode(GyreNode):
-    def __init__(self) -> None:
-        super().__init__('viz_node')
-        self.config = self._read_config(self.declare_table(TABLE))  # ValueError: exit 2
-        ns = self.get_namespace().strip('/')
-        self.namespace = ns
-        self.rec = viz.open_recording('gyre', self.config.sink, self.config.target,
-                                      bind=self.config.bind,
-                                      web_viewer=self.config.web_viewer)
+class RobotView:
+    """One robot's odom on its way to the viewer: undecoded bytes, then decoded rows waiting
+    for their episode, then its logger's track."""
+
+    def __init__(self, namespace: str, logger: viz.StreamLogger) -> None:
+        self.namespace, self.logger = namespace, logger
         # odom alone completes a step: the local-flow arrow comes from the flow model (the
         # sensed flow/velocity differs only by the sensor noise, default 0)
         self.assembler = ReadingAssembler(frozenset())
-        # a file is looked at once written: its blueprint goes in once, at close
-        to_file = viz.resolve_sink(self.config.sink) == 'save'
-        self.logger = viz.StreamLogger(self.rec, ns, self.config.viz,
-                                       blueprint='finish' if to_file else 'episode')
-        # matplotlib's colour maps load at the first episode otherwise, inside the loop
-        viz.colourise(np.zeros(1), 1.0)
-        viz.time_colours(2)
-        self.cpu0, self.main0 = time.process_time(), time.thread_time()
-        self.subscribe_episode(self.assembler, self._assemble)
-        # odom alone carries what is drawn per step: position, and in twist.linear the ground
-        # velocity, which gives the command held over the step before (one message per step
-        # instead of two: the node takes half the CPU). Kept as bytes and decoded, assembled
-        # and logged per batch (fast_decode_many, odom_runs, on_steps), not per message.
         self.raw: list[bytes] = []
         self.stamps = np.zeros(0, np.int64)  # decoded odom waiting for its episode, sorted
         self.states = np.zeros((0, 4))  # their positions and ground velocities
-        # best effort by default, as a viewer of sensor data usually is: the sim then keeps
-        # no acknowledgement state for this reader
-        qos = READINGS_QOS if self.config.reliable else BEST_EFFORT_READINGS_QOS
-        if self.config.poll_period > 0:
-            # taken in batches: one wake-up per message would cost the lockstep loop, which
-            # shares the CPU, a third of its speed
-            self.drain_odom = self.polled_subscription(topics.ODOM, self.raw.append, qos)
-            self.steady_timer(self.config.poll_period, self._take_odom)
-        else:
-            self.drain_odom = None
-            self.create_subscription(topic_class(topics.ODOM), topics.ODOM, self._on_odom, qos,
-                                     raw=True)
-        where = self.config.target if self.config.sink in ('auto', 'save') else ''
-        self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
+        self.drain_odom = None
 
-    def _read_config(self, p: dict) -> VizNodeConfig:
-        cfg = viz.VizConfig(field_nx=int(p['field_nx']), field_period=float(p['field_period']),
-                            arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
-                            flush_seconds=float(p['flush_seconds']),
-                            arrow_seconds=float(p['arrow_seconds']),
-                            blueprint_tabs=int(p['blueprint_tabs']),
-                            field_max_hz=float(p['field_max_hz']), flow=p['flow'])
-        target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
-        return VizNodeConfig(p['sink'], target, cfg, p['poll_period'], p['reliable'], p['bind'],
-                             p['web_viewer'])
-
-    # ---------------------------------------------------------------- topics
-    def _on_odom(self, data: bytes) -> None:
-        self.raw.append(data)
-        self._assemble()
-
-    def _take_odom(self) -> None:
-        self.drain_odom()
-        self._assemble()
-
-    def _assemble(self) -> None:
+    def assemble(self) -> None:
         if self.raw:
             stamps, states, ok = codec.fast_decode_many('odom/state', self.raw)
             for i in np.flatnonzero(~ok):  # another layout: as a message
@@ -163,18 +120,90 @@ class VizNode(GyreNode):
         if len(self.stamps) > 10000:  # readings that never complete (no episode message)
             self.stamps, self.states = self.stamps[-10000:], self.states[-10000:]
 
+
+class VizNode(GyreNode):
+    def __init__(self) -> None:
+        super().__init__('viz_node')
+        self.config = self._read_config(self.declare_table(TABLE))  # ValueError: exit 2
+        ns = self.get_namespace().strip('/')
+        self.namespace = ns
+        self.rec = viz.open_recording('gyre', self.config.sink, self.config.target,
+                                      bind=self.config.bind,
+                                      web_viewer=self.config.web_viewer)
+        # a file is looked at once written: its blueprint goes in once, at close
+        to_file = viz.resolve_sink(self.config.sink) == 'save'
+        robots = self.config.robots
+        fleet = viz.FleetScenes() if len(robots) > 1 else None
+        self.views = [RobotView(r, viz.StreamLogger(
+            self.rec, '/'.join(p for p in (ns, r) if p), self.config.viz,
+            blueprint='finish' if to_file else 'episode', fleet=fleet,
+            colour=viz.TRACK_COLOURS[i % len(viz.TRACK_COLOURS)] if fleet else None))
+            for i, r in enumerate(robots)]
+        # matplotlib's colour maps load at the first episode otherwise, inside the loop
+        viz.colourise(np.zeros(1), 1.0)
+        viz.time_colours(2)
+        self.cpu0, self.main0 = time.process_time(), time.thread_time()
+        # best effort by default, as a viewer of sensor data usually is: the sim then keeps
+        # no acknowledgement state for this reader
+        qos = READINGS_QOS if self.config.reliable else BEST_EFFORT_READINGS_QOS
+        for view in self.views:
+            self.subscribe_episode(view.assembler, view.assemble, namespace=view.namespace)
+            # odom alone carries what is drawn per step: position, and in twist.linear the
+            # ground velocity, which gives the command held over the step before (one message
+            # per step instead of two: the node takes half the CPU). Kept as bytes and
+            # decoded, assembled and logged per batch (fast_decode_many, odom_runs,
+            # on_steps), not per message.
+            odom = topics.robot_topic(view.namespace, topics.ODOM)
+            if self.config.poll_period > 0:
+                # taken in batches: one wake-up per message would cost the lockstep loop,
+                # which shares the CPU, a third of its speed
+                view.drain_odom = self.polled_subscription(odom, view.raw.append, qos)
+            else:
+                self.create_subscription(topic_class(topics.ODOM), odom,
+                                         lambda data, v=view: self._on_odom(v, data), qos,
+                                         raw=True)
+        if self.config.poll_period > 0:
+            self.steady_timer(self.config.poll_period, self._take_odom)
+        where = self.config.target if self.config.sink in ('auto', 'save') else ''
+        self.get_logger().info(f'rerun sink {self.config.sink} {where}'.rstrip())
+
+    def _read_config(self, p: dict) -> VizNodeConfig:
+        cfg = viz.VizConfig(field_nx=int(p['field_nx']), field_period=float(p['field_period']),
+                            arrows_nx=int(p['arrows_nx']), flush_every=int(p['flush_every']),
+                            flush_seconds=float(p['flush_seconds']),
+                            arrow_seconds=float(p['arrow_seconds']),
+                            blueprint_tabs=int(p['blueprint_tabs']),
+                            field_max_hz=float(p['field_max_hz']), flow=p['flow'])
+        target = p['target'] or ('gyre_viz.rrd' if p['sink'] in ('auto', 'save') else '')
+        return VizNodeConfig(p['sink'], target, cfg, p['poll_period'], p['reliable'], p['bind'],
+                             p['web_viewer'],
+                             topics.fleet_namespaces(p['robots'], p['robot_names']))
+
+    # ---------------------------------------------------------------- topics
+    def _on_odom(self, view: RobotView, data: bytes) -> None:
+        view.raw.append(data)
+        view.assemble()
+
+    def _take_odom(self) -> None:
+        for view in self.views:
+            view.drain_odom()
+            view.assemble()
+
     def close(self) -> None:
-        if self.drain_odom is not None:
-            self.drain_odom()  # what arrived since the last take
-        self._assemble()
-        self.logger.finish()
+        for view in self.views:
+            if view.drain_odom is not None:
+                view.drain_odom()  # what arrived since the last take
+            view.assemble()
+            view.logger.finish()
         self.rec.flush()
         self.rec.disconnect()
-        steps = max(self.logger.steps, 1)
+        logged = sum(v.logger.steps for v in self.views)
+        episodes = len({root for v in self.views for root in v.logger.roots})
+        steps = max(logged, 1)
         cpu_ms = 1e3 * (time.process_time() - self.cpu0) / steps
         main_ms = 1e3 * (time.thread_time() - self.main0) / steps
-        self.get_logger().info(f'logged {self.logger.steps} steps of '
-                               f'{len(self.logger.roots)} episodes; {cpu_ms:.3f} ms CPU per '
+        self.get_logger().info(f'logged {logged} steps of '
+                               f'{episodes} episodes; {cpu_ms:.3f} ms CPU per '
                                f'step ({main_ms:.3f} ms in the node thread, the rest in '
                                "Fast DDS's receive and rerun's encoder and writer threads)")
 

@@ -65,7 +65,7 @@ def log_bag(rec: rr.RecordingStream, paths: Sequence[str | pathlib.Path],
         steps[ns or '/'] = logger.steps
         roots += logger.roots
     rec.send_blueprint(viz.episode_blueprint(list(dict.fromkeys(roots)),
-                                             tracks=('robot', *spaces)))
+                                             ('robot',) if fleet is None else fleet.tracks))
     return steps
 
 
