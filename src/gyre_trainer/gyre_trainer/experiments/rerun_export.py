@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import pathlib
 import re
+import warnings
 from typing import Iterable, Sequence
 
 import rerun as rr
-from rclpy.serialization import deserialize_message
-from std_msgs.msg import String
 
 from gyre_agent.contract import topics
 from gyre_agent.contract.constants import NS_PER_S
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import viz
-from gyre_trainer.data.dataset import Applied, replay_steps
-from gyre_trainer.data.mcap import read_messages
+from gyre_trainer.data.dataset import Applied, RobotStream, replay_steps
+from gyre_trainer.data.mcap import BagError, read_messages
 from gyre_trainer.evaluation import EvalResult
 
 
@@ -30,13 +29,20 @@ def is_fleet(paths: Sequence[str | pathlib.Path], spaces: Sequence[str]) -> bool
     """True when every robot of the recording has the same episodes (index, stamps, flow and
     its parameters): the robots of one fleet sim_node."""
     episodes: dict[str, set] = {ns: set() for ns in spaces}
-    names = {('/' + ns + '/' if ns else '/') + topics.EPISODE: ns for ns in spaces}
+    streams = {ns: RobotStream(ns) for ns in spaces}
     for m in read_messages(paths):
-        ns = names.get(m.topic)
-        if ns is not None:
+        if not m.topic.endswith(topics.EPISODE):
+            continue
+        for ns, stream in streams.items():
+            if stream.base(m.topic) != topics.EPISODE:
+                continue
             try:
-                info = EpisodeInfo.from_json(deserialize_message(m.data, String).data)
-            except Exception:  # noqa: BLE001 - undecodable: the replay reports it
+                with warnings.catch_warnings():  # the replay itself reports bad messages
+                    warnings.simplefilter('ignore')
+                    info = stream.latched(topics.EPISODE, m)
+            except BagError:
+                info = None
+            if info is None:
                 continue
             episodes[ns].add((info.index, info.start_ns, info.dt_ns, info.horizon, info.A,
                               info.eps, info.omega, info.flow, info.flow_hash))
