@@ -27,12 +27,10 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
 from gyre_agent.controllers import make_controller
 from gyre_agent.policy import Policy, resolve_checkpoint
 from gyre_sim.episodes import Episodes, heldout_episodes
-from gyre_sim.flows import load_flow
+from gyre_sim.flows import DoubleGyre, load_flow
 from gyre_sim.flows.gridded import write_double_gyre
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.stats import mcnemar
@@ -56,10 +54,10 @@ def actors(extra: dict[str, str], only: list[str] | None):
 
 
 def pinned_to(episodes: Episodes, **values: float) -> Episodes:
-    n = len(episodes)
-    full = {k: np.full(n, v) for k, v in values.items()}
-    return Episodes(episodes.start, episodes.goal, full.get('A', episodes.A),
-                    full.get('eps', episodes.eps), full.get('omega', episodes.omega))
+    params = episodes.params.copy()
+    for k, v in values.items():
+        params[:, DoubleGyre.param_names.index(k)] = v
+    return Episodes(episodes.start, episodes.goal, params)
 
 
 def main() -> int:

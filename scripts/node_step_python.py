@@ -52,8 +52,9 @@ def policy_step_us(ckpt: str, steps: int, repeats: int) -> list[float]:
         dt_ns = 100_000_000
         total = steps * (repeats + 1)
         info = EpisodeInfo(index=0, start_ns=0, dt_ns=dt_ns, horizon=total + 1,
-                           start=(0.5, 0.5), goal=(1.5, 0.5), A=0.1, eps=0.2, omega=0.63,
-                           preset='paper', seed=0)
+                           start=(0.5, 0.5), goal=(1.5, 0.5),
+                           params=(('A', 0.1), ('eps', 0.2), ('omega', 0.63)), preset='paper',
+                           seed=0)
         seat.assembler.on_episode(info)
         seat.assembler.on_goal(0, np.array(info.goal))
         rng = np.random.default_rng(0)

@@ -1,5 +1,7 @@
 """Round trips of every message conversion of the contract's codec, through rclpy's
 serialization (what DDS carries)."""
+import json
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -11,6 +13,8 @@ from gyre_agent.contract.sensors import SENSORS
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+DG_PARAMS = (('A', 0.1), ('eps', 0.25), ('omega', 1.5))
 
 
 def wire(msg, cls):
@@ -35,8 +39,8 @@ def test_readings_round_trip():
         assert dec.sensor_value(SENSORS['vorticity'], z) == [zeta] and z.vector.z == zeta
         goal = wire(enc.goal_msg(ns, g), PoseStamped)
         assert np.array_equal(dec.goal_position(goal), g)
-        p = wire(enc.flow_params_msg(0.1, 0.25, 1.5), Float64MultiArray)
-        assert dec.flow_params(p) == (0.1, 0.25, 1.5)  # (A, eps, omega), also on the wire
+        p = wire(enc.flow_params_msg(DG_PARAMS), Float64MultiArray)
+        assert dec.flow_params(p) == DG_PARAMS  # the names ride in the layout label
         assert list(p.data) == [0.1, 0.25, 1.5] and p.layout.dim[0].label == 'A,eps,omega'
         u = rng.uniform(-0.2, 0.2, 2)
         applied = wire(enc.twist_stamped_msg(ns, u), TwistStamped)
@@ -47,10 +51,19 @@ def test_readings_round_trip():
 
 
 def test_episode_info_round_trip_and_versions():
-    info = EpisodeInfo(3, 10**12, 10**8, 800, (0.5, 0.25), (1.5, 0.75), 0.1, 0.3, 1.2,
-                       'paper', 7)
+    info = EpisodeInfo(3, 10**12, 10**8, 800, (0.5, 0.25), (1.5, 0.75),
+                       (('A', 0.1), ('eps', 0.3), ('omega', 1.2)), 'paper', 7)
     back = EpisodeInfo.from_json(wire(enc.episode_msg(info), String).data)
     assert back == info
+    # messages of earlier builds carried the double gyre's parameters as top-level keys
+    old = json.loads(info.to_json())
+    del old['params']
+    old.update(A=0.1, eps=0.3, omega=1.2)
+    assert EpisodeInfo.from_json(json.dumps(old)) == info
+    old.update(flow='gridded:/x.nc', A=0.0, eps=0.0, omega=0.0)
+    assert EpisodeInfo.from_json(json.dumps(old)).params == ()
+    with pytest.raises(ValueError, match='params'):
+        EpisodeInfo.from_json(info.to_json().replace('[["A", 0.1]', '[["A", 0.1, 2]'))
     assert info.step_of(10**12 + 5 * 10**8) == 5 and info.step_of(10**12 + 801 * 10**8) is None
     assert info.step_of(10**12 + 5) is None
     with pytest.raises(ValueError, match='contract version 2'):
@@ -62,14 +75,16 @@ def test_episode_info_round_trip_and_versions():
 
 
 def test_flow_params_read_by_layout_label_including_earlier_recordings():
+    names = ('A', 'eps', 'omega')
     legacy = Float64MultiArray(data=[0.1, 1.5, 0.25])  # earlier builds: [A, omega, eps]
-    assert dec.flow_params(legacy) == (0.1, 0.25, 1.5)
+    assert dec.flow_params(legacy, names) == DG_PARAMS
     legacy.layout.dim = [MultiArrayDimension(label='A,omega,eps', size=3, stride=3)]
-    assert dec.flow_params(legacy) == (0.1, 0.25, 1.5)
+    assert dec.flow_params(legacy, names) == DG_PARAMS
     other = Float64MultiArray(data=[0.1, 0.25, 1.5])
     other.layout.dim = [MultiArrayDimension(label='A,eps,speed', size=3, stride=3)]
+    assert dec.flow_params(other) == (('A', 0.1), ('eps', 0.25), ('speed', 1.5))  # any flow
     with pytest.raises(ValueError, match="labelled 'A,eps,speed'"):
-        dec.flow_params(other)
+        dec.flow_params(other, names)
 
 
 def test_fast_decode_many_equals_fast_decode_and_flags_other_layouts():

@@ -24,6 +24,8 @@ from gyre_agent.policy import CheckpointError, Policy
 from gyre_trainer.closed_loop import node_command, processes, stop
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+DG = (('A', 0.1), ('eps', 0.2), ('omega', 1.0))
+"""The double gyre's parameter vector of the episodes these tests build."""
 
 
 def gyre(*args, env=None, timeout=300):
@@ -46,7 +48,7 @@ def wait_rows(path: pathlib.Path, n: int, timeout: float) -> list[dict]:
 
 
 def good_episode(**change) -> dict:
-    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), DG,
                        'paper', 3)
     return {**json.loads(info.to_json()), **change}
 
@@ -187,7 +189,7 @@ def test_forged_future_readings_do_not_stall_the_lockstep_loop(tmp_path, ros_dom
 def test_the_assembler_stays_bounded_under_a_stream_of_future_stamps():
     from gyre_agent.contract.assembler import ReadingAssembler
     asm = ReadingAssembler(frozenset({'velocity'}), keep=1000)
-    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), DG,
                        'paper', 3)
     asm.on_episode(info)
     asm.on_goal(0, np.array([1.0, 0.5]))
@@ -210,11 +212,11 @@ def test_the_assembler_stays_bounded_under_a_stream_of_future_stamps():
 def test_an_earlier_episode_begins_a_new_run():
     from gyre_agent.contract.assembler import ReadingAssembler
     asm = ReadingAssembler(frozenset())
-    late = EpisodeInfo(7, 10**12, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+    late = EpisodeInfo(7, 10**12, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), DG,
                        'paper', 3)
     assert not asm.on_episode(late)
     asm.on_odom(10**12 + 5 * 100_000_000, np.zeros(2))
-    again = EpisodeInfo(0, 0, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+    again = EpisodeInfo(0, 0, 100_000_000, 800, (0.3, 0.4), (1.0, 0.5), DG,
                         'paper', 3)
     assert asm.on_episode(again) and asm.runs == 2 and not asm.odom
     asm.on_odom(0, np.array([0.3, 0.4]))
@@ -300,6 +302,7 @@ def test_a_chunk_that_inflates_past_its_header_is_refused_under_a_memory_limit(t
     (tmp_path / 'bomb.zst').write_bytes(bomb)
     r = run_limited(f'''
 from gyre_trainer.data.mcap import BagError, _decompress
+
 try:
     _decompress('zstd', open({str(tmp_path / "bomb.zst")!r}, 'rb').read(), 100, 'b', 0)
 except BagError as e:
@@ -350,7 +353,7 @@ def test_physical_ranges_of_the_simulator(tmp_path):
     values = {p.name: p.default for p in TABLE}
     for name, value, said in (('A', 1e308, 'outside [0.0, 10.0]'),
                               ('A', float('inf'), 'must be finite'),
-                              ('ranges.A', [0.1, 1e308], 'A must lie in [0, 10.0]'),
+                              ('ranges.A', [0.1, 1e308], 'A must lie in [0, 10]'),
                               ('omega', -1.0, 'outside'),
                               ('summary_path', str(tmp_path), 'is a directory')):
         with pytest.raises(ValueError, match=re.escape(said)):

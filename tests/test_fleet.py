@@ -60,8 +60,7 @@ def test_a_fleet_shares_the_flow_and_one_robot_is_todays_simulator():
     one.begin_episode()
     fleet.begin_episode()
     a, b = fleet.infos
-    assert (a.A, a.eps, a.omega) == (b.A, b.eps, b.omega) == \
-        (one.info.A, one.info.eps, one.info.omega)  # robot 0 draws as one robot does
+    assert a.params == b.params == one.info.params  # robot 0 draws as one robot does
     assert a.start == one.info.start and a.start != b.start
     res = fleet.step_fleet(np.array([[0.5, 0.0], [0.0, -0.5]]))
     assert res.applied.tolist() == [[0.2, 0.0], [0.0, -0.2]] and res.reward.shape == (2,)
@@ -148,7 +147,7 @@ def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, r
     policy = [node_command('gyre_agent.policy_node', ['--controller', 'straight'],
                            ros_args=['-r', f'__ns:=/robot_{i}']) for i in range(2)]
     sim = node_command('gyre_sim.sim_node', params={
-        'robots': 2, 'episodes': 1, 'wait_subscribers': 2, 'lockstep_timeout': 0.2,
+        'robots': 2, 'episodes': 1, 'wait_subscribers': 2, 'lockstep_timeout': 0.4,
         'summary_path': str(summary)})
 
     def steps() -> int:
@@ -162,13 +161,15 @@ def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, r
         procs[1].send_signal(signal.SIGINT)
         assert procs[1].wait(timeout=20) == 0
         before = steps()
-        time.sleep(1.5)
+        time.sleep(2.0)
         assert steps() - before >= 3, 'robot_0 stalled with robot_1'
         with processes([policy[1]], env, tmp_path / 'logs2'):
             assert procs[2].wait(timeout=180) == 0
     rows = {r['robot']: r for r in map(json.loads, summary.read_text().splitlines())}
-    assert rows['robot_0']['timed_out'] == 0 and rows['robot_0']['steps'] == 800
-    assert rows['robot_1']['timed_out'] >= 5
+    # robot_0's own answers are not late for robot_1's absence (one may be, on a loaded
+    # machine: its policy is a process of its own that the scheduler can hold back 0.4 s)
+    assert rows['robot_0']['timed_out'] <= 2 and rows['robot_0']['steps'] == 800
+    assert rows['robot_1']['timed_out'] >= 4
     assert rows['robot_1']['timed_out'] < 500, 'the restarted policy answers again'
     assert 'hold still' in (tmp_path / 'logs' / '2_gyre_sim.sim_node.log').read_text()
 

@@ -31,7 +31,7 @@ def test_lockstep_in_a_flow_file_equals_the_evaluator(tmp_path, ros_domain, curr
     ref = evaluate(make_controller('flow_compensating'), pinned=seeded_episodes('paper', 1, 5),
                    flow=current)
     assert rows[0]['flow'] == 'gridded:current.nc'
-    assert rows[0]['A'] == 0.0 and rows[0]['hits'] == int(ref.hits[0])
+    assert 'A' not in rows[0] and rows[0]['hits'] == int(ref.hits[0])  # no parameters
     assert rows[0]['return'] == pytest.approx(float(ref.returns[0]), rel=1e-9, abs=1e-9)
 
 

@@ -22,14 +22,14 @@ from gyre_trainer.data.dataset import build_transitions
 from gyre_trainer.data.mcap import read_messages
 
 STREAM = sensors.Sensor('stream', 'flow/stream', ('z',), ('psi',), 'm^2/s',
-                        lambda A_max: max(A_max, 1e-3), 'stream function at the robot')
+                        lambda strength: max(strength, 1e-3), 'stream function at the robot')
 KIND = sensors.Kind('stream_history', 'stream', history=True)
 
 
 @pytest.fixture
 def stream_sensor():
-    def psi(x, y, t, A, eps, omega, ff):
-        return flow.stream_function(x, y, t, A, eps, omega)[:, None]
+    def psi(x, y, t, params, ff):
+        return flow.stream_function(x, y, t, params['A'], params['eps'], params['omega'])[:, None]
 
     with sensors.registered(STREAM, KIND):
         register_reading('stream', psi)
@@ -45,7 +45,7 @@ def test_a_toy_sensor_through_env_bag_and_dataset(stream_sensor, tmp_path):
     assert spec.dim == 2 + 3 and spec.needs == {'stream'}
     assert spec.feature_names() == ['d_x', 'd_y', 'psi[t]', 'psi[t-1]', 'psi[t-2]']
     assert topics.topic('flow/stream').msg_type == 'geometry_msgs/msg/Vector3Stamped'
-    loc, scale = normalisation(spec, A_max=0.1)
+    loc, scale = normalisation(spec, strength=0.1)
     assert list(scale[2:]) == pytest.approx([0.1] * 3)
 
     # the env: the reading is the stream function at the robot, remembered for 3 steps
@@ -61,7 +61,7 @@ def test_a_toy_sensor_through_env_bag_and_dataset(stream_sensor, tmp_path):
         actions.append(u)
     x, y = env.core.position[0]
     ep = env.core.episodes
-    want = flow.stream_function(x, y, 3.0, ep.A[0], ep.eps[0], ep.omega[0])
+    want = flow.stream_function(x, y, 3.0, *ep.params[0])
     assert env_obs[-1][2] == np.float32(want)
 
     # a recording of the same episode: the simulator's own messages, the recorder's writer

@@ -26,6 +26,9 @@ from gyre_sim.simulator import SimConfig, Simulator
 from gyre_trainer.data.dataset import build_transitions
 from gyre_trainer.data.mcap import BagError, read_mcap
 
+DG = (('A', 0.1), ('eps', 0.2), ('omega', 1.0))
+"""The double gyre's parameter vector of the episodes these tests build."""
+
 BASES = ['odom', 'odom/state', 'cmd_vel/applied', 'cmd_vel/stamped', 'flow/velocity',
          'flow/vorticity']
 SETTINGS = settings(max_examples=150, deadline=None,
@@ -129,7 +132,7 @@ def test_dataset_from_a_mutated_recording_is_finite_or_refused(tmp_path_factory,
 
 
 def _info(index: int, start: int, horizon: int = 3) -> EpisodeInfo:
-    return EpisodeInfo(index, start, 100, horizon, (0.3, 0.4), (1.5, 0.5), 0.1, 0.2, 1.0,
+    return EpisodeInfo(index, start, 100, horizon, (0.3, 0.4), (1.5, 0.5), DG,
                        'paper', 0)
 
 
@@ -148,7 +151,7 @@ def test_assembler_never_raises_and_releases_in_stamp_order(events):
         elif kind == 'goal':
             asm.on_goal(ns, np.array([x, 0.5]))
         elif kind == 'params':
-            asm.on_params(0.1, 0.2, 1.0)
+            asm.on_params((('A', 0.1), ('eps', 0.2), ('omega', 1.0)))
         elif kind == 'odom':
             asm.on_odom(ns, np.array([0.5, x]))
         else:
@@ -200,7 +203,7 @@ EXTREME_NUMBERS = st.one_of(
     st.integers(), st.floats(allow_nan=True, allow_infinity=True))
 EXTREME_VALUES = st.one_of(EXTREME_NUMBERS, st.booleans(), st.none(), st.text(max_size=20),
                            st.lists(EXTREME_NUMBERS, max_size=3))
-EPISODE_KEYS = ['index', 'start_ns', 'dt_ns', 'horizon', 'start', 'goal', 'A', 'eps', 'omega',
+EPISODE_KEYS = ['index', 'start_ns', 'dt_ns', 'horizon', 'start', 'goal', 'params',
                 'preset', 'seed', 'contract']
 
 
@@ -208,7 +211,7 @@ EPISODE_KEYS = ['index', 'start_ns', 'dt_ns', 'horizon', 'start', 'goal', 'A', '
 def episode_texts(draw):
     """An episode message's JSON with some fields replaced by extreme values of any type,
     some left out; NaN and Infinity written as Python's json writes them."""
-    good = json.loads(EpisodeInfo(3, 10**9, 10**8, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+    good = json.loads(EpisodeInfo(3, 10**9, 10**8, 800, (0.3, 0.4), (1.0, 0.5), DG,
                                   'paper', 7).to_json())
     for key in draw(st.lists(st.sampled_from(EPISODE_KEYS), max_size=4, unique=True)):
         if draw(st.booleans()):
@@ -230,8 +233,7 @@ def test_an_episode_message_is_valid_or_refused_by_name(text):
         v = getattr(info, name)
         assert isinstance(v, int) and not isinstance(v, bool) and v >= 0, (name, v)
     assert info.dt_ns >= 1 and info.horizon >= 1 and info.end_ns < 2**31 * 10**9
-    assert all(math.isfinite(x) for x in (*info.start, *info.goal, info.A, info.eps,
-                                          info.omega))
+    assert all(math.isfinite(x) for x in (*info.start, *info.goal, *info.param_values))
 
 
 @SETTINGS
@@ -241,10 +243,10 @@ def test_flow_params_of_any_length_and_value_decode_or_are_refused(values):
     msg = Float64MultiArray(data=[float(v) if not isinstance(v, bool) else float(v)
                                   for v in values if _fits_double(v)])
     try:
-        A, eps, omega = codec.flow_params(msg)
+        got = codec.flow_params(msg)
     except ValueError:
         return
-    assert len(msg.data) == 3
+    assert len(msg.data) == 3 and [n for n, _ in got] == ['A', 'omega', 'eps']  # unlabelled
 
 
 def _fits_double(v) -> bool:
@@ -272,7 +274,7 @@ def test_extreme_stamps_and_values_in_valid_cdr_decode_or_decline(sec, nanosec, 
     vec.header.stamp = odom.header.stamp
     vec.vector.x, vec.vector.y = xs[2], xs[3]
     asm = ReadingAssembler(frozenset({'velocity'}))
-    asm.on_episode(EpisodeInfo(0, 0, 10**8, 800, (0.3, 0.4), (1.0, 0.5), 0.1, 0.2, 1.0,
+    asm.on_episode(EpisodeInfo(0, 0, 10**8, 800, (0.3, 0.4), (1.0, 0.5), DG,
                                'paper', 7))
     for base, msg in (('odom', odom), ('flow/velocity', vec)):
         got = codec.fast_decode(base, bytes(serialize_message(msg)))

@@ -19,8 +19,8 @@ from gyre_trainer.closed_loop import node_command, run_closed_loop
 
 pytestmark = pytest.mark.ros
 
-SPECS = [ObservationSpec('velocity_history', 4), ObservationSpec('vorticity_history', 3, True),
-         ObservationSpec('naive')]
+SPECS = [ObservationSpec('velocity_history', 4),
+         ObservationSpec('vorticity_history', 3, True, ('eps', 'omega')), ObservationSpec('naive')]
 
 
 def in_process_transitions(spec, controller, seed, episodes, horizon=800):

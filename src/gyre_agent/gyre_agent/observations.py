@@ -2,12 +2,14 @@
 
 One implementation, used by the gymnasium env, the policy node and the dataset builder: an
 ObservationBuilder keeps the sensing memory of N robots and turns raw readings (t, position,
-goal, sensor readings, A, eps, omega) into (N, dim) float64 vectors in the paper's layout:
+goal, sensor readings, the flow's parameters) into (N, dim) float64 vectors in the paper's
+layout:
 
-  [t,] d_x, d_y, s[t], s[t-1], ..., s[t-M+1] [, amplitude, omega]
+  [t,] d_x, d_y, s[t], s[t-1], ..., s[t-M+1] [, p_1, ..., p_K]
 
 with d = robot - goal, s the readings of the kind's sensor (all its channels), M the memory
-(1 for a kind without history) and the flow parameters appended when with_params. Which
+(1 for a kind without history) and the flow parameters named by `params` appended when
+with_params (the double gyre under preset paper: eps, omega). Which
 sensor a kind reads, and whether it keeps a history or observes t, is the kind table
 (gyre_agent.contract.sensors). Values are raw SI; any normalisation lives inside the policy.
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Callable
 
 import numpy as np
 
@@ -23,7 +26,9 @@ from gyre_agent.contract.constants import DT, HORIZON, MAX_MEMORY
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import sensor_of_feature
 
-PARAM_NAMES = {'eps': ('eps', 'omega'), 'A': ('A', 'omega')}
+LEGACY_OBSERVED = {'eps': ('eps', 'omega'), 'A': ('A', 'omega')}
+"""Checkpoints of earlier builds named the double gyre's observed parameters by `varied`
+(the amplitude appended beside omega); read as these names."""
 
 
 KINDS = ('naive', 'velocity', 'vorticity', 'velocity_history', 'vorticity_history')
@@ -45,8 +50,9 @@ class ObservationSpec:
     kind: str = 'velocity_history'
     memory: int = 10
     with_params: bool = False
-    varied: str = 'eps'
-    """Which amplitude with_params appends beside omega: 'eps' (preset paper) or 'A'."""
+    params: tuple[str, ...] = ()
+    """The flow parameters with_params appends, in order (a preset's `observed`: the double
+    gyre's (eps, omega) under preset paper, (A, omega) under paper-literal)."""
 
     def __post_init__(self) -> None:
         table.kind(self.kind)  # ValueError naming the kinds there are
@@ -55,8 +61,17 @@ class ObservationSpec:
         if not 1 <= self.memory <= MAX_MEMORY:
             raise ValueError(f'memory M must be in [1, {MAX_MEMORY}] (an episode\'s readings), '
                              f'got {self.memory}')
-        if self.varied not in PARAM_NAMES:
-            raise ValueError(f"varied must be 'eps' or 'A', got {self.varied!r}")
+        if isinstance(self.params, str):
+            raise ValueError(f'params must be a tuple of parameter names, got {self.params!r} '
+                             f'(earlier builds\' varied {self.params!r} is '
+                             f'{LEGACY_OBSERVED.get(self.params, "no such value")})')
+        params = tuple(self.params)
+        if not all(isinstance(n, str) and n for n in params) or len(set(params)) != len(params):
+            raise ValueError(f'params must be distinct parameter names, got {self.params!r}')
+        if self.with_params and not params:
+            raise ValueError('observations with parameters need the names of the flow '
+                             'parameters they observe (params, e.g. a preset\'s observed)')
+        object.__setattr__(self, 'params', params if self.with_params else ())
         if not self.is_history:
             # Memory has no meaning for the memoryless kinds; normalise it so specs compare.
             object.__setattr__(self, 'memory', 1)
@@ -105,7 +120,7 @@ class ObservationSpec:
             suffix = '[t]' if lag == 0 else f'[t-{lag}]'
             names += [f'{f}{suffix}' for f in s.features]
         if self.with_params:
-            names += list(PARAM_NAMES[self.varied])
+            names += list(self.params)
         return names
 
     def to_dict(self) -> dict:
@@ -113,6 +128,13 @@ class ObservationSpec:
 
     @staticmethod
     def from_dict(d: dict) -> 'ObservationSpec':
+        d = dict(d)
+        if 'params' not in d and d.get('with_params'):
+            varied = d.get('varied', 'eps')
+            if varied not in LEGACY_OBSERVED:
+                raise ValueError(f'observation spec: varied = {varied!r} is not one of '
+                                 f'{sorted(LEGACY_OBSERVED)}')
+            d['params'] = LEGACY_OBSERVED[varied]
         return ObservationSpec(**{f.name: d[f.name] for f in dataclasses.fields(ObservationSpec)
                                   if f.name in d})
 
@@ -212,35 +234,36 @@ def _layout(spec: ObservationSpec, r: Readings, window: np.ndarray | None) -> np
         width = spec.channels * spec.memory
         out[:, col:col + width] = window.reshape(n, width)
         col += width
-    if spec.with_params:
-        out[:, col] = r.A if spec.varied == 'A' else r.eps
-        out[:, col + 1] = r.omega
+    for i, name in enumerate(spec.params):
+        out[:, col + i] = r.params[name]
     return out
 
 
-def normalisation(spec: ObservationSpec, A_max: float, eps_max: float = 0.5,
+def normalisation(spec: ObservationSpec, strength: float,
+                  param_normalisation: Callable[[str], tuple[float, float]] | None = None,
                   horizon_s: float = HORIZON * DT) -> tuple[np.ndarray, np.ndarray]:
     """Fixed per-feature (loc, scale) so every input is O(1) for the preset's flow strength:
     t around the episode's middle, d_y by half the domain height, a sensor's readings by its
-    table scale (flow velocity by pi A_max, vorticity by 2 pi^2 A_max), the parameters around
-    the middle of their ranges."""
+    table scale of `strength` (flow velocity by pi strength, vorticity by 2 pi^2 strength;
+    the double gyre's strength is its largest A), each parameter by param_normalisation(name)
+    (a preset's)."""
     loc, scale = [], []
     for name in spec.feature_names():
         sensor = sensor_of_feature(name)
         if sensor is not None:
-            loc.append(0.0), scale.append(sensor.scale(A_max))
+            loc.append(0.0), scale.append(sensor.scale(strength))
         elif name == 't':
             loc.append(horizon_s / 2), scale.append(horizon_s / 2)
         elif name == 'd_x':
             loc.append(0.0), scale.append(1.0)
         elif name == 'd_y':
             loc.append(0.0), scale.append(0.5)
-        elif name == 'omega':
-            loc.append(1.3), scale.append(0.8)
-        elif name == 'eps':
-            loc.append(eps_max / 2), scale.append(max(eps_max / 2, 1e-3))
-        elif name == 'A':
-            loc.append(A_max / 2), scale.append(max(A_max / 2, 1e-3))
+        elif name in spec.params:
+            if param_normalisation is None:
+                raise ValueError(f'normalisation of parameter {name!r} needs the preset\'s '
+                                 'param_normalisation')
+            lo, sc = param_normalisation(name)
+            loc.append(lo), scale.append(sc)
         else:  # pragma: no cover - feature_names() and this table move together
             raise AssertionError(name)
     return np.asarray(loc, np.float32), np.asarray(scale, np.float32)

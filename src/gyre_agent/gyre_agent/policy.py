@@ -2,7 +2,8 @@
 
 A checkpoint is a plain dict read with torch.load(path, weights_only=True):
   format            'gyre.policy/1'
-  spec              ObservationSpec as a dict (kind, memory, with_params, varied)
+  spec              ObservationSpec as a dict (kind, memory, with_params, params; earlier
+                    checkpoints' `varied` is read as the double gyre's params)
   action_limit      0.2 (m/s); the actor's tanh output is scaled by it
   architecture      {'hidden': [256, 256], 'activation': 'relu', 'output': 'tanh'}
   obs_loc, obs_scale  float32 (dim,) tensors: the actor sees (obs - loc) / scale

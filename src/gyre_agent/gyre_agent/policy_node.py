@@ -193,12 +193,12 @@ class PolicyNode(GyreNode):
     def _on_params(self, seat: Seat, msg) -> None:
         try:
             values = codec.flow_params(msg)
-            if not np.isfinite(values).all():
+            if not np.isfinite([v for _, v in values]).all():
                 raise ValueError(f'non-finite values {values}')
         except ValueError as e:
             self.dropped_message(seat.topic(topics.PARAMS), str(e))
             return
-        seat.assembler.on_params(*values)
+        seat.assembler.on_params(values)
         self._drain(seat)
 
     def _on_sensor(self, seat: Seat, name: str, stamp_ns: int, value: np.ndarray) -> None:

@@ -9,7 +9,8 @@ from gyre_agent.contract.episode import EpisodeInfo
 
 def _episode(index: int, start_ns: int, A: float) -> EpisodeInfo:
     return EpisodeInfo(index=index, start_ns=start_ns, dt_ns=100_000_000, horizon=3,
-                       start=(0.3, 0.4), goal=(1.5, 0.5), A=A, eps=0.2, omega=1.0,
+                       start=(0.3, 0.4), goal=(1.5, 0.5),
+                       params=(('A', A), ('eps', 0.2), ('omega', 1.0)),
                        preset='paper', seed=index)
 
 
@@ -21,8 +22,8 @@ def test_next_episodes_params_before_the_last_readings_of_this_one():
     for e in (e0, e1):
         asm.on_episode(e)
         asm.on_goal(e.start_ns, np.array(e.goal))
-    asm.on_params(e0.A, e0.eps, e0.omega)
-    asm.on_params(e1.A, e1.eps, e1.omega)  # before any reading of episode 0
+    asm.on_params(e0.params)
+    asm.on_params(e1.params[::-1])  # before any reading of episode 0; names in any order
     steps = []
     for ns in range(0, 800_000_000, 100_000_000):
         asm.on_sensor('velocity', ns, np.zeros(2))
@@ -30,7 +31,7 @@ def test_next_episodes_params_before_the_last_readings_of_this_one():
         steps += asm.pop_ready()
     assert [(s.episode.index, s.k) for s in steps] == [(0, k) for k in range(4)] + \
         [(1, k) for k in range(4)]
-    assert [float(s.readings.A[0]) for s in steps] == [0.1] * 4 + [0.15] * 4
+    assert [float(s.readings.params['A'][0]) for s in steps] == [0.1] * 4 + [0.15] * 4
 
 
 def test_a_step_waits_for_its_episodes_params():
@@ -40,9 +41,9 @@ def test_a_step_waits_for_its_episodes_params():
     asm.on_goal(0, np.array(e0.goal))
     asm.on_odom(0, np.array([0.3, 0.4]))
     assert asm.pop_ready() == []
-    asm.on_params(0.2, e0.eps, e0.omega)  # another episode's
+    asm.on_params((('A', 0.2),) + e0.params[1:])  # another episode's
     assert asm.pop_ready() == []
-    asm.on_params(e0.A, e0.eps, e0.omega)
+    asm.on_params(e0.params)
     assert [s.k for s in asm.pop_ready()] == [0]
 
 

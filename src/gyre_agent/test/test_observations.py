@@ -14,7 +14,8 @@ def readings(n, k, rng=None):
                     sensors={'velocity': np.stack([np.full(n, 100.0 + k),
                                                    np.full(n, 200.0 + k)], 1),
                              'vorticity': np.full((n, 1), 300.0 + k)},
-                    A=np.full(n, 0.3), eps=np.full(n, 0.25), omega=np.full(n, 1.5))
+                    params={'A': np.full(n, 0.3), 'eps': np.full(n, 0.25),
+                            'omega': np.full(n, 1.5)})
 
 
 EXPECTED_DIM = {'naive': lambda m: 3, 'velocity': lambda m: 4, 'vorticity': lambda m: 3,
@@ -26,7 +27,7 @@ EXPECTED_DIM = {'naive': lambda m: 3, 'velocity': lambda m: 4, 'vorticity': lamb
 @pytest.mark.parametrize('with_params', [False, True])
 @pytest.mark.parametrize('varied', ['eps', 'A'])
 def test_layout_and_padding(kind, memory, with_params, varied):
-    spec = ObservationSpec(kind, memory, with_params, varied)
+    spec = ObservationSpec(kind, memory, with_params, (varied, 'omega'))
     m = memory if kind.endswith('history') else 1
     assert spec.dim == EXPECTED_DIM[kind](m) + (2 if with_params else 0)
     assert len(spec.feature_names()) == spec.dim
@@ -67,13 +68,14 @@ def test_layout_and_padding(kind, memory, with_params, varied):
 @pytest.mark.parametrize('with_params', [False, True])
 def test_episode_observations_equal_the_incremental_builder(kind, memory, with_params):
     """The bag builder's one-pass observations are the env's, bit for bit."""
-    spec = ObservationSpec(kind, memory, with_params, 'A')
+    spec = ObservationSpec(kind, memory, with_params, ('A', 'omega'))
     rng = np.random.default_rng(3)
     steps = [Readings(t=np.array([0.1 * k]), position=rng.normal(size=(1, 2)),
                       goal=np.array([[0.5, 0.25]]),
                       sensors={'velocity': rng.normal(size=(1, 2)),
                                'vorticity': rng.normal(size=(1, 1))},
-                      A=np.array([0.3]), eps=np.array([0.2]), omega=np.array([1.1]))
+                      params={'A': np.array([0.3]), 'eps': np.array([0.2]),
+                              'omega': np.array([1.1])})
              for k in range(25)]
     b = ObservationBuilder(spec, 1)
     want = np.concatenate([b.reset(r) if k == 0 else b.push(r) for k, r in enumerate(steps)])
@@ -99,7 +101,7 @@ def test_spec_validation():
     with pytest.raises(ValueError, match='integer'):
         ObservationSpec('velocity_history', 2.5)
     assert ObservationSpec('velocity', 7) == ObservationSpec('velocity', 1)
-    spec = ObservationSpec('vorticity_history', 5, True, 'A')
+    spec = ObservationSpec('vorticity_history', 5, True, ('A', 'omega'))
     assert ObservationSpec.from_dict(spec.to_dict()) == spec
     with pytest.raises(RuntimeError):
         ObservationBuilder(spec, 1).push(readings(1, 0))

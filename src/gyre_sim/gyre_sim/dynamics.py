@@ -11,7 +11,6 @@ from typing import Callable
 import numpy as np
 
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y, DT, U_MAX
-from gyre_sim.flow import PI, flow_terms
 
 INTEGRATORS = ('rk4', 'euler')
 
@@ -37,11 +36,6 @@ def clamp_to_domain(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.clip(x, 0.0, DOMAIN_X), np.clip(y, 0.0, DOMAIN_Y)
 
 
-def _flow_at(x, y, a, pa):
-    vx, vy, *_ = flow_terms(x, y, a, pa)
-    return vx, vy
-
-
 def integrate(velocity: Callable[[np.ndarray, np.ndarray, np.ndarray | float],
                                   tuple[np.ndarray, np.ndarray]],
               x: np.ndarray, y: np.ndarray, t, ux: np.ndarray, uy: np.ndarray,
@@ -49,8 +43,8 @@ def integrate(velocity: Callable[[np.ndarray, np.ndarray, np.ndarray | float],
               flow_now: tuple[np.ndarray, np.ndarray] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
     """One step of dx/dt = velocity(x, y, t) + u of any flow (u held), not clamped: the
-    integrator of Flow.advance. step() below is the same scheme fused with the double gyre's
-    closed form (its sub-step times share their sines)."""
+    integrator of Flow.advance (gyre_sim.flows.double_gyre.advance is the same scheme fused
+    with the double gyre's closed form)."""
     if integrator == 'euler':
         vx, vy = flow_now if flow_now is not None else velocity(x, y, t)
         return x + dt * (vx + ux), y + dt * (vy + uy)
@@ -68,43 +62,3 @@ def integrate(velocity: Callable[[np.ndarray, np.ndarray, np.ndarray | float],
     sixth = dt / 6.0
     return (x + sixth * (k1x + 2.0 * (k2x + k3x) + k4x),
             y + sixth * (k1y + 2.0 * (k2y + k3y) + k4y))
-
-
-def step(x: np.ndarray, y: np.ndarray, t: float | np.ndarray, ux: np.ndarray, uy: np.ndarray,
-         A: np.ndarray, eps: np.ndarray, omega: np.ndarray, dt: float = DT,
-         integrator: str = 'rk4', flow_now: tuple[np.ndarray, np.ndarray] | None = None
-         ) -> tuple[np.ndarray, np.ndarray]:
-    """Advance positions by one control step of length dt and clamp them to the domain.
-
-    ux, uy must already be saturated; they are held constant over the step. flow_now, the
-    flow velocity at (x, y, t) if already known (flow.velocity gives the same bits), saves
-    one evaluation.
-    """
-    pa = PI * A
-    if integrator == 'rk4':
-        ah = eps * np.sin(omega * (t + 0.5 * dt))
-        a1 = eps * np.sin(omega * (t + dt))
-        h = 0.5 * dt
-        k1x, k1y = flow_now if flow_now is not None else \
-            _flow_at(x, y, eps * np.sin(omega * t), pa)
-        k1x = k1x + ux
-        k1y = k1y + uy
-        k2x, k2y = _flow_at(x + h * k1x, y + h * k1y, ah, pa)
-        k2x += ux
-        k2y += uy
-        k3x, k3y = _flow_at(x + h * k2x, y + h * k2y, ah, pa)
-        k3x += ux
-        k3y += uy
-        k4x, k4y = _flow_at(x + dt * k3x, y + dt * k3y, a1, pa)
-        k4x += ux
-        k4y += uy
-        sixth = dt / 6.0
-        nx = x + sixth * (k1x + 2.0 * (k2x + k3x) + k4x)
-        ny = y + sixth * (k1y + 2.0 * (k2y + k3y) + k4y)
-    elif integrator == 'euler':
-        vx, vy = flow_now if flow_now is not None else _flow_at(x, y, eps * np.sin(omega * t), pa)
-        nx = x + dt * (vx + ux)
-        ny = y + dt * (vy + uy)
-    else:
-        raise ValueError(f'unknown integrator {integrator!r}; choose one of {INTEGRATORS}')
-    return clamp_to_domain(nx, ny)

@@ -18,7 +18,7 @@ from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import sensor_of_feature
 from gyre_agent.observations import ObservationBuilder, ObservationSpec, normalisation
 from gyre_sim import dynamics
-from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, Episodes, Preset, draw_episode, get_preset
+from gyre_sim.episodes import UNIFORMS, Episodes, Preset, draw_episode, get_preset
 from gyre_sim.flows import DoubleGyre, Flow, load_flow
 from gyre_sim.reward import ALPHA, DELTA, is_success, reward_terms
 from gyre_sim.sensors import BOUNDS, add_sensor_noise, check_noise, noise_rng, read_sensors
@@ -28,7 +28,8 @@ def make_spec(observation: str | ObservationSpec, memory: int, with_params: bool
               preset: Preset) -> ObservationSpec:
     if isinstance(observation, ObservationSpec):
         return observation
-    return ObservationSpec(observation, memory, with_params, preset.varied)
+    return ObservationSpec(observation, memory, with_params,
+                           preset.observed if with_params else ())
 
 
 def check_actions(action, n: int) -> np.ndarray:
@@ -72,6 +73,10 @@ def resolve_flow(flow: 'str | Flow | None', specs: Sequence[ObservationSpec] = (
         if spec.with_params and not f.param_names:
             raise ValueError(f'observations with parameters ({spec.kind}, with_params) read '
                              f'the flow\'s parameters, and flow {f.flow_id} has none')
+        missing = [n for n in spec.params if n not in f.param_names]
+        if missing:
+            raise ValueError(f'observations with parameters ({spec.kind}) read {missing}, '
+                             f'which flow {f.flow_id} lacks (it has {list(f.param_names)})')
     return f
 
 
@@ -79,7 +84,8 @@ class NavigationCore:
     """State and physics of N episodes that step together (all arrays float64) in one flow
     (default: the double gyre). The observations come from one ObservationBuilder of `spec`,
     or with `builder` given from that (a BuilderGroup: blocks of episodes with their own
-    specs). In a flow without parameters the episodes' A, eps and omega are NaN."""
+    specs). The episodes carry the flow's parameters (none in a flow without them: the
+    preset's are dropped)."""
 
     def __init__(self, n: int, spec: ObservationSpec, preset: Preset, dt: float = dynamics.DT,
                  horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
@@ -102,8 +108,13 @@ class NavigationCore:
         self.y = np.zeros(n)
         self.k = np.zeros(n, dtype=np.int64)
         self.hits = np.zeros(n, dtype=np.int64)
-        self.episodes = Episodes(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros(n),
-                                 np.zeros(n))
+        names = self.flow.param_names
+        if names and preset.param_names != names:
+            raise ValueError(f'preset {preset.name!r} draws parameters '
+                             f'{list(preset.param_names)} of flow {preset.flow}; flow '
+                             f'{self.flow.flow_id} takes {list(names)}')
+        self.episodes = Episodes(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, len(names))))
+        self._columns()
         self.last_readings: Readings | None = None  # readings at the current step
         self._flow_now: tuple[np.ndarray, np.ndarray] | None = None  # flow there (x, y)
 
@@ -115,18 +126,29 @@ class NavigationCore:
     def position(self) -> np.ndarray:
         return np.stack([self.x, self.y], axis=1)
 
+    def _columns(self) -> None:
+        # each parameter as a contiguous (N,) array, kept beside episodes.params (updated at
+        # every start): the flow and the readings take them at every step
+        p = self.episodes.params
+        cols = tuple(np.ascontiguousarray(p[:, i]) for i in range(p.shape[1]))
+        self._params = cols if cols else None
+        self._named = dict(zip(self.flow.param_names, cols))
+
     @property
     def params(self) -> tuple[np.ndarray, ...] | None:
-        ep = self.episodes
-        return (ep.A, ep.eps, ep.omega) if self.flow.param_names else None
+        """The flow's parameters as its interface takes them: one (N,) array per name."""
+        return self._params
+
+    def named_params(self) -> dict[str, np.ndarray]:
+        return self._named
 
     def readings(self) -> Readings:
         ep, t = self.episodes, self.t
         ff = self.flow.fields(self.x, self.y, t, self.params)
         self._flow_now = (ff.vx, ff.vy)
+        params = self.named_params()
         return Readings(t, self.position, ep.goal,
-                        read_sensors(self.x, self.y, t, ep.A, ep.eps, ep.omega, ff),
-                        ep.A, ep.eps, ep.omega)
+                        read_sensors(self.x, self.y, t, params, ff), params)
 
     def sensed(self, r: Readings) -> Readings:
         """The readings as the sensors report them (the physics keeps the exact ones)."""
@@ -134,14 +156,13 @@ class NavigationCore:
 
     def start(self, episodes: Episodes, mask: np.ndarray) -> np.ndarray:
         """Begin `episodes` (one per True in mask) in those slots; returns all observations."""
-        A, eps, omega = episodes.A, episodes.eps, episodes.omega
-        if not self.flow.param_names:
-            A = eps = omega = np.full(len(episodes), np.nan)
+        params = episodes.params[:, :len(self.flow.param_names)]
         # (Episodes defines __len__, which NamedTuple._replace trips on)
         episodes = Episodes(self.flow.place(episodes.start), self.flow.place(episodes.goal),
-                            A, eps, omega)
+                            params)
         for field, new in zip(self.episodes, episodes):
             field[mask] = new
+        self._columns()
         self.x[mask] = episodes.start[:, 0]
         self.y[mask] = episodes.start[:, 1]
         self.k[mask] = 0
@@ -174,12 +195,13 @@ def _episode_of(rng: np.random.Generator, preset: Preset, options: Mapping | Non
         return draw_episode(rng, preset)
     if 'episodes' in options:
         eps_all: Episodes = options['episodes']
-        rng.random(7)  # keep the stream aligned with unpinned draws
+        rng.random(4 + max(UNIFORMS - 4, len(preset.params)))  # aligned with unpinned draws
         return eps_all.select(slice(i or 0, (i or 0) + 1))
     pinned = {}
     for key, value in options.items():
-        if key not in PIN_KEYS:
-            raise ValueError(f'unknown reset option {key!r}; allowed: {PIN_KEYS + ("episodes",)}')
+        if key not in preset.pin_keys:
+            raise ValueError(f'unknown reset option {key!r}; allowed: '
+                             f'{preset.pin_keys + ("episodes",)}')
         v = np.asarray(value, dtype=np.float64)
         per_env = (v.ndim == 2) if key in ('start', 'goal') else (v.ndim == 1)
         pinned[key] = v[i] if (per_env and i is not None) else value
@@ -193,7 +215,7 @@ def observation_bounds(spec: ObservationSpec, preset: Preset, horizon: int,
     preset's parameter ranges. Sensors without a registered bound, and every sensor in a
     flow other than the double gyre, are unbounded."""
     low, high = [], []
-    A_max, eps_max = preset.A[1], preset.eps[1]
+    ranges = preset.ranges
     closed_form = flow is None or isinstance(flow, DoubleGyre)
     x0, x1, y0, y1 = (0.0, DOMAIN_X, 0.0, DOMAIN_Y) if flow is None else flow.domain
     for name in spec.feature_names():
@@ -201,7 +223,7 @@ def observation_bounds(spec: ObservationSpec, preset: Preset, horizon: int,
         if sensor is not None:
             channel = sensor.features.index(name.split('[', 1)[0])
             bound = BOUNDS.get(sensor.name)
-            b = float(bound(A_max, eps_max)[channel]) if bound and closed_form else np.inf
+            b = float(bound(ranges)[channel]) if bound and closed_form else np.inf
             lo, hi = -b, b
         elif name == 't':
             lo, hi = 0.0, horizon * dt
@@ -210,7 +232,7 @@ def observation_bounds(spec: ObservationSpec, preset: Preset, horizon: int,
         elif name == 'd_y':
             lo, hi = -(y1 - y0), y1 - y0
         else:  # a flow parameter
-            lo, hi = getattr(preset, name)
+            lo, hi = ranges[name]
         low.append(lo), high.append(hi)
     low, high = np.asarray(low), np.asarray(high)
     pad = 1e-6 * np.maximum(np.abs(low), np.abs(high)) + 1e-9  # float32 rounding
@@ -249,7 +271,8 @@ class DoubleGyreNavEnv(gym.Env):
     ## Starting state
     Start and goal uniform in [0.1, 1.9] x [0.1, 0.9], omega ~ U[0.5, 2 pi/3], and by
     preset: `paper` A = 0.1, eps ~ U[0, 0.5]; `paper-literal` A ~ U[0, 0.5], eps = 0.1.
-    `reset(options=...)` pins any of start, goal, A, eps, omega; `ranges` changes the draws.
+    `reset(options=...)` pins any of start, goal, A, eps, omega (the flow's parameters by
+    name); `ranges` changes the draws. The reset info holds start, goal and the parameters.
 
     ## Episode end
     Truncated after `horizon` (800) steps, never terminated (the task is to keep station).
@@ -262,8 +285,9 @@ class DoubleGyreNavEnv(gym.Env):
     a TypeError. render_mode 'rgb_array': render() returns a (200, 400, 3) uint8 frame of the
     vorticity field, the target circle, the trail and the robot. `flow`: another flow than
     the double gyre (a gyre_sim.flows.Flow, or the path of a CF NetCDF / Zarr file): the same
-    task in it, starts and goals mapped onto its domain, A, eps and omega NaN where it has no
-    parameters (with_params is then refused); its sensor bounds are infinite.
+    task in it, starts and goals mapped onto its domain, its own parameters (reset info and
+    options by name; none in a flow from data, where with_params is refused); its sensor
+    bounds are infinite.
 
     ## Version history
     v0: the paper's task; DoubleGyreNavVectorEnv is its vector form (same draws and
@@ -286,12 +310,9 @@ class DoubleGyreNavEnv(gym.Env):
         self.spec_obs = make_spec(observation, memory, with_params, self.preset)
         self.core = NavigationCore(1, self.spec_obs, self.preset, dt, horizon, integrator,
                                    flow=flow)
-        if render_mode is not None and not isinstance(self.core.flow, DoubleGyre):
-            raise ValueError(f'render_mode {render_mode!r}: frames draw the double gyre only, '
-                             f'not flow {self.core.flow.flow_id}')
         self.normalize = bool(normalize)
         self.observation_loc, self.observation_scale = normalisation(
-            self.spec_obs, self.preset.A[1], self.preset.eps[1], horizon * dt)
+            self.spec_obs, self.preset.strength, self.preset.param_normalisation, horizon * dt)
         low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt, self.core.flow)
         if self.normalize:
             low = (low - self.observation_loc) / self.observation_scale
@@ -317,8 +338,8 @@ class DoubleGyreNavEnv(gym.Env):
 
     def _info_start(self) -> dict[str, Any]:
         ep = self.core.episodes
-        return {'start': ep.start[0].copy(), 'goal': ep.goal[0].copy(), 'A': float(ep.A[0]),
-                'eps': float(ep.eps[0]), 'omega': float(ep.omega[0])}
+        return {'start': ep.start[0].copy(), 'goal': ep.goal[0].copy(),
+                **{n: float(v[0]) for n, v in self.core.named_params().items()}}
 
     def step(self, action):
         if self._needs_reset:
@@ -346,8 +367,8 @@ class DoubleGyreNavEnv(gym.Env):
             raise RuntimeError('render() before reset()')
         from gyre_sim.render import frame  # noqa: PLC0415 - matplotlib's colour map
         ep = self.core.episodes
-        return frame(float(self.core.t[0]), float(ep.A[0]), float(ep.eps[0]),
-                     float(ep.omega[0]), ep.goal[0], np.stack(self._trail))
+        return frame(self.core.flow, float(self.core.t[0]), ep.params[0], ep.goal[0],
+                     np.stack(self._trail))
 
 
 def _preset(preset: str | Preset, ranges: Mapping[str, tuple[float, float]] | None) -> Preset:
@@ -356,9 +377,9 @@ def _preset(preset: str | Preset, ranges: Mapping[str, tuple[float, float]] | No
         return base
     if not isinstance(ranges, Mapping):
         raise TypeError(f'ranges must map range names to (low, high), got {ranges!r}')
-    unknown = sorted(set(ranges) - set(RANGE_KEYS))
+    unknown = sorted(set(ranges) - set(base.range_keys))
     if unknown:
-        raise TypeError(f'unknown ranges {unknown}; the preset has {list(RANGE_KEYS)}')
+        raise TypeError(f'unknown ranges {unknown}; the preset has {list(base.range_keys)}')
     return base.with_ranges(**ranges)
 
 
@@ -423,8 +444,8 @@ class DoubleGyreNavVectorEnv(VectorEnv):
 
     def _info_start(self) -> dict[str, Any]:
         ep = self.core.episodes
-        return {'start': ep.start.copy(), 'goal': ep.goal.copy(), 'A': ep.A.copy(),
-                'eps': ep.eps.copy(), 'omega': ep.omega.copy()}
+        return {'start': ep.start.copy(), 'goal': ep.goal.copy(),
+                **{n: v.copy() for n, v in self.core.named_params().items()}}
 
     def get_state(self) -> tuple[list[dict], Episodes]:
         """The bit-generator states of the envs' episode streams and the episodes they run:

@@ -1,4 +1,5 @@
-"""Episode draws: start, goal and flow parameters under a preset (docs/design.md, Physics).
+"""Episode draws: start, goal and the flow's parameters under a preset (docs/design.md,
+Physics).
 
 A preset fixes the ranges; every draw comes from a numpy Generator, so a seed reproduces the
 same episodes in any process. Held-out evaluation sets live in a seed space of their own (a
@@ -15,39 +16,46 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
+from gyre_sim.flows import FLOWS, Flow
+from gyre_sim.flows.double_gyre import PRESETS as DOUBLE_GYRE_PRESETS
 
 HELDOUT_TAG = 0x67797265  # 'gyre': first entropy word of every held-out episode stream
 
 
-A_MAX = 10.0
-"""The largest flow amplitude an episode may draw (m^2/s: a top speed of 31 m/s, 150x the
-robot's), so that every reading stays finite."""
-OMEGA_MAX = 100.0
-"""The largest angular frequency (rad/s) an episode may draw."""
-RANGE_KEYS = ('start_x', 'start_y', 'goal_x', 'goal_y', 'A', 'eps', 'omega')
-"""The drawn quantities of an episode, each a (low, high) range of a Preset."""
+TASK_RANGE_KEYS = ('start_x', 'start_y', 'goal_x', 'goal_y')
+"""The drawn quantities of every episode; a preset adds one range per flow parameter."""
+UNIFORMS = 7
+"""Uniforms one draw consumes: 4 for start and goal, one per flow parameter and at least 3
+(the double gyre's), pinned or not, so that pinning a value does not shift the others' draws
+and every flow's episodes have the same starts and goals for the same stream."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Preset:
-    """Ranges of one episode distribution; each range is (low, high), low == high pins it."""
+    """One episode distribution: ranges (low, high) of the start, the goal and each
+    parameter of its flow (low == high pins it), and the parameters an agent "with
+    parameters" observes. The double gyre's presets (`paper`, `paper-literal`) come from
+    gyre_sim.flows.double_gyre; a flow without parameters uses a preset's starts and goals."""
 
     name: str
     start_x: tuple[float, float] = (0.1, 1.9)
     start_y: tuple[float, float] = (0.1, 0.9)
     goal_x: tuple[float, float] = (0.1, 1.9)
     goal_y: tuple[float, float] = (0.1, 0.9)
-    A: tuple[float, float] = (0.1, 0.1)
-    eps: tuple[float, float] = (0.0, 0.5)
-    omega: tuple[float, float] = (0.5, 2.0 * math.pi / 3.0)
-    varied: str = 'eps'
-    """The randomised amplitude that parameter-aware agents observe beside omega."""
+    params: tuple[tuple[str, tuple[float, float]], ...] = ()
+    """(name, (low, high)) per parameter, in the flow's order."""
+    observed: tuple[str, ...] = ()
+    """The parameters observations with parameters append, in order."""
+    flow: str = 'double_gyre'
+    """The flow whose parameters `params` are (a registered flow: gyre_sim.flows.FLOWS)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, 'params', tuple((str(n), (float(lo), float(hi)))
+                                                 for n, (lo, hi) in self.params))
+        object.__setattr__(self, 'observed', tuple(self.observed))
         bounds = {'start_x': DOMAIN_X, 'goal_x': DOMAIN_X, 'start_y': DOMAIN_Y,
                   'goal_y': DOMAIN_Y}
-        for name in RANGE_KEYS:
-            lo, hi = getattr(self, name)
+        for name, (lo, hi) in self.ranges.items():
             if not (math.isfinite(lo) and math.isfinite(hi)):
                 raise ValueError(f'preset {self.name!r}: range {name}={lo, hi} is not finite')
             if lo > hi:
@@ -55,29 +63,83 @@ class Preset:
             if name in bounds and (lo < 0.0 or hi > bounds[name]):
                 raise ValueError(f'preset {self.name!r}: range {name}={lo, hi} leaves the '
                                  f'domain [0, {bounds[name]}]')
-        if self.A[0] < 0.0 or self.A[1] > A_MAX:
-            raise ValueError(f'preset {self.name!r}: A must lie in [0, {A_MAX}], got range '
-                             f'{self.A}')
-        if self.eps[0] < 0.0 or self.eps[1] > 0.5:
-            # f(x) = a x^2 + (1 - 2a) x maps [0, 2] onto itself only for |a| <= 1/2.
-            raise ValueError(f'preset {self.name!r}: eps must lie in [0, 0.5], got {self.eps}')
-        if self.omega[0] < 0.0 or self.omega[1] > OMEGA_MAX:
-            raise ValueError(f'preset {self.name!r}: omega must lie in [0, {OMEGA_MAX}], got '
-                             f'{self.omega}')
-        if self.varied not in ('A', 'eps'):
-            raise ValueError(f"preset {self.name!r}: varied must be 'A' or 'eps'")
+        if self.params:
+            if self.flow not in FLOWS:
+                raise ValueError(f'preset {self.name!r}: unknown flow {self.flow!r} for its '
+                                 f'parameters; choose one of {sorted(FLOWS)}')
+            flow = self.flow_model()
+            if self.param_names != flow.param_names:
+                raise ValueError(f'preset {self.name!r}: flow {self.flow} takes parameters '
+                                 f'{list(flow.param_names)}, got {list(self.param_names)}')
+            for name, (lo, hi) in self.params:
+                flow.check_param(name, lo, hi, f'preset {self.name!r}')
+        unknown = [n for n in self.observed if n not in self.param_names]
+        if unknown:
+            raise ValueError(f'preset {self.name!r}: observes {unknown}, which it does not '
+                             f'draw ({list(self.param_names)})')
+
+    def flow_model(self) -> Flow:
+        return FLOWS[self.flow]()
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.params)
+
+    @property
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        """Every drawn quantity's (low, high): the task's four, then the parameters."""
+        return {**{k: getattr(self, k) for k in TASK_RANGE_KEYS}, **dict(self.params)}
+
+    @property
+    def range_keys(self) -> tuple[str, ...]:
+        return TASK_RANGE_KEYS + self.param_names
+
+    @property
+    def pin_keys(self) -> tuple[str, ...]:
+        """What reset options may pin: start, goal and each parameter."""
+        return ('start', 'goal') + self.param_names
+
+    @property
+    def strength(self) -> float:
+        """The sensor table's normalisation argument for this preset (the double gyre: its
+        largest amplitude); a preset without parameters has the `paper` preset's."""
+        if not self.params:
+            return PRESETS['paper'].strength
+        return self.flow_model().strength(dict(self.params))
+
+    def param_normalisation(self, name: str) -> tuple[float, float]:
+        """(loc, scale) of an observed parameter under this preset."""
+        return self.flow_model().param_normalisation(name, *dict(self.params)[name])
 
     def with_ranges(self, **ranges: tuple[float, float]) -> 'Preset':
-        """A copy with some ranges replaced (validated)."""
-        return dataclasses.replace(self, **{k: tuple(map(float, v)) for k, v in ranges.items()})
+        """A copy with some ranges replaced (validated): task keys and parameter names."""
+        unknown = set(ranges) - set(self.range_keys)
+        if unknown:
+            raise ValueError(f'preset {self.name!r}: unknown range(s) {sorted(unknown)}; '
+                             f'allowed: {list(self.range_keys)}')
+        ranges = {k: tuple(map(float, v)) for k, v in ranges.items()}
+        params = tuple((n, ranges.get(n, r)) for n, r in self.params)
+        return dataclasses.replace(self, params=params, **{k: v for k, v in ranges.items()
+                                                           if k in TASK_RANGE_KEYS})
 
 
 PRESETS: dict[str, Preset] = {
-    # The published code of the paper's group: A fixed, the oscillation amplitude eps random.
-    'paper': Preset('paper', A=(0.1, 0.1), eps=(0.0, 0.5), varied='eps'),
-    # The paper's text read literally: A in [0, 0.5], eps fixed at 0.1.
-    'paper-literal': Preset('paper-literal', A=(0.0, 0.5), eps=(0.1, 0.1), varied='A'),
-}
+    name: Preset(name, params=tuple(p['params'].items()), observed=p['observed'])
+    for name, p in DOUBLE_GYRE_PRESETS.items()}
+
+
+def register_preset(preset: Preset) -> Preset:
+    """Make a preset choosable by its name (sim_node's preset, gyre's --preset in-process)."""
+    if preset.name in PRESETS:
+        raise ValueError(f'preset {preset.name!r} is registered already')
+    PRESETS[preset.name] = preset
+    return preset
+
+
+def unregister_preset(name: str) -> None:
+    if name in DOUBLE_GYRE_PRESETS:
+        raise ValueError(f'preset {name!r} is the double gyre\'s and cannot be unregistered')
+    PRESETS.pop(name, None)
 
 
 def get_preset(name: str | Preset) -> Preset:
@@ -90,16 +152,15 @@ def get_preset(name: str | Preset) -> Preset:
 
 
 class Episodes(NamedTuple):
-    """N episodes as arrays: start and goal (N, 2), A, eps, omega (N,), all float64."""
+    """N episodes as arrays: start and goal (N, 2), the flow parameters (N, P) in the
+    preset's (and its flow's) order, all float64."""
 
     start: np.ndarray
     goal: np.ndarray
-    A: np.ndarray
-    eps: np.ndarray
-    omega: np.ndarray
+    params: np.ndarray
 
     def __len__(self) -> int:  # type: ignore[override]
-        return self.A.shape[0]
+        return self.start.shape[0]
 
     def select(self, idx) -> 'Episodes':
         return Episodes(*(np.asarray(f)[idx] for f in self))
@@ -108,8 +169,14 @@ class Episodes(NamedTuple):
     def concatenate(parts: list['Episodes']) -> 'Episodes':
         return Episodes(*(np.concatenate(fs) for fs in zip(*parts)))
 
-
-PIN_KEYS = ('start', 'goal', 'A', 'eps', 'omega')
+    @staticmethod
+    def from_arrays(arrays) -> 'Episodes':
+        """Episodes from their arrays as saved (a train state's); states of earlier builds
+        saved each of the double gyre's three parameters as an array of its own."""
+        arrays = [np.asarray(a) for a in arrays]
+        if len(arrays) == 5:
+            return Episodes(arrays[0], arrays[1], np.stack(arrays[2:], axis=1))
+        return Episodes(*arrays)
 
 
 def _check_point(name: str, value) -> np.ndarray:
@@ -121,50 +188,42 @@ def _check_point(name: str, value) -> np.ndarray:
     return p
 
 
-def _check_scalar(name: str, value) -> float:
+def _check_scalar(preset: Preset, name: str, value) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
         raise ValueError(f'pinned {name} must be a number, got {value!r}') from None
     if not math.isfinite(v):
         raise ValueError(f'pinned {name} must be finite, got {v}')
-    if name == 'A' and v < 0.0:
-        raise ValueError(f'pinned A must be >= 0, got {v}')
-    if name == 'eps' and not 0.0 <= v <= 0.5:
-        raise ValueError(f'pinned eps must lie in [0, 0.5], got {v}')
-    if name == 'omega' and v < 0.0:
-        raise ValueError(f'pinned omega must be >= 0, got {v}')
+    preset.flow_model().check_param(name, v, v, 'pinned')
     return v
 
 
 def draw_episode(rng: np.random.Generator, preset: Preset,
                  pinned: Mapping[str, object] | None = None) -> Episodes:
-    """One episode (N = 1) drawn from rng; keys of `pinned` (PIN_KEYS) override the draw.
-
-    Always consumes the same seven uniforms, pinned or not, so pinning one value does not
-    shift the draws of the others.
-    """
-    u = rng.random(7)
+    """One episode (N = 1) drawn from rng; keys of `pinned` (preset.pin_keys) override the
+    draw. Always consumes the same uniforms (UNIFORMS), pinned or not."""
     p = preset
+    u = rng.random(4 + max(UNIFORMS - 4, len(p.params)))
 
     def lerp(r, w):
         return r[0] + w * (r[1] - r[0])
 
     start = np.array([lerp(p.start_x, u[0]), lerp(p.start_y, u[1])])
     goal = np.array([lerp(p.goal_x, u[2]), lerp(p.goal_y, u[3])])
-    A, eps, omega = lerp(p.A, u[4]), lerp(p.eps, u[5]), lerp(p.omega, u[6])
+    values = [lerp(r, w) for (_, r), w in zip(p.params, u[4:])]
     if pinned:
-        unknown = set(pinned) - set(PIN_KEYS)
+        unknown = set(pinned) - set(p.pin_keys)
         if unknown:
-            raise ValueError(f'unknown reset option(s) {sorted(unknown)}; allowed: {PIN_KEYS}')
+            raise ValueError(f'unknown reset option(s) {sorted(unknown)}; allowed: '
+                             f'{p.pin_keys}')
         if 'start' in pinned:
             start = _check_point('start', pinned['start'])
         if 'goal' in pinned:
             goal = _check_point('goal', pinned['goal'])
-        A = _check_scalar('A', pinned.get('A', A))
-        eps = _check_scalar('eps', pinned.get('eps', eps))
-        omega = _check_scalar('omega', pinned.get('omega', omega))
-    return Episodes(start[None], goal[None], np.array([A]), np.array([eps]), np.array([omega]))
+        values = [_check_scalar(p, n, pinned[n]) if n in pinned else v
+                  for n, v in zip(p.param_names, values)]
+    return Episodes(start[None], goal[None], np.array([values], dtype=np.float64))
 
 
 def heldout_episodes(n: int, preset: str | Preset = 'paper', name: str = 'test') -> Episodes:

@@ -12,8 +12,8 @@ and every step is scored with the env's reward (gyre_sim.reward), so the planner
 return it is evaluated on. Commands respect the 0.2 m/s per-component saturation by
 construction (samples clipped).
 
-It acts on raw readings (position, time, goal, A, eps, omega), not on an observation vector:
-`uses_readings = True`, `act_readings(readings)`; the evaluator and policy_node pass them.
+It acts on raw readings (position, time, goal, the flow's parameters), not on an observation
+vector: `uses_readings = True`, `act_readings(readings)`; the evaluator and policy_node pass them.
 Its model is a gyre_sim.flows.Flow (the double gyre unless `use_flow` names another, as the
 evaluator does for the flow it runs), stepped by the flow's own integrator.
 """
@@ -76,18 +76,19 @@ class OracleConfig:
         return self.block / self.dt
 
 
-def rollout_costs(x0: np.ndarray, t0: np.ndarray, goal: np.ndarray, A, eps, omega,
+def rollout_costs(x0: np.ndarray, t0: np.ndarray, goal: np.ndarray, params,
                   u: np.ndarray, cfg: OracleConfig, flow: Flow | None = None) -> np.ndarray:
     """Cost (minus the reward summed over the rollout) of command sequences u (N, S, B, 2)
-    from positions x0 (N, 2) at times t0 (N,) in `flow` (None: the double gyre): (N, S),
-    lower is better."""
+    from positions x0 (N, 2) at times t0 (N,) in `flow` (None: the double gyre) with the
+    episodes' flow parameters (one (N,) array per name of flow.param_names, or None):
+    (N, S), lower is better."""
     flow = DoubleGyre() if flow is None else flow
     n, s, b, _ = u.shape
     x = np.broadcast_to(x0[:, None, 0], (n, s)).copy()
     y = np.broadcast_to(x0[:, None, 1], (n, s)).copy()
     t = np.broadcast_to(t0[:, None], (n, s))
     params = tuple(np.broadcast_to(np.asarray(p, dtype=np.float64)[:, None], (n, s))
-                   for p in (A, eps, omega)) if flow.param_names else None
+                   for p in params) if flow.param_names else None
     g = np.broadcast_to(goal[:, None, :], (n, s, 2))
     h = cfg.block / cfg.substeps
     # each substep stands for h / dt control steps of the reward (1 with the default)
@@ -143,8 +144,8 @@ class Oracle(ReadingsController):
     def _cem(self, r: Readings, idx: np.ndarray, mean: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         std = np.full_like(mean, cfg.init_std)
-        args = (r.position[idx], np.asarray(r.t, dtype=np.float64)[idx], r.goal[idx],
-                r.A[idx], r.eps[idx], r.omega[idx])
+        params = [r.params[n][idx] for n in self.flow.param_names]
+        args = (r.position[idx], np.asarray(r.t, dtype=np.float64)[idx], r.goal[idx], params)
         best_u = mean.copy()
         best_c = rollout_costs(*args, mean[:, None], cfg, self.flow)[:, 0]
         rows = np.arange(len(idx))[:, None]

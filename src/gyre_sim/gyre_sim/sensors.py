@@ -1,14 +1,14 @@
 """The flow-model side of the sensor table (gyre_agent.contract.sensors): the function that
 produces each sensor's reading from the flow, and sensor noise.
 
-A reading function maps robot positions and the flow at them, (x, y, t, A, eps, omega) as
-(N,) arrays and their FlowFields (velocity and vorticity, computed once per step for the
-integrator anyway), to an (N, channels) array. Registering a sensor is one row in the
+A reading function maps robot positions and times (x, y, t as (N,) arrays), the episodes'
+flow parameters (name -> (N,) array; empty in a flow without them) and the FlowFields at the
+robots (velocity and vorticity, computed once per step for the integrator anyway) to an
+(N, channels) array. Registering a sensor is one row in the
 contract's table plus one register_reading() here (docs/recipes.md).
 """
 from __future__ import annotations
 
-import math
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -16,11 +16,13 @@ import numpy as np
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import SENSORS
 from gyre_sim.flow import FlowFields
+from gyre_sim.flows.double_gyre import velocity_bound, vorticity_bound
 
-ReadingFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                            np.ndarray, FlowFields], np.ndarray]
-BoundFunction = Callable[[float, float], Sequence[float]]
-"""(largest A, largest eps) of a preset -> the largest |reading| per channel."""
+ReadingFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, Mapping[str, np.ndarray],
+                            FlowFields], np.ndarray]
+BoundFunction = Callable[[Mapping[str, tuple[float, float]]], Sequence[float]]
+"""A preset's ranges (name -> (low, high)) -> the largest |reading| per channel in the
+double gyre (the closed form's bound; other flows' readings are unbounded)."""
 READERS: dict[str, ReadingFunction] = {}
 BOUNDS: dict[str, BoundFunction] = {}
 NOISE_STREAM = 0x6E6F6973  # 'nois': second entropy word of every sensor-noise stream
@@ -39,18 +41,14 @@ def unregister_reading(name: str) -> None:
     BOUNDS.pop(name, None)
 
 
-def _vorticity_bound(A: float, eps: float) -> list[float]:
-    # |zeta| <= pi^2 A (f'^2 + 1) + 2 a pi A with |f'| = |2 a x + 1 - 2a| <= 1 + 2 eps
-    return [math.pi ** 2 * A * ((1 + 2 * eps) ** 2 + 1) + 2 * eps * math.pi * A]
+register_reading('velocity', lambda x, y, t, params, ff: np.stack([ff.vx, ff.vy], 1),
+                 velocity_bound)
+register_reading('vorticity', lambda x, y, t, params, ff: ff.vorticity[:, None],
+                 vorticity_bound)
 
 
-register_reading('velocity', lambda x, y, t, A, eps, omega, ff: np.stack([ff.vx, ff.vy], 1),
-                 lambda A, eps: [math.pi * A, math.pi * A * (1 + 2 * eps)])
-register_reading('vorticity', lambda x, y, t, A, eps, omega, ff: ff.vorticity[:, None],
-                 _vorticity_bound)
-
-
-def read_sensors(x, y, t, A, eps, omega, ff: FlowFields) -> dict[str, np.ndarray]:
+def read_sensors(x, y, t, params: Mapping[str, np.ndarray],
+                 ff: FlowFields) -> dict[str, np.ndarray]:
     """Every sensor of the table at the robots: name -> (N, channels)."""
     out = {}
     for name, sensor in SENSORS.items():
@@ -58,7 +56,7 @@ def read_sensors(x, y, t, A, eps, omega, ff: FlowFields) -> dict[str, np.ndarray
         if fn is None:
             raise LookupError(f'sensor {name!r} is in the sensor table but gyre_sim has no '
                               'reading function for it (gyre_sim.sensors.register_reading)')
-        value = np.asarray(fn(x, y, t, A, eps, omega, ff), dtype=np.float64)
+        value = np.asarray(fn(x, y, t, params, ff), dtype=np.float64)
         out[name] = value.reshape(len(x), sensor.channels)
     return out
 

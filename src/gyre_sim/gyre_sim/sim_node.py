@@ -45,10 +45,15 @@ from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import DT, HORIZON
 from gyre_agent.contract.sensors import SENSORS
 from gyre_sim.dynamics import INTEGRATORS
-from gyre_sim.episodes import PRESETS, RANGE_KEYS
+from gyre_sim.episodes import PRESETS, TASK_RANGE_KEYS
+from gyre_sim.flows import FLOWS
 from gyre_sim.simulator import MODES, SimConfig, Simulator
 
 NAN = float('nan')
+FLOW_PARAMS = [(name, flow.param_descriptions[name], flow.param_bounds[name])
+               for flow in FLOWS.values() for name in flow.param_names]
+"""(name, description, bounds) of every parameter a preset's flow draws: one pin each."""
+RANGE_KEYS = TASK_RANGE_KEYS + tuple(name for name, _, _ in FLOW_PARAMS)
 
 
 TABLE = ParamTable([
@@ -64,12 +69,8 @@ TABLE = ParamTable([
           choices=tuple(sorted(PRESETS))),
     Param('start', 'floats', [NAN], 'pinned start [x, y] in m; [nan] draws it', nan=True),
     Param('goal', 'floats', [NAN], 'pinned goal [x, y] in m; [nan] draws it', nan=True),
-    Param('A', 'float', NAN, 'pinned flow amplitude A (m^2/s); nan draws it', low=0.0,
-          high=10.0, nan=True),
-    Param('eps', 'float', NAN, 'pinned oscillation amplitude eps; nan draws it', low=0.0,
-          high=0.5, nan=True),
-    Param('omega', 'float', NAN, 'pinned angular frequency omega (rad/s); nan draws it',
-          low=0.0, high=100.0, nan=True),
+    *[Param(name, 'float', NAN, f'pinned {desc}; nan draws it', low=lo, high=hi, nan=True)
+      for name, desc, (lo, hi) in FLOW_PARAMS],
     *[Param(f'ranges.{k}', 'floats', [NAN], f"range [low, high] of {k}; [nan] keeps the "
             "preset's", nan=True) for k in RANGE_KEYS],
     Param('flow', 'str', 'double_gyre', 'the flow: double_gyre, or the path of a CF NetCDF / '
@@ -129,7 +130,7 @@ def config_from(raw: dict) -> SimConfig:
             if len(v) != 2:
                 raise ValueError(f'parameter {key} must be [x, y], got {v}')
             pinned.append((key, (v[0], v[1])))
-    for key in ('A', 'eps', 'omega'):
+    for key, _, _ in FLOW_PARAMS:
         if not math.isnan(values[key]):
             pinned.append((key, values[key]))
     ranges = []

@@ -25,7 +25,7 @@ from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.env import NavigationCore, check_actions
 from gyre_sim.flows import load_flow
-from gyre_sim.episodes import PIN_KEYS, RANGE_KEYS, Episodes, draw_episode, get_preset
+from gyre_sim.episodes import Episodes, draw_episode, get_preset
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
 
 MODES = ('lockstep', 'realtime')
@@ -73,12 +73,13 @@ class SimConfig:
         check_noise(dict(self.sensor_noise))
         if not (self.cmd_timeout > 0):
             raise ValueError(f'cmd_timeout must be > 0, got {self.cmd_timeout}')
+        base = get_preset(self.preset)
         for key, _ in self.pinned:
-            if key not in PIN_KEYS:
-                raise ValueError(f'unknown pinned key {key!r}; allowed {PIN_KEYS}')
+            if key not in base.pin_keys:
+                raise ValueError(f'unknown pinned key {key!r}; allowed {base.pin_keys}')
         for key, _ in self.ranges:
-            if key not in RANGE_KEYS:
-                raise ValueError(f'unknown range {key!r}; allowed {RANGE_KEYS}')
+            if key not in base.range_keys:
+                raise ValueError(f'unknown range {key!r}; allowed {base.range_keys}')
         # validates preset name, ranges and pins (raises ValueError naming the problem)
         preset = self.preset_obj()
         draw_episode(np.random.default_rng(0), preset, dict(self.pinned))
@@ -149,7 +150,7 @@ class Simulator:
         if cfg.robots != self.cfg.robots:
             raise ValueError('the fleet cannot change while the simulator runs')
         if cfg.flow != self.cfg.flow:
-            self.core.flow = load_flow(cfg.flow)
+            raise ValueError('the flow cannot change while the simulator runs')
         self.cfg = cfg
         self.preset = cfg.preset_obj()
         self.core.preset = self.preset
@@ -178,8 +179,7 @@ class Simulator:
         pinned = dict(self.cfg.pinned)
         drawn = Episodes.concatenate([draw_episode(self.rng, self.preset, pinned)
                                       for _ in range(self.n)])
-        n = self.n
-        return Episodes(drawn.start, drawn.goal, *(np.full(n, f[0]) for f in drawn[2:]))
+        return Episodes(drawn.start, drawn.goal, np.repeat(drawn.params[:1], self.n, axis=0))
 
     def begin_episode(self) -> EpisodeInfo:
         """Start the next episode of every robot; returns robot 0's record."""
@@ -191,12 +191,11 @@ class Simulator:
         self.episode_index += 1
         flow = self.core.flow
         ep = self.core.episodes  # as placed in the flow's domain
-        A, eps, omega = (float(ep.A[0]), float(ep.eps[0]), float(ep.omega[0])) \
-            if flow.param_names else (0.0, 0.0, 0.0)
+        params = tuple((n, float(v)) for n, v in zip(flow.param_names, ep.params[0]))
         self.infos = [EpisodeInfo(
             index=self.episode_index, start_ns=self.next_start_ns, dt_ns=self.cfg.dt_ns,
             horizon=self.cfg.horizon, start=tuple(map(float, ep.start[i])),
-            goal=tuple(map(float, ep.goal[i])), A=A, eps=eps, omega=omega,
+            goal=tuple(map(float, ep.goal[i])), params=params,
             preset=self.preset.name, seed=self.cfg.seed, flow=flow.flow_id,
             flow_hash=flow.content_hash) for i in range(self.n)]
         self.next_start_ns = self.info.start_ns + (self.cfg.horizon + 1) * self.cfg.dt_ns
@@ -238,7 +237,7 @@ class Simulator:
         out = [(topics.EPISODE, codec.episode_msg(info)),
                (topics.GOAL, codec.goal_msg(info.start_ns, np.array(info.goal), frame_id))]
         if info.has_params:
-            out.append((topics.PARAMS, codec.flow_params_msg(info.A, info.eps, info.omega)))
+            out.append((topics.PARAMS, codec.flow_params_msg(info.params)))
         return out
 
     def ground_velocity_all(self) -> np.ndarray:
@@ -257,7 +256,7 @@ class Simulator:
                'return': float(totals[0]), 'distance_cost': float(totals[1]),
                'control_cost': float(totals[2]), 'hits': hits, 'success': success,
                'start': list(info.start), 'goal': list(info.goal),
-               'A': info.A, 'eps': info.eps, 'omega': info.omega, 'flow': info.flow}
+               **dict(info.params), 'flow': info.flow}
         if self.n > 1:
             out.update(robot=self.cfg.robots[robot], min_separation=self.min_separation)
         return out

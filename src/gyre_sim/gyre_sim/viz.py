@@ -33,7 +33,7 @@ from gyre_agent.contract.assembler import Step
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
 from gyre_sim.flows import DoubleGyre, Flow, load_flow
-from gyre_sim.render import colourise, flow_vorticity_limit, vorticity_limit
+from gyre_sim.render import colourise, vorticity_limit
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
 SIM_TIME = 'sim_time'
@@ -194,13 +194,9 @@ class EpisodeScene:
         self._refreshed_at = -np.inf
         self._due: list[int] = []  # steps whose refresh is not drawn yet
         self.flow = flow_of(info, config)
-        self.params = (info.A, info.eps, info.omega) if info.has_params else None
-        if self.flow is None:
-            self.limit = 1.0
-        elif info.has_params:
-            self.limit = vorticity_limit(info.A, info.eps, info.omega)
-        else:
-            self.limit = flow_vorticity_limit(self.flow, info.horizon * info.dt)
+        self.params = info.param_values if info.has_params else None
+        self.limit = 1.0 if self.flow is None else vorticity_limit(
+            self.flow, self.params, info.horizon * info.dt)
         nx = config.field_nx
         ny = max(nx * int(DOMAIN_Y) // int(DOMAIN_X), 2)
         self.shape = (ny, nx)
@@ -230,9 +226,9 @@ class EpisodeScene:
         bar = colourise(np.linspace(-self.limit, self.limit, 256)[None].repeat(12, 0),
                         self.limit)
         rec.log(f'{self.root}/legend/colour_bar', rr.Image(bar), static=True)
-        what = f'A = {info.A:.3f}, eps = {info.eps:.3f}, omega = {info.omega:.3f} rad/s' \
-            if info.has_params else f'flow {info.flow} ({info.flow_hash})' + \
-            ('' if self.flow is not None else ': not drawn (give the viz its file: flow)')
+        what = info.describe_params() if info.has_params else \
+            f'flow {info.flow} ({info.flow_hash})' + (
+                '' if self.flow is not None else ': not drawn (give the viz its file: flow)')
         rec.log(f'{self.root}/legend', rr.TextDocument(
             f'**Episode {info.index}** ({info.preset}, seed {info.seed})\n\n'
             f'{what}\n\n'
@@ -474,6 +470,13 @@ class Track:
         self.flush()
 
 
+def fleet_episode_key(info: EpisodeInfo) -> tuple:
+    """What robots' episode messages share when they are one fleet episode (one simulator's
+    draw): index, stamps, horizon, the flow and its parameters."""
+    return (info.index, info.start_ns, info.dt_ns, info.horizon, info.params, info.flow,
+            info.flow_hash)
+
+
 class FleetScenes:
     """The scenes that the loggers of several robots share: the robots of one fleet episode
     (the same stamps and flow) are one scene (root episode_NNNN), a track each; a robot in an
@@ -486,8 +489,7 @@ class FleetScenes:
 
     def scene(self, rec: rr.RecordingStream, info: EpisodeInfo, namespace: str,
               config: VizConfig) -> EpisodeScene:
-        key = (info.index, info.start_ns, info.dt_ns, info.horizon, info.A, info.eps,
-               info.omega, info.flow, info.flow_hash)
+        key = fleet_episode_key(info)
         scene = self.scenes.get(key)
         if scene is None:
             shared = episode_root(info.index)

@@ -9,7 +9,7 @@ from gyre_agent.observations import ObservationSpec
 from gyre_sim.env import AgentEnvs, DoubleGyreNavVectorEnv
 
 SPECS = [ObservationSpec('naive'), ObservationSpec('velocity_history', 3),
-         ObservationSpec('vorticity', 1, True, 'eps'),
+         ObservationSpec('vorticity', 1, True, ('eps', 'omega')),
          ObservationSpec('vorticity_history', 5)]
 N, HORIZON = 3, 12
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from gyre_sim import dynamics, flow
+from gyre_sim.flows import double_gyre
 
 
 def reference_step(x, y, t, ux, uy, A, eps, omega, dt, substeps=4000):
@@ -37,7 +38,7 @@ def interior_batch(n, A_hi, seed):
 def test_rk4_step_equals_textbook_rk4_of_the_same_step():
     # One substep of the fine reference is the textbook RK4 written from flow.velocity.
     x, y, t, u, A, eps, omega = interior_batch(256, 0.5, seed=0)
-    nx, ny = dynamics.step(x, y, t, u[:, 0], u[:, 1], A, eps, omega)
+    nx, ny = double_gyre.advance(x, y, t, u[:, 0], u[:, 1], A, eps, omega)
     rx, ry = reference_step(x, y, t, u[:, 0], u[:, 1], A, eps, omega, dynamics.DT, substeps=1)
     assert np.max(np.abs(nx - rx)) < 1e-13 and np.max(np.abs(ny - ry)) < 1e-13
 
@@ -49,7 +50,7 @@ def test_rk4_converges_to_fine_reference_at_fourth_order():
     A = np.full(64, 0.1)
     errs = {}
     for dt in (0.1, 0.05, 0.025):
-        nx, ny = dynamics.step(x, y, t, u[:, 0], u[:, 1], A, eps, omega, dt=dt)
+        nx, ny = double_gyre.advance(x, y, t, u[:, 0], u[:, 1], A, eps, omega, dt=dt)
         rx, ry = reference_step(x, y, t, u[:, 0], u[:, 1], A, eps, omega, dt)
         errs[dt] = np.max(np.hypot(nx - rx, ny - ry))
     assert errs[0.1] < 1e-6
@@ -66,12 +67,12 @@ def test_fine_reference_is_converged():
 
 def test_euler_step():
     x, y, t, u, A, eps, omega = interior_batch(16, 0.5, seed=2)
-    nx, ny = dynamics.step(x, y, t, u[:, 0], u[:, 1], A, eps, omega, integrator='euler')
+    nx, ny = double_gyre.advance(x, y, t, u[:, 0], u[:, 1], A, eps, omega, integrator='euler')
     vx, vy = flow.velocity(x, y, t, A, eps, omega)
     np.testing.assert_allclose(nx, np.clip(x + 0.1 * (vx + u[:, 0]), 0, 2), rtol=1e-15)
     np.testing.assert_allclose(ny, np.clip(y + 0.1 * (vy + u[:, 1]), 0, 1), rtol=1e-15)
     with pytest.raises(ValueError, match='integrator'):
-        dynamics.step(x, y, t, u[:, 0], u[:, 1], A, eps, omega, integrator='rk45')
+        double_gyre.advance(x, y, t, u[:, 0], u[:, 1], A, eps, omega, integrator='rk45')
 
 
 def test_at_rest_without_flow_and_command():
@@ -81,7 +82,7 @@ def test_at_rest_without_flow_and_command():
     for integrator in dynamics.INTEGRATORS:
         px, py = x, y
         for k in range(50):
-            px, py = dynamics.step(px, py, k * 0.1, z, z, z, rng.uniform(0, .5, 100),
+            px, py = double_gyre.advance(px, py, k * 0.1, z, z, z, rng.uniform(0, .5, 100),
                                    rng.uniform(.5, 2, 100), integrator=integrator)
         assert np.array_equal(px, x) and np.array_equal(py, y)
 
@@ -95,6 +96,6 @@ def test_saturation_and_clamping_hold_for_any_input():
     assert np.array_equal(s[inside], u[inside])
     x, y = rng.uniform(-0.1, 2.1, 10000), rng.uniform(-0.1, 1.1, 10000)
     A = rng.uniform(0, 5, 10000)
-    nx, ny = dynamics.step(x, y, rng.uniform(0, 80, 10000), s[:, 0], s[:, 1], A,
+    nx, ny = double_gyre.advance(x, y, rng.uniform(0, 80, 10000), s[:, 0], s[:, 1], A,
                            rng.uniform(0, .5, 10000), rng.uniform(.5, 2, 10000))
     assert nx.min() >= 0 and nx.max() <= 2 and ny.min() >= 0 and ny.max() <= 1

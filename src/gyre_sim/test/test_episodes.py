@@ -12,9 +12,7 @@ def test_draws_are_reproducible_and_in_range():
         rng = np.random.default_rng(0)
         eps = [draw_episode(rng, preset) for _ in range(2000)]
         start = np.concatenate([e.start for e in eps])
-        A = np.concatenate([e.A for e in eps])
-        e_ = np.concatenate([e.eps for e in eps])
-        om = np.concatenate([e.omega for e in eps])
+        A, e_, om = np.concatenate([e.params for e in eps]).T
         assert start[:, 0].min() >= 0.1 and start[:, 0].max() <= 1.9
         assert start[:, 1].min() >= 0.1 and start[:, 1].max() <= 0.9
         assert om.min() >= 0.5 and om.max() <= 2 * np.pi / 3
@@ -29,9 +27,9 @@ def test_pinning_does_not_shift_other_draws():
     free = draw_episode(np.random.default_rng(3), p)
     pinned = draw_episode(np.random.default_rng(3), p, {'start': (1.0, 0.5), 'A': 0.2})
     np.testing.assert_array_equal(pinned.start, [[1.0, 0.5]])
-    assert pinned.A[0] == 0.2
+    assert pinned.params[0, 0] == 0.2  # A
     np.testing.assert_array_equal(pinned.goal, free.goal)
-    assert pinned.omega[0] == free.omega[0] and pinned.eps[0] == free.eps[0]
+    np.testing.assert_array_equal(pinned.params[:, 1:], free.params[:, 1:])  # eps, omega
 
 
 def test_heldout_sets_are_fixed_and_distinct_from_training():
@@ -51,7 +49,7 @@ def test_heldout_sets_are_fixed_and_distinct_from_training():
     ({'start_x': (0.1, 2.5)}, 'leaves the domain'),
     ({'goal_y': (-0.1, 0.5)}, 'leaves the domain'),
     ({'eps': (0.0, 0.9)}, 'eps must lie'),
-    ({'A': (-1.0, 0.1)}, r'A must lie in \[0, 10.0\]'),
+    ({'A': (-1.0, 0.1)}, r'A must lie in \[0, 10\]'),
     ({'omega': (0.5, float('nan'))}, 'not finite'),
 ])
 def test_bad_ranges_rejected(ranges, match):

@@ -37,14 +37,14 @@ def test_episodes_in_a_flow_without_parameters(gridded_dg):
     from gyre_sim.episodes import get_preset
     env = DoubleGyreNavVectorEnv(4, 'velocity', flow=str(gridded_dg))
     obs, info = env.reset(seed=3)
-    assert np.isnan(info['A']).all() and obs.shape == (4, 4) and np.isfinite(obs).all()
+    assert 'A' not in info and obs.shape == (4, 4) and np.isfinite(obs).all()
     assert np.isinf(env.single_observation_space.high[2:]).all()
     ref = DoubleGyreNavVectorEnv(4, 'velocity')
     ref_obs, ref_info = ref.reset(seed=3)
     assert np.array_equal(info['start'], ref_info['start'])  # the same draws, paired
     with pytest.raises(ValueError, match='read the flow.s parameters, and flow gridded:dg.nc'):
-        NavigationCore(1, ObservationSpec('velocity', with_params=True), get_preset('paper'),
-                       flow=str(gridded_dg))
+        NavigationCore(1, ObservationSpec('velocity', with_params=True, params=('eps', 'omega')),
+                       get_preset('paper'), flow=str(gridded_dg))
 
 
 def test_walls_stop_robots_and_starts_move_off_them(tmp_path, gridded_dg):
@@ -180,7 +180,7 @@ def test_the_viz_draws_the_flow_an_episode_names(gridded_dg):
     from gyre_agent.contract.episode import EpisodeInfo
     from gyre_sim import viz
     g = GriddedFlow(gridded_dg)
-    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.5, 0.5), (1.5, 0.5), 0.0, 0.0, 0.0, 'paper',
+    info = EpisodeInfo(0, 0, 100_000_000, 800, (0.5, 0.5), (1.5, 0.5), (), 'paper',
                        0, flow=g.flow_id, flow_hash=g.content_hash)
     rec = rr.RecordingStream('gyre_test_flows')
     rec.memory_recording()

@@ -11,7 +11,7 @@ def test_episode_sequence_equals_env_resets():
     for e in range(3):
         info = sim.begin_episode()
         _, einfo = env.reset(seed=9 if e == 0 else None)
-        assert np.array_equal(info.start, einfo['start']) and info.A == einfo['A']
+        assert np.array_equal(info.start, einfo['start']) and dict(info.params)['A'] == einfo['A']
         assert info.start_ns == e * 801 * 10**8
 
 

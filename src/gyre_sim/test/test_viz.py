@@ -8,10 +8,12 @@ import rrd_reader  # tests/rrd_reader.py (conftest puts tests/ on the path)
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import render, viz
 from gyre_sim.flow import sample_grid
+from gyre_sim.flows import DoubleGyre
 from gyre_sim.reward import reward_terms
 
 INFO = EpisodeInfo(index=7, start_ns=5_000_000_000, dt_ns=100_000_000, horizon=40,
-                   start=(0.3, 0.4), goal=(0.35, 0.42), A=0.1, eps=0.3, omega=1.2,
+                   start=(0.3, 0.4), goal=(0.35, 0.42),
+                   params=(('A', 0.1), ('eps', 0.3), ('omega', 1.2)),
                    preset='paper', seed=1)
 
 
@@ -24,7 +26,7 @@ def test_colourise_is_a_diverging_map_clipped_at_the_limit():
 
 
 def test_vorticity_limit_bounds_the_field():
-    lim = render.vorticity_limit(0.1, 0.3, 1.2)
+    lim = render.vorticity_limit(DoubleGyre(), (0.1, 0.3, 1.2))
     for t in np.linspace(0, 20, 13):
         assert np.abs(sample_grid(t, 0.1, 0.3, 1.2, 201, 101).vorticity).max() <= lim * 1.02
 
@@ -119,7 +121,7 @@ def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
         for k in range(3):
             r = Readings(np.array([k * info.dt]), np.array([[0.5, 0.5]]), np.array([info.goal]),
                          {'velocity': np.zeros((1, 2)), 'vorticity': np.zeros((1, 1))},
-                         z + info.A, z + info.eps, z + info.omega)
+                         {n: z + v for n, v in info.params})
             logger.on_step(Step(info.start_ns + k * info.dt_ns, info, k, r))
     logger.finish()
     rec.disconnect()
@@ -149,10 +151,10 @@ def test_batched_refreshes_equal_the_field_drawn_at_their_own_times(tmp_path):
     assert len(tf) == len(ta) == 9 and list(tf) == list(ta)
     for t_ns, image, v, o in zip(tf, buf, vec, org):
         t = (t_ns - INFO.start_ns) / 1e9
-        ff = fields(scene._gx, scene._gy, t, INFO.A, INFO.eps, INFO.omega)
+        ff = fields(scene._gx, scene._gy, t, *INFO.param_values)
         want = render.colourise(ff.vorticity, scene.limit)
         np.testing.assert_array_equal(np.asarray(image[0], np.uint8), want.ravel())
         o = np.array(o, dtype=np.float64)
-        here = fields(o[:, 0], o[:, 1], t, INFO.A, INFO.eps, INFO.omega)
+        here = fields(o[:, 0], o[:, 1], t, *INFO.param_values)
         np.testing.assert_allclose(np.array(v), np.stack([here.vx, here.vy], 1),
                                    rtol=1e-5, atol=1e-7)

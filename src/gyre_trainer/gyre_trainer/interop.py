@@ -109,7 +109,7 @@ def import_sb3(path: str, spec: ObservationSpec, preset: str = 'paper',
         sd[f'net.{2 * j}.weight'], sd[f'net.{2 * j}.bias'] = w.float(), b.float()
     p = get_preset(preset)
     if normalized:
-        loc, scale = normalisation(spec, p.A[1], p.eps[1])
+        loc, scale = normalisation(spec, p.strength, p.param_normalisation)
         sd['obs_loc'], sd['obs_scale'] = torch.from_numpy(loc), torch.from_numpy(scale)
     else:
         sd['obs_loc'], sd['obs_scale'] = torch.zeros(spec.dim), torch.ones(spec.dim)

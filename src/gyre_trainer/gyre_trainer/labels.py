@@ -6,16 +6,23 @@ from __future__ import annotations
 import dataclasses
 import re
 
+from gyre_agent.contract import sensors as sensor_table
 from gyre_agent.observations import ObservationSpec
 
 SEEDED_LABEL = re.compile(r'^(?P<group>.+)_s(?P<seed>\d+)$')
 """An agent label: its group (kind, memory, params), then _s<seed>."""
 
 
+def kind_label(kind: str, memory: int, with_params: bool) -> str:
+    """The label of an agent kind without a seed (`velocity_history_m10_params`): the memory
+    of a history kind, `_params` for one that observes its flow's parameters (whichever)."""
+    mem = f'_m{memory}' if sensor_table.kind(kind).history else ''
+    return f'{kind}{mem}{"_params" if with_params else ""}'
+
+
 def spec_label(spec: ObservationSpec) -> str:
-    """The label of an observation spec without a seed (`velocity_history_m10_params`)."""
-    mem = f'_m{spec.memory}' if spec.is_history else ''
-    return f'{spec.kind}{mem}{"_params" if spec.with_params else ""}'
+    """The label of an observation spec without a seed (kind_label)."""
+    return kind_label(spec.kind, spec.memory, spec.with_params)
 
 
 def group_label(label: str) -> str:

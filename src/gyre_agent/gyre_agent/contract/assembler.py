@@ -99,9 +99,11 @@ class ReadingAssembler:
         while len(self.goals) > 8:
             del self.goals[next(iter(self.goals))]
 
-    def on_params(self, A: float, eps: float, omega: float) -> None:
-        self.params.pop((A, eps, omega), None)
-        self.params[(A, eps, omega)] = None
+    def on_params(self, params: tuple[tuple[str, float], ...]) -> None:
+        """A flow/params vector as (name, value) pairs (codec.flow_params), in any order."""
+        key = tuple(sorted(params))
+        self.params.pop(key, None)
+        self.params[key] = None
         while len(self.params) > 8:
             del self.params[next(iter(self.params))]
 
@@ -151,16 +153,14 @@ class ReadingAssembler:
             return None
         if any(ns not in store for store in self.sensed.values()):
             return None
-        A, eps, omega = info.A, info.eps, info.omega
-        if 'params' in self.needs:
-            if (A, eps, omega) not in self.params:
-                return None  # flow/params of this episode not received yet
+        if 'params' in self.needs and tuple(sorted(info.params)) not in self.params:
+            return None  # flow/params of this episode not received yet
         k = info.step_of(ns)
         values = {name: (self.sensed[name][ns][None] if name in self.sensed
                          else _no_reading(s.channels)) for name, s in SENSORS.items()}
         r = Readings(t=np.array([k * info.dt]), position=self.odom[ns][None],
                      goal=self.goal_of(info)[None], sensors=values,
-                     A=np.array([A]), eps=np.array([eps]), omega=np.array([omega]))
+                     params={n: np.array([v]) for n, v in info.params})
         return Step(ns, info, k, r)
 
     def goal_of(self, info: EpisodeInfo) -> np.ndarray:
@@ -183,7 +183,7 @@ class ReadingAssembler:
             if newest is not None and ns <= newest.end_ns:
                 return True  # inside an episode but off its step grid: no such step
             return later
-        if 'params' in self.needs and (info.A, info.eps, info.omega) not in self.params:
+        if 'params' in self.needs and tuple(sorted(info.params)) not in self.params:
             return later
         return any(ns not in store and self.newest[name] > ns
                    for name, store in self.sensed.items())

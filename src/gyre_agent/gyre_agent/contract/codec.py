@@ -72,25 +72,28 @@ def sensor_value(sensor: sensor_table.Sensor, msg: Any) -> np.ndarray:
     return np.array([getattr(msg.vector, f) for f in sensor.fields], dtype=np.float64)
 
 
-PARAM_NAMES = ('A', 'eps', 'omega')
-"""The double gyre's parameter vector, in the order of gyre_sim.flows.DoubleGyre; flow/params
-carries it with these names as its layout label."""
 LEGACY_PARAM_LABEL = 'A,omega,eps'
-"""The order of recordings of earlier builds, read by its label."""
+"""The layout of recordings of the earliest builds, which had no label: the double gyre's
+vector in this order."""
 
 
-def flow_params(msg: Any) -> tuple[float, float, float]:
-    """flow/params -> (A, eps, omega), by the names of its layout label ('A,eps,omega'; the
-    earlier builds' 'A,omega,eps' is read the same way; no label: the earlier order)."""
+def flow_params(msg: Any, names: tuple[str, ...] | None = None
+                ) -> tuple[tuple[str, float], ...]:
+    """flow/params -> the flow's vector as (name, value) pairs, named by the layout label
+    ('A,eps,omega' for the double gyre; no label: LEGACY_PARAM_LABEL), in the order of
+    `names` when given (the episode's parameters: a ValueError unless the label holds the
+    same names)."""
     data = list(msg.data)
     dims = list(getattr(msg.layout, 'dim', []) or [])
     label = dims[0].label if dims else LEGACY_PARAM_LABEL
-    names = tuple(label.split(','))
-    if sorted(names) != sorted(PARAM_NAMES) or len(data) != len(names):
-        raise ValueError(f'flow/params must hold {list(PARAM_NAMES)} named in its layout, got '
-                         f'{len(data)} values labelled {label!r}')
-    by_name = dict(zip(names, data))
-    return tuple(float(by_name[n]) for n in PARAM_NAMES)
+    got = tuple(label.split(',')) if label else ()
+    if len(set(got)) != len(got) or len(data) != len(got) or (
+            names is not None and sorted(got) != sorted(names)):
+        want = f' {list(names)}' if names is not None else ''
+        raise ValueError(f'flow/params must hold the flow\'s parameters{want} named in its '
+                         f'layout, got {len(data)} values labelled {label!r}')
+    by_name = dict(zip(got, map(float, data)))
+    return tuple((n, by_name[n]) for n in (names if names is not None else got))
 
 
 def twist_command(msg: Any) -> np.ndarray:
@@ -149,10 +152,13 @@ def sensor_msg(sensor: sensor_table.Sensor, ns: int, value: np.ndarray,
     return msg
 
 
-def flow_params_msg(A: float, eps: float, omega: float) -> Float64MultiArray:
+def flow_params_msg(params: tuple[tuple[str, float], ...]) -> Float64MultiArray:
+    """The flow's parameter vector, its names as the layout label ('A,eps,omega')."""
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=','.join(PARAM_NAMES), size=3, stride=3)]
-    msg.data = [float(A), float(eps), float(omega)]
+    n = len(params)
+    msg.layout.dim = [MultiArrayDimension(label=','.join(k for k, _ in params), size=n,
+                                          stride=n)]
+    msg.data = [float(v) for _, v in params]
     return msg
 
 

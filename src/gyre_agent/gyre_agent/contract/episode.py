@@ -19,6 +19,10 @@ DOUBLE_GYRE = 'double_gyre:closed form'
 """The flow id of the paper's double gyre (gyre_sim.flows.DoubleGyre.flow_id)."""
 OPTIONAL = {'flow': DOUBLE_GYRE, 'flow_hash': ''}
 """Keys a message may lack (messages of earlier builds: the double gyre)."""
+LEGACY_PARAM_KEYS = ('A', 'eps', 'omega')
+"""Messages of earlier builds carried the double gyre's parameters as these top-level keys
+(0 in a flow without parameters) instead of `params`; read as the double gyre's vector."""
+MAX_PARAMS = 64
 
 
 def _no_constant(name: str) -> float:
@@ -48,6 +52,18 @@ def _point(d: dict, key: str) -> tuple[float, float]:
     return (_float(d, key, v[0]), _float(d, key, v[1]))
 
 
+def _params(d: dict) -> tuple[tuple[str, float], ...]:
+    v = d['params']
+    if not isinstance(v, list) or len(v) > MAX_PARAMS or not all(
+            isinstance(p, list) and len(p) == 2 and isinstance(p[0], str) and 0 < len(p[0]) <= 64
+            for p in v):
+        raise ValueError(f'episode message: params = {v!r} is not a list of [name, value]')
+    names = [p[0] for p in v]
+    if len(set(names)) != len(names):
+        raise ValueError(f'episode message: params names {names} repeat')
+    return tuple((n, _float(d, f'params.{n}', x)) for n, x in v)
+
+
 def _text(d: dict, key: str) -> str:
     v = d[key]
     if not isinstance(v, str) or len(v) > 200:
@@ -67,21 +83,32 @@ class EpisodeInfo:
     horizon: int
     start: tuple[float, float]
     goal: tuple[float, float]
-    A: float
-    eps: float
-    omega: float
+    params: tuple[tuple[str, float], ...]
+    """The flow's parameter vector of this episode as (name, value) pairs in the flow's
+    order (empty: a flow without parameters, which publishes no flow/params)."""
     preset: str
     seed: int
     contract: int = CONTRACT_VERSION
     flow: str = DOUBLE_GYRE
-    """The flow's id (gyre_sim.flows): A, eps and omega are the double gyre's parameters,
-    0 in a flow without parameters (which publishes no flow/params)."""
+    """The flow's id (gyre_sim.flows)."""
     flow_hash: str = ''
     """The flow's content hash (16 hex digits; '' in messages of earlier builds)."""
 
     @property
     def has_params(self) -> bool:
-        return self.flow == DOUBLE_GYRE
+        return bool(self.params)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.params)
+
+    @property
+    def param_values(self) -> tuple[float, ...]:
+        return tuple(v for _, v in self.params)
+
+    def describe_params(self) -> str:
+        """'A = 0.100, eps = 0.250, omega = 1.500' (or 'no parameters')."""
+        return ', '.join(f'{n} = {v:.3f}' for n, v in self.params) or 'no parameters'
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -106,14 +133,17 @@ class EpisodeInfo:
                              f'this build reads version {CONTRACT_VERSION}')
         fields = {f.name for f in dataclasses.fields(EpisodeInfo)}
         d = {**OPTIONAL, **d}
+        if 'params' not in d and all(k in d for k in LEGACY_PARAM_KEYS):
+            d['params'] = [[k, d[k]] for k in LEGACY_PARAM_KEYS] \
+                if d['flow'] == DOUBLE_GYRE else []
         missing = fields - set(d)
         if missing:
             raise ValueError(f'episode message lacks {sorted(missing)}')
         info = EpisodeInfo(
             index=_int(d, 'index', 0, MAX_INDEX), start_ns=_int(d, 'start_ns', 0, MAX_NS),
             dt_ns=_int(d, 'dt_ns', 1, MAX_DT_NS), horizon=_int(d, 'horizon', 1, MAX_HORIZON),
-            start=_point(d, 'start'), goal=_point(d, 'goal'), A=_float(d, 'A'),
-            eps=_float(d, 'eps'), omega=_float(d, 'omega'), preset=_text(d, 'preset'),
+            start=_point(d, 'start'), goal=_point(d, 'goal'), params=_params(d),
+            preset=_text(d, 'preset'),
             seed=_int(d, 'seed', 0, 2**64 - 1), contract=CONTRACT_VERSION,
             flow=_text(d, 'flow'), flow_hash=_text(d, 'flow_hash'))
         if info.end_ns > MAX_NS:

@@ -8,16 +8,14 @@ import numpy as np
 
 class Readings(NamedTuple):
     """Raw readings of N robots at one time: t (N,) [s], position and goal (N, 2) [m], one
-    (N, channels) array per sensor of the sensor table, and the flow parameters A, eps,
-    omega (N,)."""
+    (N, channels) array per sensor of the sensor table, and the flow's parameters by name
+    (N,) each (empty in a flow without parameters)."""
 
     t: np.ndarray
     position: np.ndarray
     goal: np.ndarray
     sensors: Mapping[str, np.ndarray]
-    A: np.ndarray
-    eps: np.ndarray
-    omega: np.ndarray
+    params: Mapping[str, np.ndarray]
 
     @property
     def velocity(self) -> np.ndarray:
@@ -32,8 +30,8 @@ class Readings(NamedTuple):
     def take(self, rows: slice) -> 'Readings':
         """The readings of robots `rows` (views, not copies)."""
         return Readings(self.t[rows], self.position[rows], self.goal[rows],
-                        {n: v[rows] for n, v in self.sensors.items()}, self.A[rows],
-                        self.eps[rows], self.omega[rows])
+                        {n: v[rows] for n, v in self.sensors.items()},
+                        {n: v[rows] for n, v in self.params.items()})
 
     def with_sensors(self, **values: np.ndarray) -> 'Readings':
         return self._replace(sensors={**self.sensors, **values})
@@ -41,9 +39,9 @@ class Readings(NamedTuple):
     @staticmethod
     def stack(steps: 'list[Readings]') -> 'Readings':
         """Readings of one robot over T steps (each N = 1) as one (T, ...) Readings."""
-        names = steps[0].sensors.keys()
         return Readings(*(np.concatenate([getattr(s, f) for s in steps])
                           for f in ('t', 'position', 'goal')),
-                        {n: np.concatenate([s.sensors[n] for s in steps]) for n in names},
-                        *(np.concatenate([getattr(s, f) for s in steps])
-                          for f in ('A', 'eps', 'omega')))
+                        {n: np.concatenate([s.sensors[n] for s in steps])
+                         for n in steps[0].sensors},
+                        {n: np.concatenate([s.params[n] for s in steps])
+                         for n in steps[0].params})

@@ -33,7 +33,8 @@ class Sensor:
     """Observation feature names of the components (memory adds [t], [t-1], ...)."""
     unit: str
     scale: Callable[[float], float]
-    """Normalisation scale of every component given the preset's largest amplitude A."""
+    """Normalisation scale of every component given the preset's flow strength (the double
+    gyre's: its largest amplitude A, m^2/s)."""
     description: str
 
     msg_type = MSG_TYPE
@@ -127,11 +128,13 @@ def sensor_of_feature(feature: str) -> Sensor | None:
     return None
 
 
+# Scales of a flow strength s: velocity pi s, vorticity 2 pi^2 s (the double gyre's top speed
+# and a bound of its vorticity when s is its largest amplitude A).
 register_sensor(Sensor('velocity', 'flow/velocity', ('x', 'y'), ('v_x', 'v_y'), 'm/s',
-                       lambda A_max: max(math.pi * A_max, 1e-3),
+                       lambda strength: max(math.pi * strength, 1e-3),
                        'local flow velocity at the robot'))
 register_sensor(Sensor('vorticity', 'flow/vorticity', ('z',), ('zeta',), '1/s',
-                       lambda A_max: max(2.0 * math.pi ** 2 * A_max, 1e-3),
+                       lambda strength: max(2.0 * math.pi ** 2 * strength, 1e-3),
                        'local vorticity at the robot'))
 register_kind(Kind('naive', None, time=True))
 register_kind(Kind('velocity', 'velocity'))

@@ -22,9 +22,12 @@ import abc
 import hashlib
 import json
 
+from typing import Mapping
+
 import numpy as np
 
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
+from gyre_sim import dynamics
 from gyre_sim.flow import FlowFields
 
 TASK_DOMAIN = (0.0, DOMAIN_X, 0.0, DOMAIN_Y)
@@ -36,6 +39,10 @@ class Flow(abc.ABC):
     name: str = 'flow'
     param_names: tuple[str, ...] = ()
     """The per-episode parameter vector (empty: the flow has none)."""
+    param_bounds: Mapping[str, tuple[float, float]] = {}
+    """The values each parameter may take: a preset's ranges and a pinned value lie inside."""
+    param_descriptions: Mapping[str, str] = {}
+    """What each parameter is, with its unit (sim_node's parameter descriptions)."""
 
     @property
     @abc.abstractmethod
@@ -63,8 +70,6 @@ class Flow(abc.ABC):
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Positions after one step of length dt with commands (ux, uy) held (already
         saturated); flow_now, the velocity at (x, y, t) if known, saves one evaluation."""
-        from gyre_sim import dynamics  # noqa: PLC0415 - dynamics imports the closed form
-
         def velocity(px, py, pt):
             return self.velocity(px, py, pt, params)
         nx, ny = dynamics.integrate(velocity, x, y, t, ux, uy, dt, integrator, flow_now)
@@ -93,6 +98,22 @@ class Flow(abc.ABC):
         implements it."""
         raise NotImplementedError(f'flow {self.name} reports walls but cannot move points '
                                   'off them')
+
+    def strength(self, ranges: Mapping[str, tuple[float, float]]) -> float:
+        """The sensor table's normalisation argument under a preset's parameter ranges: the
+        scales are pi s for velocity and 2 pi^2 s for vorticity, so by default s is the RMS
+        speed over pi (the double gyre: its largest amplitude A)."""
+        return self.characteristic_speed / np.pi
+
+    def param_normalisation(self, name: str, low: float, high: float) -> tuple[float, float]:
+        """(loc, scale) of an observed parameter drawn from [low, high]: by default its
+        middle and half-width."""
+        return (low + high) / 2, max((high - low) / 2, 1e-3)
+
+    def period(self, params=None) -> float | None:
+        """The flow's period in seconds with these parameters (one value each), if it is
+        periodic in time (None: not, or not known)."""
+        return None
 
     def is_wall(self, x, y) -> np.ndarray:
         """True where the point is land or a missing cell (no flow, no robot)."""
@@ -127,3 +148,14 @@ class Flow(abc.ABC):
             raise ValueError(f'flow {self.name} takes parameters {list(self.param_names)}, '
                              f'got {got}')
         return params
+
+    def check_param(self, name: str, low: float, high: float, what: str) -> None:
+        """A ValueError naming `what` (a preset range, a pinned value) unless [low, high] lies
+        inside the parameter's bounds."""
+        if name not in self.param_names:
+            raise ValueError(f'{what}: flow {self.name} has no parameter {name!r} (it has '
+                             f'{list(self.param_names) or "none"})')
+        lo, hi = self.param_bounds.get(name, (-np.inf, np.inf))
+        if low < lo or high > hi:
+            value = low if low == high else (low, high)
+            raise ValueError(f'{what}: {name} must lie in [{lo:g}, {hi:g}], got {value}')

@@ -14,8 +14,8 @@ def cmd_import(args) -> int:
     from gyre_trainer.interop import import_sb3
     output_file(args.out, '--out', '.pt')
     try:
-        spec = ObservationSpec(args.observation, args.memory, args.with_params,
-                               get_preset(args.preset).varied)
+        observed = get_preset(args.preset).observed if args.with_params else ()
+        spec = ObservationSpec(args.observation, args.memory, args.with_params, observed)
         policy = import_sb3(args.model, spec, args.preset, args.normalized, command_line())
         policy.save(args.out)
     except (CheckpointError, ValueError, OSError) as e:

@@ -101,10 +101,11 @@ def _check_preset(actor, preset: str) -> None:
     parameter in their place: refuse it by name."""
     from gyre_sim.episodes import get_preset
     spec = actor.spec
-    varied = get_preset(preset).varied
-    if spec.with_params and spec.varied != varied:
-        raise CliError(f'{getattr(actor, "name", "policy")} observes {spec.varied} (trained '
-                       f'under a preset that varies it); preset {preset} varies {varied}')
+    observed = get_preset(preset).observed
+    if spec.with_params and spec.params != observed:
+        raise CliError(f'{getattr(actor, "name", "policy")} observes the flow parameters '
+                       f'{list(spec.params)} (trained under a preset that draws them); preset '
+                       f'{preset} makes agents observe {list(observed)}')
 
 
 def cmd_plot(args) -> int:

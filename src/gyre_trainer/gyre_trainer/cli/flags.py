@@ -267,13 +267,14 @@ def observation_specs(args: argparse.Namespace, preset: str) -> list:
     """Every ObservationSpec the observation flags combine, under `preset`."""
     from gyre_agent.observations import ObservationSpec  # noqa: PLC0415
     from gyre_sim.episodes import get_preset  # noqa: PLC0415
-    varied = get_preset(preset).varied
+    observed = get_preset(preset).observed
     kinds, memories, params = observation_choices(args)
     specs = []
     for kind in kinds:
         for memory in memories:
             for with_params in params:
-                spec = ObservationSpec(kind, memory, with_params, varied)
+                spec = ObservationSpec(kind, memory, with_params,
+                                       observed if with_params else ())
                 if spec not in specs:
                     specs.append(spec)
     if args.memory is not None and not any(spec.is_history for spec in specs):

@@ -176,7 +176,7 @@ def replay_steps(messages: Iterable[BagMessage], needs: frozenset[str], namespac
             elif base == topics.GOAL:
                 assembler.on_goal(*value)
             else:
-                assembler.on_params(*value)
+                assembler.on_params(value)
         elif base == topics.ODOM:
             one = stream.one(base, msg)
             if one is None:
@@ -253,7 +253,7 @@ class DatasetBuilder:
         self.report: dict = {'episodes_complete': 0, 'skipped': [], 'messages': 0}
         self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info, not yet finished
         self.goals: dict[int, np.ndarray] = {}
-        self.params: set[tuple[float, float, float]] = set()
+        self.params: set[tuple[tuple[str, float], ...]] = set()  # sorted (name, value)
         self.columns = {base: _Columns() for base in self.column_topics}
         self.pending: dict[str, list[BagMessage]] = {base: [] for base in self.column_topics}
         self.newest = {base: -1 for base in self.column_topics}  # newest stamp decoded
@@ -286,7 +286,7 @@ class DatasetBuilder:
         elif base == topics.GOAL:
             self.goals[value[0]] = value[1]
         else:
-            self.params.add(value)
+            self.params.add(tuple(sorted(value)))
 
     # ---------------------------------------------------------------- step 2: decode
     def _decode_pending(self) -> None:
@@ -347,7 +347,7 @@ class DatasetBuilder:
                               else f'cut short after step {ks[-1]} of {horizon}')
         if start not in self.goals:
             return self._skip(info, 'no goal_pose')
-        if 'params' in self.needs and (info.A, info.eps, info.omega) not in self.params:
+        if 'params' in self.needs and tuple(sorted(info.params)) not in self.params:
             return self._skip(info, 'no flow/params')
         step_ns = start + np.arange(horizon + 1) * info.dt_ns
         n = horizon + 1
@@ -368,12 +368,11 @@ class DatasetBuilder:
                 return self._skip(info, f'non-finite {topic} at stamp {int(stamps[k])} '
                                         f'(step {k})')
         if not np.isfinite(self.goals[start]).all() or not all(
-                np.isfinite([info.A, info.eps, info.omega, *info.goal])):
+                np.isfinite([*info.param_values, *info.goal])):
             return self._skip(info, 'non-finite goal or flow parameters')
         readings = Readings(
             t=np.arange(n) * info.dt, position=pos, goal=np.repeat(self.goals[start][None], n, 0),
-            sensors=sensed, A=np.full(n, info.A), eps=np.full(n, info.eps),
-            omega=np.full(n, info.omega))
+            sensors=sensed, params={k: np.full(n, v) for k, v in info.params})
         terms = reward_terms(pos[1:], np.repeat(np.array(info.goal)[None], horizon, 0), acts)
         obs = [episode_observations(spec, readings).astype(np.float32) for spec in self.specs]
         for spec, ob in zip(self.specs, obs):

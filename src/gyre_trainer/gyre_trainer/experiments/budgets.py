@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import pathlib
 from typing import Any, Sequence
 
 from gyre_agent.observations import KINDS, ObservationSpec
 from gyre_sim.episodes import get_preset
+from gyre_sim.flows.double_gyre import ROBUSTNESS
 from gyre_trainer.configs import TD3Config
 from gyre_trainer.jsonl import read_records
 from gyre_trainer.labels import AgentSpec
@@ -57,9 +57,9 @@ class Budget:
     best on the validation set: never chosen on the test set)."""
     velocity_noise: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
     vorticity_noise: tuple[float, ...] = (0.0, 0.1, 0.25, 0.5)
-    A_values: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7)
-    omega_ranges: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 2 * math.pi / 3),
-                                                     (2 * math.pi / 3, 3.5))
+    param_conditions: tuple[tuple[str, tuple[float, float]], ...] = ROBUSTNESS
+    """Robustness in the flow's parameters: (name, (low, high)) replacing the preset's range
+    (the double gyre's, the paper's; not run in a flow without parameters)."""
 
     def __post_init__(self) -> None:
         if self.actor not in ('final', 'best'):
@@ -97,7 +97,7 @@ BUDGETS = {
     'smoke': Budget('smoke', 16, 8, (1,), (5, 10), 12, 4, 6, hidden=32, batch_size=64,
                     buffer_size=20_000, bf16=False, eval_every=8, validation_episodes=6,
                     actor='best', velocity_noise=(0.05,), vorticity_noise=(0.25,),
-                    A_values=(0.7,), omega_ranges=((0.2, 0.5),)),
+                    param_conditions=(ROBUSTNESS[3], ROBUSTNESS[4])),
 }
 
 
@@ -106,18 +106,19 @@ def grid_agents(budget: Budget, preset: str, grid: str = 'paper') -> list[AgentS
     `blind`: five blind kinds x seeds."""
     if grid not in GRIDS:
         raise ValueError(f'grid {grid!r} is not one of {GRIDS}')
-    varied = get_preset(preset).varied
+    observed = get_preset(preset).observed
     agents = []
     for kind in KINDS:
         for with_params in (False, True) if grid == 'paper' else (False,):
             memory = 10 if kind in HISTORY else 1
-            agents += [AgentSpec(ObservationSpec(kind, memory, with_params, varied), s)
+            spec = ObservationSpec(kind, memory, with_params, observed if with_params else ())
+            agents += [AgentSpec(spec, s)
                        for s in budget.seeds]
     if grid == 'paper':
         for kind in HISTORY:
             for m in budget.memories:
                 if m != 10:
-                    agents += [AgentSpec(ObservationSpec(kind, m, False, varied), s)
+                    agents += [AgentSpec(ObservationSpec(kind, m, False), s)
                                for s in budget.seeds]
     return agents
 

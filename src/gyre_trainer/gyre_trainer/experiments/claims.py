@@ -24,10 +24,9 @@ METRIC_TEXT = {'success': 'held-out success', 'control_cost': 'control cost',
 def group_name(kind: str, memory: int | None = None, params: bool = False) -> str:
     """The group label of an agent kind (labels.spec_label; history kinds at M = 10 unless
     memory is given)."""
-    from gyre_agent.observations import ObservationSpec  # noqa: PLC0415
-    from gyre_trainer.labels import spec_label  # noqa: PLC0415
+    from gyre_trainer.labels import kind_label  # noqa: PLC0415
     memory = memory or (10 if kind.endswith('_history') else 1)
-    return spec_label(ObservationSpec(kind, memory, params))
+    return kind_label(kind, memory, params)
 
 
 @dataclasses.dataclass(frozen=True)

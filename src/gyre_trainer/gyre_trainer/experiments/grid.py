@@ -435,14 +435,12 @@ class Experiment:
         for z in b.vorticity_noise:
             out.append((f'vorticity_noise={z}', {'sensor_noise': {'vorticity': z},
                                                  'episodes': n}))
-        for A in b.A_values if self.has_params else ():
-            p = dataclasses.replace(base, name=f'{base.name}+A={A}', A=(A, A))
-            out.append((f'A={A}', {'pinned': heldout_episodes(n, p, name='robustness'),
-                                   'preset': p}))
-        for lo, hi in b.omega_ranges if self.has_params else ():
-            p = dataclasses.replace(base, name=f'{base.name}+omega', omega=(lo, hi))
-            out.append((f'omega=[{lo:.2f},{hi:.2f}]',
-                        {'pinned': heldout_episodes(n, p, name='robustness'), 'preset': p}))
+        for name, (lo, hi) in b.param_conditions if self.has_params else ():
+            label = f'{name}={lo}' if lo == hi else f'{name}=[{lo:.2f},{hi:.2f}]'
+            p = dataclasses.replace(base.with_ranges(**{name: (lo, hi)}),
+                                    name=f'{base.name}+{label if lo == hi else name}')
+            out.append((label, {'pinned': heldout_episodes(n, p, name='robustness'),
+                                'preset': p}))
         out.append(('action_delay=1', {'action_delay': 1, 'episodes': n}))
         return out
 

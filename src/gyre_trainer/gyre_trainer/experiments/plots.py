@@ -15,7 +15,7 @@ import numpy as np
 
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
 from gyre_sim.flows import DoubleGyre, Flow
-from gyre_sim.render import flow_vorticity_limit, vorticity_limit
+from gyre_sim.render import vorticity_limit
 from gyre_sim.reward import DELTA
 from gyre_trainer.evaluation import EvalResult
 from gyre_trainer.jsonl import read_records
@@ -49,14 +49,11 @@ def plot_trajectories(out: str | pathlib.Path, results: Sequence[EvalResult], ep
     steps = results[0].trace.commands.shape[0]
     t = steps * 0.1 if field_time is None else field_time
     gx, gy = np.meshgrid(np.linspace(0, DOMAIN_X, 401), np.linspace(0, DOMAIN_Y, 201))
-    if flow.param_names:
-        A, eps, omega = float(ep.A[episode]), float(ep.eps[episode]), float(ep.omega[episode])
-        params = (A, eps, omega)
-        lim = vorticity_limit(A, eps, omega)
-        what = f'A={A:.2f}, eps={eps:.2f}, omega={omega:.2f}'
-    else:
-        params, lim = None, flow_vorticity_limit(flow, steps * 0.1)
-        what = f'flow {flow.flow_id}'
+    names = flow.param_names
+    params = tuple(map(float, ep.params[episode][:len(names)])) if names else None
+    lim = vorticity_limit(flow, params, steps * 0.1)
+    what = ', '.join(f'{n}={v:.2f}' for n, v in zip(names, params)) if names \
+        else f'flow {flow.flow_id}'
     f = flow.fields(gx, gy, t, params)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=TRAJECTORY_SIZE, dpi=DPI)

@@ -186,9 +186,8 @@ def robustness_table(results: dict) -> str:
         return ''
     conds = list(next(iter(groups.values()))[0])
     n = results['budget_spec']['robust_episodes']
-    pinned = (f', the flow parameters pinned (A, omega) on the first {n} of the set '
-              '`robustness`, drawn under the changed preset' if results.get('flow') is None
-              else '')
+    pinned = (f', the flow parameters changed on the first {n} of the set `robustness`, drawn '
+              'under the changed preset' if results.get('flow') is None else '')
     lines = [f'Deterministic success, mean over seeds, {n} episodes per condition: sensor noise '
              f'and action delay on the first {n} episodes of the test set `test`{pinned}.', '',
              '| policy | ' + ' | '.join(conds) + ' |', '|---' * (len(conds) + 1) + '|']
@@ -206,7 +205,7 @@ def flow_line(results: dict) -> str:
                 'preset.')
     return (f'Flow: `{flow["id"]}` (content hash {flow["hash"]}, file `{flow["file"]}`), in '
             'training, evaluation, baselines and robustness; it has no parameters, so the other '
-            'preset and the A and omega robustness conditions are not run.')
+            'preset and the robustness conditions in the parameters are not run.')
 
 
 def oracle_lines(results: dict) -> list[str]:
@@ -347,7 +346,7 @@ def plot_robustness(out: pathlib.Path, results: dict, prefix: str, xlabel: str) 
     """Success against one stress parameter, per agent kind (mean over seeds)."""
     groups = _groups(results)
     if not any(c.startswith(prefix) for runs in groups.values() for c in runs[0]):
-        return  # a condition this flow has not (A, omega in a flow without parameters)
+        return  # a condition this flow has not (a parameter of a flow without parameters)
     plt = plots._pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=plots.DPI)
     for key, runs in sorted(groups.items()):
@@ -389,8 +388,8 @@ def write_outputs(exp: Any, results: dict) -> None:
                                  'velocity reading noise std (m/s)'),
                                 ('vorticity_noise', 'vorticity_noise',
                                  'vorticity reading noise std (1/s)'),
-                                ('A=', 'A', 'flow amplitude A (pinned)'),
-                                ('omega=', 'omega', 'omega range (rad/s)')):
+                                *((f'{p}=', p, f'flow parameter {p} (pinned value or range)')
+                                  for p in dict(exp.budget.param_conditions))):
         plot_robustness(figs / f'robustness_{name}.png', results, prefix, label)
     (out / 'report.md').write_text(render_report(results, exp.budget, len(exp.agents), figs))
 

@@ -13,6 +13,7 @@ from gyre_agent.contract import topics
 from gyre_agent.contract.constants import NS_PER_S
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_sim import viz
+from gyre_sim.episodes import get_preset
 from gyre_trainer.data.dataset import Applied, RobotStream, replay_steps
 from gyre_trainer.data.mcap import BagError, read_messages
 from gyre_trainer.evaluation import EvalResult
@@ -44,8 +45,7 @@ def is_fleet(paths: Sequence[str | pathlib.Path], spaces: Sequence[str]) -> bool
                 info = None
             if info is None:
                 continue
-            episodes[ns].add((info.index, info.start_ns, info.dt_ns, info.horizon, info.A,
-                              info.eps, info.omega, info.flow, info.flow_hash))
+            episodes[ns].add(viz.fleet_episode_key(info))
     first = episodes[spaces[0]]
     return bool(first) and all(e == first for e in episodes.values())
 
@@ -97,6 +97,7 @@ def log_evaluations(rec: rr.RecordingStream, results: Sequence[EvalResult], pres
     if not results or any(r.trace is None for r in results):
         raise ValueError('log_evaluations needs results evaluated with keep_trace=True')
     ep = results[0].trace.episodes
+    names_p = get_preset(preset).param_names[:ep.params.shape[1]]
     taken: set[str] = set()
     names = [entity_name(r.name, taken) for r in results]
     roots = []
@@ -104,9 +105,9 @@ def log_evaluations(rec: rr.RecordingStream, results: Sequence[EvalResult], pres
         horizon = results[0].trace.commands.shape[0]
         info = EpisodeInfo(index=i, start_ns=0, dt_ns=round(dt * NS_PER_S), horizon=horizon,
                            start=tuple(map(float, ep.start[i])),
-                           goal=tuple(map(float, ep.goal[i])), A=float(ep.A[i]),
-                           eps=float(ep.eps[i]), omega=float(ep.omega[i]), preset=preset,
-                           seed=-1)
+                           goal=tuple(map(float, ep.goal[i])),
+                           params=tuple(zip(names_p, map(float, ep.params[i]))),
+                           preset=preset, seed=-1)
         scene = viz.EpisodeScene(rec, info, '', config)
         roots.append(scene.root)
         for j, (res, name) in enumerate(zip(results, names)):

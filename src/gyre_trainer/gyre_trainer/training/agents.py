@@ -19,7 +19,7 @@ def agent_normalisation(specs, preset) -> tuple[np.ndarray, np.ndarray]:
     loc = np.zeros((len(specs), width), np.float32)
     scale = np.ones((len(specs), width), np.float32)
     for i, spec in enumerate(specs):
-        lo, sc = normalisation(spec, preset.A[1], preset.eps[1])
+        lo, sc = normalisation(spec, preset.strength, preset.param_normalisation)
         loc[i, :spec.dim], scale[i, :spec.dim] = lo, sc
     return loc, scale
 

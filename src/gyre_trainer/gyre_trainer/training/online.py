@@ -244,7 +244,7 @@ class Trainer:
         self.recent = [deque(r, maxlen=MA_WINDOW) for r in s['recent']]
         self.td3.load_state_dict(s['td3'])
         self.envs.set_state([([json.loads(st) for st in es['rngs']],
-                              Episodes(*(t.numpy() for t in es['episodes'])))
+                              Episodes.from_arrays(t.numpy() for t in es['episodes']))
                              for es in s['envs']])
         if s['buffer'] is not None:
             self.buffer.load_state_dict(s['buffer'])
