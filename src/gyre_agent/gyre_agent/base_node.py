@@ -217,6 +217,21 @@ def warn_discovery_range(node: Node) -> None:
 _WARNED_RANGE = False
 
 
+def frame_prefix(setting: str, namespace: str) -> str:
+    """The prefix of a node's frame ids: 'auto' is its namespace ('robot1/' under /robot1,
+    '' at the root), anything else itself (with a trailing '/')."""
+    if setting == 'auto':
+        setting = namespace.strip('/')
+    return f"{setting.strip('/')}/" if setting.strip('/') else ''
+
+
+def robot_frame(prefix: str, robot: str, frame: str) -> str:
+    """A frame id of one robot of a node (REP 105 under namespaces): the node's prefix, the
+    robot's namespace within the node (a fleet's robot_0; '' for a one-robot node), the frame
+    ('robot1/odom', 'robot_0/base_link')."""
+    return prefix + (f'{robot}/' if robot else '') + frame
+
+
 def qos_profile(spec: topics.QosSpec) -> QoSProfile:
     """The rclpy profile of a QoS of the topic table."""
     return QoSProfile(depth=spec.depth, history=HistoryPolicy.KEEP_LAST,

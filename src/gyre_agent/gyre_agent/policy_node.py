@@ -33,7 +33,8 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from gyre_agent.base_node import (BUSY_POLL_PARAM, LATCHED_QOS, READINGS_QOS, GyreNode, Param,
-                                  ParamTable, print_help, spin_node, topic_class)
+                                  ParamTable, frame_prefix, print_help, robot_frame,
+                                  spin_node, topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
@@ -90,14 +91,15 @@ def load_actor(ckpt: str, controller: str, torch_threads: int):
 class Seat:
     """One robot the node serves: its namespace, readings, memory and answers."""
 
-    def __init__(self, node: 'PolicyNode', index: int, namespace: str, frame_id: str) -> None:
+    def __init__(self, node: 'PolicyNode', index: int, namespace: str, frame_id: str,
+                 actor) -> None:
         self.index, self.namespace = index, namespace
         self.label = namespace or node.get_name()
-        prefix = '/'.join(p for p in (node.get_namespace().strip('/'), namespace) if p)
-        self.encoder = codec.Encoder(f'{prefix}/{frame_id}' if prefix else frame_id)
+        self.encoder = codec.Encoder(robot_frame(frame_prefix('auto', node.get_namespace()),
+                                                 namespace, frame_id))
         self.assembler = ReadingAssembler(node.spec.needs)
         self.builder = ObservationBuilder(node.spec, 1)
-        self.actor = node.actor
+        self.actor = actor
         self.episode_start: EpisodeInfo | None = None  # the episode of the memory
         self.episode = None  # the last episode message
         self.last_k = -1
@@ -134,12 +136,12 @@ class PolicyNode(GyreNode):
         self.noise = np.random.default_rng(get('noise_seed'))
         self.u_max = U_MAX
         self.gaps = 0
-        self.seats = [Seat(self, i, ns, get('frame_id')) for i, ns in enumerate(namespaces)]
-        self.fleet = len(self.seats) > 1
-        for seat in self.seats:
-            # a controller that plans from readings keeps a plan per robot: one each
-            seat.actor = load_actor('', get('controller'), 1)[0] \
-                if self.fleet and uses_readings(actor) else actor
+        self.fleet = len(namespaces) > 1
+        # a controller that plans from readings keeps a plan per robot: one each
+        own = self.fleet and uses_readings(actor)
+        self.seats = [Seat(self, i, ns, get('frame_id'),
+                           load_actor('', get('controller'), 1)[0] if own else actor)
+                      for i, ns in enumerate(namespaces)]
         self.fleet_wait = get('fleet_wait')
         self.pending: dict[int, tuple] = {}  # a fleet: seat -> (stamp, readings, obs) to answer
         self.pending_since = 0.0

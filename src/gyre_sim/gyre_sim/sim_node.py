@@ -39,8 +39,8 @@ from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
 
 from gyre_agent.base_node import (BUSY_POLL_PARAM, COMMANDS_QOS, LATCHED_QOS, READINGS_QOS,
-                                  GyreNode, Param, ParamTable, print_help, spin_node,
-                                  topic_class)
+                                  GyreNode, Param, ParamTable, frame_prefix, print_help,
+                                  robot_frame, spin_node, topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import DT, HORIZON
 from gyre_agent.contract.sensors import SENSORS
@@ -163,14 +163,6 @@ def check_summary_path(path: str) -> None:
         raise ValueError(f'parameter summary_path = {path!r}: not writable')
 
 
-def frame_prefix(setting: str, namespace: str) -> str:
-    """The prefix of a node's frame ids: 'auto' is its namespace ('robot1/' under /robot1,
-    '' at the root), anything else itself (with a trailing '/')."""
-    if setting == 'auto':
-        setting = namespace.strip('/')
-    return f"{setting.strip('/')}/" if setting.strip('/') else ''
-
-
 EPISODE_COUNTS = ('rejected_nonfinite', 'stale', 'duplicate', 'resent')
 FLEET_COUNTS = ('timed_out',)
 """A fleet robot's steps without an answer within lockstep_timeout (held at zero)."""
@@ -183,9 +175,8 @@ class Robot:
     def __init__(self, node: 'SimNode', index: int, namespace: str, prefix: str) -> None:
         self.index, self.namespace = index, namespace
         self.label = namespace or node.get_name()
-        frames = prefix + (f'{namespace}/' if namespace else '')
-        self.odom_frame = frames + node.values['odom_frame']
-        self.base_frame = frames + node.values['base_frame']
+        self.odom_frame = robot_frame(prefix, namespace, node.values['odom_frame'])
+        self.base_frame = robot_frame(prefix, namespace, node.values['base_frame'])
         self.encoder = codec.Encoder(self.odom_frame, self.base_frame)
         self.fleet = namespace != ''
         self.counts = dict.fromkeys(EPISODE_COUNTS + (FLEET_COUNTS if self.fleet else ()), 0)

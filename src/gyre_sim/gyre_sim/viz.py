@@ -486,6 +486,8 @@ class FleetScenes:
         self.scenes: dict[tuple, EpisodeScene] = {}
         self.tracks: list[str] = []
         """Every logger's track name (the blueprint's metrics views show them all)."""
+        self.announced: set[str] = set()
+        """Scene roots a logger sent the blueprint for (once per scene, not per robot)."""
 
     def scene(self, rec: rr.RecordingStream, info: EpisodeInfo, namespace: str,
               config: VizConfig) -> EpisodeScene:
@@ -550,8 +552,11 @@ class StreamLogger:
                 self.track = track = Track(scene, self.namespace or 'robot', self.colour,
                                            info)
             self.roots.append(scene.root)
-            if self.blueprint == 'episode':
+            first = self.fleet is None or scene.root not in self.fleet.announced
+            if self.blueprint == 'episode' and first:
                 self._send_blueprint()
+                if self.fleet is not None:
+                    self.fleet.announced.add(scene.root)
             for ns in [ns for ns in self.pending if info.step_of(ns) is not None]:
                 track.command(info.step_of(ns), self.pending.pop(ns))
         ks = np.asarray(ks)
@@ -585,7 +590,11 @@ class StreamLogger:
         if self.track is not None:
             self.track.finish()
         if self.blueprint == 'finish' and self.roots:
-            self._send_blueprint()
+            last = self.roots[-1]
+            if self.fleet is None or last not in self.fleet.announced:
+                self._send_blueprint()  # a fleet's: once, by the first logger to finish
+                if self.fleet is not None:
+                    self.fleet.announced.add(last)
 
 
 def episode_blueprint(roots: Sequence[str], tracks: Sequence[str] = ('robot',),

@@ -1,6 +1,8 @@
 """gyre_sim.viz: colour scale, config checks, and tracks that tolerate commands arriving late."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import rrd_reader  # tests/rrd_reader.py (conftest puts tests/ on the path)
@@ -129,6 +131,29 @@ def test_blueprint_keeps_the_most_recent_episode_tabs(tmp_path, monkeypatch):
                     ['episode_0001', 'episode_0002'], ['episode_0002', 'episode_0003']]
     with pytest.raises(ValueError, match="blueprint = 'sometimes'"):
         viz.StreamLogger(rec, '', blueprint='sometimes')
+
+
+@pytest.mark.parametrize('when', ['episode', 'finish'])
+def test_a_fleets_loggers_send_one_blueprint_per_episode(tmp_path, monkeypatch, when):
+    """The robots of a fleet share each episode's scene: its blueprint goes out once, not
+    once per robot."""
+    sent = []
+    real = viz.episode_blueprint
+    monkeypatch.setattr(viz, 'episode_blueprint', lambda roots, *a, **k: (
+        sent.append(list(roots)), real(roots, *a, **k))[1])
+    rec = viz.open_recording('t', 'save', str(tmp_path / 'fleet.rrd'))
+    fleet = viz.FleetScenes()
+    loggers = [viz.StreamLogger(rec, f'robot_{i}', blueprint=when, fleet=fleet)
+               for i in range(3)]
+    for e in range(2):
+        info = dataclasses.replace(INFO, index=e, start_ns=INFO.start_ns + e * 41 * INFO.dt_ns)
+        for log in loggers:
+            log.on_steps(info, [0, 1], np.full((2, 2), 0.5))
+    for log in loggers:
+        log.finish()
+    rec.disconnect()
+    assert sent == ([['episode_0000'], ['episode_0000', 'episode_0001']] if when == 'episode'
+                    else [['episode_0000', 'episode_0001']])
 
 
 def test_batched_refreshes_equal_the_field_drawn_at_their_own_times(tmp_path):
