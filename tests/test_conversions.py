@@ -171,3 +171,28 @@ def test_a_fleets_tf_batch_decodes_as_one_transform_per_robot():
     want = tf_msg(12345678901, positions[0], *frames[0])
     want.transforms = [tf_msg(12345678901, p, *f).transforms[0] for p, f in zip(positions, frames)]
     assert deserialize_message(raw, type(want)) == want
+
+
+def test_fleet_batches_round_trip_and_refuse_what_does_not_fit():
+    fields = enc.fleet_fields()
+    assert fields == ('x', 'y', 'v_x', 'v_y', 'zeta')
+    values = np.random.default_rng(1).normal(size=(4, len(fields)))
+    ns = 12 * 10**9 + 345
+    msg = wire(enc.fleet_batch_msg(ns, fields, values), Float64MultiArray)
+    stamp, names, back = dec.fleet_batch(msg, fields)
+    assert stamp == ns and names == fields and np.array_equal(back, values)
+    cmd = wire(enc.fleet_batch_msg(ns, dec.FLEET_CMD_FIELDS, [[2, 0.1, -0.2]]),
+               Float64MultiArray)
+    assert dec.fleet_batch(cmd, dec.FLEET_CMD_FIELDS)[2].tolist() == [[2.0, 0.1, -0.2]]
+    with pytest.raises(ValueError, match=r"\['robot', 'u_x', 'u_y'\] labelled 'x,y,v_x"):
+        dec.fleet_batch(msg, dec.FLEET_CMD_FIELDS)
+    short = wire(enc.fleet_batch_msg(ns, fields, values), Float64MultiArray)
+    short.data = list(short.data)[:-1]
+    with pytest.raises(ValueError, match='holds 21 numbers'):
+        dec.fleet_batch(short)
+    with pytest.raises(ValueError, match='dims'):
+        dec.fleet_batch(Float64MultiArray(data=[1.0, 2.0]))
+    bad = wire(enc.fleet_batch_msg(ns, fields, values), Float64MultiArray)
+    bad.data = [0.5] + list(bad.data)[1:]
+    with pytest.raises(ValueError, match='is not a time'):
+        dec.fleet_batch(bad)

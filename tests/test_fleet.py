@@ -31,6 +31,20 @@ def fleet_rollout(actor, seed: int, robots: tuple[str, ...], horizon: int) -> np
     return np.stack(pos, axis=1)
 
 
+def fleet_returns(actor, seed: int, robots: tuple[str, ...], horizon: int) -> np.ndarray:
+    """Each robot's return over the fleet's first episode rolled out in-process, and the
+    fleet's smallest separation."""
+    sim = Simulator(SimConfig(seed=seed, horizon=horizon, robots=robots))
+    core = NavigationCore(len(robots), actor.spec, sim.preset, horizon=horizon)
+    obs = core.start(sim.draw_fleet_episode(), np.ones(len(robots), dtype=bool))
+    total, sep = np.zeros(len(robots)), min_pairwise_distance(core.position)
+    for _ in range(horizon):
+        obs, terms = core.step(actor.act(obs.astype(np.float32)))
+        total += terms['reward']
+        sep = min(sep, min_pairwise_distance(core.position))
+    return total, sep
+
+
 def trajectory(listener, ns: str, horizon: int) -> np.ndarray:
     info = listener.episodes[ns][0]
     out = np.full((horizon + 1, 2), np.nan)
@@ -134,6 +148,28 @@ def test_one_policy_node_serves_the_fleet_batched(policy, tmp_path, ros_domain,
         ros = trajectory(listener, ns, horizon)
         assert not np.isnan(ros).any(), f'{ns}: a step is missing from odom'
         assert np.max(np.abs(ros - ref[i])) <= 1e-9, ns
+
+
+def test_fleet_topic_batches_a_step_in_one_message_each_way(tmp_path, ros_domain):
+    """sim_node and policy_node with fleet_topic: every robot's readings of a step in one
+    fleet/readings, the answers in one fleet/cmd; the same episode as in-process."""
+    _, env = ros_domain
+    robots, horizon, seed = fleet_namespaces(3), 120, 7
+    summary = tmp_path / 'summary.jsonl'
+    cmds = [node_command('gyre_agent.policy_node', ['--controller', 'flow_compensating'],
+                         params={'robots': 3, 'fleet_topic': True}),
+            node_command('gyre_sim.sim_node', params={
+                'robots': 3, 'episodes': 1, 'seed': seed, 'horizon': horizon,
+                'fleet_topic': True, 'summary_path': str(summary)})]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        assert procs[-1].wait(timeout=120) == 0
+    rows = [json.loads(line) for line in summary.read_text().splitlines()]
+    assert [r['robot'] for r in rows] == list(robots)
+    assert all(r['steps'] == horizon and r['timed_out'] == 0 and r['stale'] == 0 and
+               r['command_publishers'] == ['/policy_node'] for r in rows)
+    want, sep = fleet_returns(make_controller('flow_compensating'), seed, robots, horizon)
+    np.testing.assert_allclose([r['return'] for r in rows], want, rtol=1e-12, atol=1e-12)
+    assert rows[0]['min_separation'] == pytest.approx(sep, abs=1e-12)
 
 
 def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, ros_domain,

@@ -118,6 +118,8 @@ def test_contract_topics_and_two_namespaced_robots(tmp_path, ros_domain, listene
     # every topic of the contract's table, relative ones under each namespace, the clock
     # global (one simulator publishes it)
     for name, t in contract_topics.table().items():
+        if t.only_with:
+            continue  # another mode's (fleet_topic)
         where = [name] if name.startswith('/') else [f'{ns}/{name}' for ns in ('/robot1',
                                                                                '/robot2')]
         for full in where:

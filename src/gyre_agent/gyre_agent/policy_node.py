@@ -39,6 +39,7 @@ from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
 from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.sensors import SENSORS
 from gyre_agent.controllers import controller_names, make_controller, uses_readings
 from gyre_agent.observations import ObservationBuilder
 
@@ -67,6 +68,9 @@ TABLE = ParamTable([
     Param('fleet_wait', 'float', 0.002, 'a fleet: wall seconds to wait for the other robots '
           'of a step before answering those that are ready', read_only=True, low=0.0,
           high=1.0),
+    Param('fleet_topic', 'bool', False, 'simulation speed: read every robot\'s readings of a '
+          'step from one fleet/readings message and answer them in one fleet/cmd (sim_node '
+          'fleet_topic:=true) instead of the per-robot topics', read_only=True),
     BUSY_POLL_PARAM,
 ])
 
@@ -106,10 +110,11 @@ class Seat:
         self.answered: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         """The commands of the stamps answered last (a resend of their readings gets the
         same command again); bounded."""
-        self.pub_cmd = node.create_publisher(topic_class(topics.CMD_VEL),
-                                             self.topic(topics.CMD_VEL), READINGS_QOS)
-        self.pub_stamped = node.create_publisher(topic_class(topics.CMD_STAMPED),
-                                                 self.topic(topics.CMD_STAMPED), READINGS_QOS)
+        if not node.fleet_topic:  # else the node answers every robot in fleet/cmd
+            self.pub_cmd = node.create_publisher(topic_class(topics.CMD_VEL),
+                                                 self.topic(topics.CMD_VEL), READINGS_QOS)
+            self.pub_stamped = node.create_publisher(
+                topic_class(topics.CMD_STAMPED), self.topic(topics.CMD_STAMPED), READINGS_QOS)
 
     def topic(self, name: str) -> str:
         return topics.robot_topic(self.namespace, name)
@@ -137,6 +142,7 @@ class PolicyNode(GyreNode):
         self.u_max = U_MAX
         self.gaps = 0
         self.fleet = len(namespaces) > 1
+        self.fleet_topic = get('fleet_topic')
         # a controller that plans from readings keeps a plan per robot: one each
         own = self.fleet and uses_readings(actor)
         self.seats = [Seat(self, i, ns, get('frame_id'),
@@ -151,6 +157,8 @@ class PolicyNode(GyreNode):
             self.subscribe_episode(seat.assembler, lambda seat=seat: self._drain(seat),
                                    lambda info, new_run, seat=seat:
                                    self._on_episode(seat, info, new_run), seat.namespace)
+            if self.fleet_topic:
+                continue  # the readings come in fleet/readings
             # per-step readings serialized, read straight from CDR (no message objects)
             self.subscribe_readings(seat.topic(topics.ODOM),
                                     lambda ns, pos, seat=seat: self._on_odom(seat, ns, pos),
@@ -159,10 +167,16 @@ class PolicyNode(GyreNode):
                 self.subscribe_readings(
                     seat.topic(sensor.topic), lambda ns, value, seat=seat, name=sensor.name:
                     self._on_sensor(seat, name, ns, value), read_as=sensor.topic)
+        for seat in self.seats:
             if 'params' in needs:
                 self.subscribe_messages(seat.topic(topics.PARAMS),
                                         lambda msg, seat=seat: self._on_params(seat, msg),
                                         LATCHED_QOS)
+        if self.fleet_topic:
+            self.subscribe_messages(topics.FLEET_READINGS, self._on_fleet_readings,
+                                    READINGS_QOS)
+            self.pub_fleet = self.create_publisher(topic_class(topics.FLEET_CMD),
+                                                   topics.FLEET_CMD, READINGS_QOS)
         if self.fleet:
             self.steady_timer(max(self.fleet_wait / 2, 1e-4), self._flush_late)
         s = self.spec
@@ -213,10 +227,32 @@ class PolicyNode(GyreNode):
             # A resend of readings already answered: repeat the same command (idempotent).
             # Stamps are answered by identity, not by order, so a forged future stamp never
             # silences the real step before it.
-            self._publish(seat, ns, done)
+            self._publish([(seat, ns, done)])
             return
         seat.assembler.on_odom(ns, position)
         self._drain(seat)
+
+    def _on_fleet_readings(self, msg) -> None:
+        try:
+            ns, _, rows = codec.fleet_batch(msg, codec.fleet_fields())
+            if len(rows) != len(self.seats):
+                raise ValueError(f'{len(rows)} robots, this node serves {len(self.seats)}')
+        except ValueError as e:
+            self.dropped_message(topics.FLEET_READINGS, str(e))
+            return
+        again = [(seat, ns, seat.answered[ns]) for seat in self.seats if ns in seat.answered]
+        if again:  # a resend: the same commands again
+            self._publish(again)
+            return
+        col = 2
+        for name, sensor in SENSORS.items():
+            if name in self.spec.needs:
+                for seat, row in zip(self.seats, rows):
+                    seat.assembler.on_sensor(name, ns, row[col:col + sensor.channels])
+            col += sensor.channels
+        for seat, row in zip(self.seats, rows):
+            seat.assembler.on_odom(ns, row[:2])
+            self._drain(seat)
 
     def _drain(self, seat: Seat) -> None:
         assembler = seat.assembler
@@ -280,6 +316,7 @@ class PolicyNode(GyreNode):
         else:
             obs = np.concatenate([o for _, _, _, o in batch]).astype(np.float32)
             u = self.actor.act(obs)
+        answers = []
         for (seat, stamp_ns, _, _), ui in zip(batch, u):
             if self.noise_std > 0:
                 ui = np.clip(ui + self.noise.normal(0.0, self.noise_std, 2), -self.u_max,
@@ -287,12 +324,20 @@ class PolicyNode(GyreNode):
             seat.answered[stamp_ns] = ui
             while len(seat.answered) > ANSWERED:
                 seat.answered.popitem(last=False)
-            self._publish(seat, stamp_ns, ui)
+            answers.append((seat, stamp_ns, ui))
+        self._publish(answers)
 
-    def _publish(self, seat: Seat, ns: int, u: np.ndarray) -> None:
-        # serialized straight from u (no message objects)
-        seat.pub_stamped.publish(seat.encoder.twist_stamped(ns, u))
-        seat.pub_cmd.publish(codec.twist_cdr(u))
+    def _publish(self, answers: list[tuple]) -> None:
+        """(seat, stamp, command) answers: per robot (serialized straight from u, no message
+        objects), or with fleet_topic one fleet/cmd per stamp."""
+        if self.fleet_topic:
+            for ns in dict.fromkeys(ns for _, ns, _ in answers):
+                rows = [[seat.index, *u] for seat, s, u in answers if s == ns]
+                self.pub_fleet.publish(codec.fleet_batch_msg(ns, codec.FLEET_CMD_FIELDS, rows))
+        else:
+            for seat, ns, u in answers:
+                seat.pub_stamped.publish(seat.encoder.twist_stamped(ns, u))
+                seat.pub_cmd.publish(codec.twist_cdr(u))
         self.await_reply()
 
 

@@ -107,6 +107,11 @@ TABLE = ParamTable([
           read_only=True),
     Param('publish_tf', 'bool', True, 'broadcast odom_frame -> base_frame on the global /tf '
           'at every step (for RViz, Nav2)', read_only=True),
+    Param('fleet_topic', 'bool', False, 'simulation speed: every robot\'s readings of a step '
+          'in one fleet/readings message and the answers from fleet/cmd (policy_node '
+          'fleet_topic:=true), instead of the per-robot odom, sensor and command topics; '
+          'episode, goal_pose and flow/params stay per robot (nothing to record or view per '
+          'step)', read_only=True),
     Param('frame_prefix', 'str', 'auto', "prefix of both frames: auto (the node's namespace "
           "and '/': robot1/odom, robot1/base_link; none at the root, REP 105), or given",
           read_only=True),
@@ -210,10 +215,17 @@ class SimNode(GyreNode):
         def publisher(name: str, qos=READINGS_QOS):
             return self.create_publisher(topic_class(name), name, qos)
 
-        # (robot index, contract topic) -> publisher; the global ones under index None
+        # (robot index, contract topic) -> publisher; the node's own ones under index None
         self.publishers_by_topic: dict[tuple[int | None, str], object] = {}
+        self.fleet_topic = self.values['fleet_topic']
+        self._fleet_message = None  # fleet_topic: the current step's fleet/readings
+        if self.fleet_topic:
+            self.publishers_by_topic[None, topics.FLEET_READINGS] = \
+                publisher(topics.FLEET_READINGS)
         for r in self.robots:
-            for name in (topics.ODOM, topics.CMD_APPLIED, *(s.topic for s in SENSORS.values())):
+            per_step = () if self.fleet_topic else \
+                (topics.ODOM, topics.CMD_APPLIED, *(s.topic for s in SENSORS.values()))
+            for name in per_step:
                 self.publishers_by_topic[r.index, name] = publisher(r.topic(name))
             for name in (topics.EPISODE, topics.GOAL, topics.PARAMS):
                 self.publishers_by_topic[r.index, name] = publisher(r.topic(name), LATCHED_QOS)
@@ -229,7 +241,10 @@ class SimNode(GyreNode):
         # cost both nodes a delivery per step for a message that is dropped
         source = self.values['lockstep_source'] if self.cfg.mode == 'lockstep' else ''
         self.command_topic = topics.CMD_VEL if source == 'cmd_vel' else topics.CMD_STAMPED
-        for r in self.robots:
+        if self.fleet_topic:
+            self.command_topic = topics.FLEET_CMD
+            self.subscribe_messages(topics.FLEET_CMD, self._on_fleet_cmd, COMMANDS_QOS)
+        for r in self.robots if not self.fleet_topic else ():
             if source != 'stamped':
                 self.subscribe_messages(r.topic(topics.CMD_VEL),
                                         lambda msg, r=r: self._on_cmd_vel(r, msg),
@@ -312,11 +327,16 @@ class SimNode(GyreNode):
             self.publishers_by_topic[r.index, name].publish(msg)
 
     def _publish_readings(self) -> None:
-        # serialized straight from the values: no message objects on the per-step path
-        per_robot = self.sim.robot_messages([r.encoder for r in self.robots])
-        for r, messages in zip(self.robots, per_robot):
-            r.messages = messages
         ns = self.sim.stamp_ns
+        if self.fleet_topic:
+            r = self.sim.readings()
+            values = np.concatenate([r.position, *(r.sensors[name] for name in SENSORS)], 1)
+            self._fleet_message = codec.fleet_batch_msg(ns, codec.fleet_fields(), values)
+        else:
+            # serialized straight from the values: no message objects on the per-step path
+            per_robot = self.sim.robot_messages([r.encoder for r in self.robots])
+            for r, messages in zip(self.robots, per_robot):
+                r.messages = messages
         if (None, topics.TF) in self.publishers_by_topic:
             self._tf_message = self._tf_batch.encode(ns, self.sim.core.position)
         self._clock_message = self.robots[0].encoder.clock(ns)
@@ -326,7 +346,9 @@ class SimNode(GyreNode):
     def _send_last_messages(self, robots: list[Robot]) -> None:
         # the readings first (odom last of each robot's), /tf (every robot's transform in one
         # message), /clock while the policies compute
-        for r in robots:
+        if self.fleet_topic:
+            self.publishers_by_topic[None, topics.FLEET_READINGS].publish(self._fleet_message)
+        for r in robots if not self.fleet_topic else ():
             for name, data in r.messages:
                 self.publishers_by_topic[r.index, name].publish(data)
         tf = self.publishers_by_topic.get((None, topics.TF))
@@ -349,7 +371,7 @@ class SimNode(GyreNode):
         applied_ns = self.sim.stamp_ns
         result = self.sim.step_fleet(u)
         self._publish_readings()  # step k+1 (k+1 == horizon: the final readings)
-        for r in self.robots:
+        for r in self.robots if not self.fleet_topic else ():
             self.publishers_by_topic[r.index, topics.CMD_APPLIED].publish(
                 r.encoder.twist_stamped(applied_ns, result.applied[r.index]))
         if result.done:
@@ -358,7 +380,7 @@ class SimNode(GyreNode):
     def _summary(self, r: Robot, base: dict) -> dict:
         s = dict(base, **r.counts)
         s['wall_s'] = time.monotonic() - self.episode_wall
-        s['command_publishers'] = self.publisher_names(r.topic(self.command_topic))
+        s['command_publishers'] = self.publisher_names(self._command_topic(r))
         s['undecodable'] = dict(self.undecodable)
         if r.latencies:
             lat = np.array(r.latencies)
@@ -433,12 +455,15 @@ class SimNode(GyreNode):
             return True  # at once, whoever listens or answers
         missing = []
         for r in self.robots:
-            have = self.publishers_by_topic[r.index, topics.ODOM].get_subscription_count()
-            topic = r.topic(self.command_topic)
+            readings = (None, topics.FLEET_READINGS) if self.fleet_topic else \
+                (r.index, topics.ODOM)
+            have = self.publishers_by_topic[readings].get_subscription_count()
+            topic = self._command_topic(r)
             answers = self.cfg.mode == 'realtime' or \
                 self.count_publishers(self.resolve_topic_name(topic)) > 0
             if have < want:
-                missing.append(f'{r.topic(topics.ODOM)} has {have} of {want} subscribers')
+                name = topics.FLEET_READINGS if self.fleet_topic else r.topic(topics.ODOM)
+                missing.append(f'{name} has {have} of {want} subscribers')
             if not answers:
                 missing.append(f'nobody publishes {topic}')
         if missing:
@@ -504,11 +529,11 @@ class SimNode(GyreNode):
                 r.counts['resent'] += 1
             self._publish_readings_again(late)
             r = late[0]
-            names = self.publisher_names(r.topic(self.command_topic))
+            names = self.publisher_names(self._command_topic(r))
             who = f'{len(late)} of {self.sim.n} robots ({", ".join(x.label for x in late[:8])})' \
                 if self.fleet else ''
             self.get_logger().warning(
-                f'waiting {waited:.0f} s for the answer on {r.topic(self.command_topic)} to '
+                f'waiting {waited:.0f} s for the answer on {self._command_topic(r)} to '
                 f'stamp {self.sim.stamp_ns} (episode {self.sim.episode_index}, step '
                 f'{self.sim.k}){" from " + who if who else ""}; publishers: '
                 f'{", ".join(names) or "none"}; this episode '
@@ -535,7 +560,29 @@ class SimNode(GyreNode):
                                   throttle_duration_sec=1.0)
         return False
 
+    def _command_topic(self, r: Robot) -> str:
+        """Where robot r's answers come from (the fleet's one topic with fleet_topic)."""
+        return self.command_topic if self.fleet_topic else r.topic(self.command_topic)
+
+    def _on_fleet_cmd(self, msg) -> None:
+        try:
+            ns, _, rows = codec.fleet_batch(msg, codec.FLEET_CMD_FIELDS)
+            index = rows[:, 0]
+            if not np.all((index >= 0) & (index < self.sim.n) & (index == np.round(index))):
+                raise ValueError(f'robot indices {index[:8].tolist()} outside the fleet of '
+                                 f'{self.sim.n}')
+        except ValueError as e:
+            self.dropped_message(topics.FLEET_CMD, str(e))
+            return
+        for i, ux, uy in rows:
+            self._stamped_command(self.robots[int(i)], ns, np.array([ux, uy]))
+
     def _on_cmd_stamped(self, r: Robot, ns: int, u: np.ndarray) -> None:
+        if self.cfg.mode != 'realtime' and self.values['lockstep_source'] != 'stamped':
+            return
+        self._stamped_command(r, ns, u)
+
+    def _stamped_command(self, r: Robot, ns: int, u: np.ndarray) -> None:
         if self.cfg.mode == 'realtime':
             sent = self.sent_at.get(ns)
             if sent is not None and ns > r.last_answered:  # its latency, once per stamp
@@ -543,14 +590,14 @@ class SimNode(GyreNode):
                 r.last_answered = ns
             self._hold(r, u)
             return
-        if self.values['lockstep_source'] != 'stamped' or not self.started:
+        if not self.started:
             return
         if not r.waiting or ns != self.sim.stamp_ns:
             key = 'duplicate' if ns == r.last_answered else 'stale'
             r.counts[key] += 1
             if key == 'duplicate' and r.counts['duplicate'] > r.counts['resent'] + 1:
                 # more answers to a step than the step was sent: a second policy answers
-                topic = r.topic(self.command_topic)
+                topic = self._command_topic(r)
                 names = self.publisher_names(topic)
                 self.get_logger().warning(
                     f'{r.counts["duplicate"]} duplicate answers in this episode: more than '

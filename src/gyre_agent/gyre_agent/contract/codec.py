@@ -96,6 +96,58 @@ def flow_params(msg: Any, names: tuple[str, ...] | None = None
     return tuple((n, by_name[n]) for n in (names if names is not None else got))
 
 
+# ----------------------------------------------------------------------------- fleet batches
+# fleet/readings and fleet/cmd (sim_node and policy_node fleet_topic:=true): one
+# Float64MultiArray per step for a whole fleet. data[0:2] is the stamp (sec, nanosec, exact
+# in float64), then an (N, F) row-major block: dim[0] 'robot' (N rows), dim[1] labelled with
+# the F field names.
+
+def fleet_fields() -> tuple[str, ...]:
+    """The columns of fleet/readings: the robot's position, then every sensor's features in
+    the sensor table's order."""
+    return ('x', 'y') + tuple(f for s in sensor_table.SENSORS.values() for f in s.features)
+
+
+def fleet_batch_msg(stamp_ns: int, fields: tuple[str, ...],
+                    values: np.ndarray) -> Float64MultiArray:
+    values = np.asarray(values, dtype=np.float64)
+    n, f = values.shape
+    msg = Float64MultiArray()
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    if not 0 <= sec < 2**31:
+        raise ValueError(f'stamp {stamp_ns} ns does not fit builtin_interfaces/Time')
+    msg.layout.dim = [MultiArrayDimension(label='robot', size=n, stride=n * f),
+                      MultiArrayDimension(label=','.join(fields), size=f, stride=f)]
+    msg.layout.data_offset = 2
+    msg.data = np.concatenate([[sec, nanosec], values.ravel()]).tolist()
+    return msg
+
+
+def fleet_batch(msg: Any, fields: tuple[str, ...] | None = None
+                ) -> tuple[int, tuple[str, ...], np.ndarray]:
+    """A fleet batch -> (stamp_ns, field names, (N, F) values), or a ValueError naming what
+    does not fit (when `fields` is given, the columns must be those)."""
+    dims = list(msg.layout.dim)
+    data = np.asarray(msg.data, dtype=np.float64)
+    if len(dims) != 2 or msg.layout.data_offset != 2 or dims[0].label != 'robot':
+        raise ValueError('a fleet batch has dims [robot, fields] after a 2-value stamp')
+    n, f = int(dims[0].size), int(dims[1].size)
+    names = tuple(dims[1].label.split(','))
+    if len(names) != f or len(data) != 2 + n * f or (fields is not None and names != fields):
+        want = f' {list(fields)}' if fields is not None else ''
+        raise ValueError(f'a fleet batch of {n} x {f} values{want} labelled '
+                         f'{dims[1].label!r} holds {len(data)} numbers')
+    sec, nanosec = data[0], data[1]
+    if not (0 <= sec < 2**31 and 0 <= nanosec < NS_PER_S and sec == int(sec)
+            and nanosec == int(nanosec)):
+        raise ValueError(f'a fleet batch stamp ({sec}, {nanosec}) is not a time')
+    return int(sec) * NS_PER_S + int(nanosec), names, data[2:].reshape(n, f)
+
+
+FLEET_CMD_FIELDS = ('robot', 'u_x', 'u_y')
+"""The columns of fleet/cmd: the robot's index in the fleet, then its command (m/s)."""
+
+
 def twist_command(msg: Any) -> np.ndarray:
     """geometry_msgs/Twist (or TwistStamped) -> (u_x, u_y) in m/s."""
     lin = msg.twist.linear if hasattr(msg, 'twist') else msg.linear

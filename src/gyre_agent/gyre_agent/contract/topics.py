@@ -42,6 +42,8 @@ class Topic:
     meaning: str
     recorded: bool = True
     """In a recording by default (/tf is not: odom carries the same pose)."""
+    only_with: str = ''
+    """The node parameter that turns the topic on (fleet_topic); '' for always."""
 
 
 _BASE = (
@@ -52,7 +54,7 @@ _BASE = (
     Topic('goal_pose', 'geometry_msgs/msg/PoseStamped', LATCHED, False, 'sim_node',
           'target of the current episode, stamped with its start'),
     Topic('flow/params', 'std_msgs/msg/Float64MultiArray', LATCHED, False, 'sim_node',
-          '[A, eps, omega] of the current episode, named by the layout label'),
+          "the flow's parameter vector of the episode, named by the layout label"),
     Topic('episode', 'std_msgs/msg/String', LATCHED, False, 'sim_node',
           'JSON EpisodeInfo: boundaries and flow time recoverable from a recording'),
     Topic('cmd_vel', 'geometry_msgs/msg/Twist', READINGS, True, 'policy_node',
@@ -64,6 +66,14 @@ _BASE = (
     Topic('/tf', 'tf2_msgs/msg/TFMessage', READINGS, True, 'sim_node',
           'odom frame -> robot frame at the robot (global; frames prefixed by the namespace: '
           'robot1/odom -> robot1/base_link)', recorded=False),
+    Topic('fleet/readings', 'std_msgs/msg/Float64MultiArray', READINGS, True, 'sim_node',
+          'fleet_topic:=true (simulation speed): every robot\'s position and sensor readings '
+          'of one stamp in one message, instead of the per-robot odom and sensor topics',
+          recorded=False, only_with='fleet_topic'),
+    Topic('fleet/cmd', 'std_msgs/msg/Float64MultiArray', READINGS, True, 'policy_node',
+          'fleet_topic:=true: the commands of one stamp for the robots it answers (robot '
+          'index, u_x, u_y), instead of the per-robot command topics', recorded=False,
+          only_with='fleet_topic'),
 )
 
 
@@ -108,6 +118,8 @@ TF = '/tf'
 CMD_VEL = 'cmd_vel'
 CMD_STAMPED = 'cmd_vel/stamped'
 CMD_APPLIED = 'cmd_vel/applied'
+FLEET_READINGS = 'fleet/readings'
+FLEET_CMD = 'fleet/cmd'
 RESET_SERVICE = 'reset'
 """std_srvs/srv/Trigger: start a new episode."""
 

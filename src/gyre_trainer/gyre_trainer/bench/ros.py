@@ -130,15 +130,16 @@ def bench_viz(ckpt: str | None = None, controller: str | None = None, episodes: 
 
 
 def _fleet_rates(policy_args: list[str], robots: int, episodes: int, horizon: int, seed: int,
-                 work: pathlib.Path) -> list[float]:
+                 work: pathlib.Path, fleet_topic: bool = False) -> list[float]:
     """Robot-steps/s of each episode after the first: one fleet sim_node + one fleet
-    policy_node."""
+    policy_node (with fleet_topic: readings and answers batched in one message per step)."""
     summary = work / 'summary.jsonl'
     cmds = [node_command('gyre_agent.policy_node', policy_args,
-                         params={'robots': robots, 'fleet_wait': 0.01}),
+                         params={'robots': robots, 'fleet_wait': 0.01,
+                                 'fleet_topic': fleet_topic}),
             node_command('gyre_sim.sim_node', params={
                 'robots': robots, 'episodes': episodes, 'horizon': horizon, 'seed': seed,
-                'summary_path': str(summary)})]
+                'summary_path': str(summary), 'fleet_topic': fleet_topic})]
     _run_until_sims_exit(cmds, 1, work)
     rows = read_records(summary)
     by_episode: dict[int, dict] = {}
@@ -187,23 +188,35 @@ def _run_until_sims_exit(cmds: list[list[str]], sims: int, work: pathlib.Path,
                                                                       cmds[i])))
 
 
+PAIRS_UP_TO = 20
+"""N separate pairs are 2N processes: run for N up to this only."""
+
+
 def bench_fleet(ckpt: str | None = None, controller: str | None = None,
                 robots: tuple[int, ...] = (1, 10), episodes: int = 3, rounds: int = 1,
                 horizon: int = HORIZON, seed: int = 0) -> dict:
-    """Lockstep robot-steps/s of a fleet (one sim_node and one policy_node for N robots)
-    against N separate sim_node + policy_node pairs, interleaved, for each N."""
+    """Lockstep robot-steps/s of a fleet (one sim_node and one policy_node for N robots), the
+    same with fleet_topic (one message per step each way), and N separate sim_node +
+    policy_node pairs (N <= PAIRS_UP_TO), interleaved, for each N."""
     args = ['--ckpt', ckpt] if ckpt else ['--controller', controller or 'flow_compensating']
     work = pathlib.Path(tempfile.mkdtemp(prefix='gyre-bench-fleet-'))
     out = {}
     print(f'policy {args[1]}; lockstep, {episodes} episodes of {horizon} steps per run (the '
           f'first left out: discovery), {rounds} interleaved round(s); robot-steps/s')
-    print(f"{'robots':>7}{'fleet':>12}{'N pairs':>12}{'fleet / pairs':>15}")
+    print(f"{'robots':>7}{'fleet':>12}{'fleet_topic':>13}{'N pairs':>12}{'fleet / pairs':>15}"
+          f"{'fleet_topic / fleet':>21}")
     for n in robots:
-        fleet, pairs = [], []
+        fleet, batched, pairs = [], [], []
         for r in range(rounds):
             fleet += _fleet_rates(args, n, episodes, horizon, seed, work / f'fleet{n}_{r}')
-            pairs += _pair_rates(args, n, episodes, horizon, seed, work / f'pairs{n}_{r}')
-        f, p = float(np.median(fleet)), float(np.median(pairs))
-        print(f'{n:>7}{f:>12,.0f}{p:>12,.0f}{f / p:>14.2f}x')
-        out[n] = {'fleet': f, 'pairs': p, 'ratio': f / p}
+            batched += _fleet_rates(args, n, episodes, horizon, seed, work / f'batch{n}_{r}',
+                                    fleet_topic=True)
+            if n <= PAIRS_UP_TO:
+                pairs += _pair_rates(args, n, episodes, horizon, seed, work / f'pairs{n}_{r}')
+        f, b = float(np.median(fleet)), float(np.median(batched))
+        p = float(np.median(pairs)) if pairs else float('nan')
+        shown = f'{p:>12,.0f}{f / p:>14.2f}x' if pairs else f"{'not run':>12}{'':>15}"
+        print(f'{n:>7}{f:>12,.0f}{b:>13,.0f}{shown}{b / f:>20.2f}x')
+        out[n] = {'fleet': f, 'fleet_topic': b, 'pairs': p, 'ratio': f / p,
+                  'fleet_topic_ratio': b / f}
     return out
