@@ -3,11 +3,14 @@
   ros2 launch gyre_sim fleet.launch.py robots:=10 ckpt:=velhist.pt episodes:=3
   ros2 launch gyre_sim fleet.launch.py robots:=4 policies:=per_robot controller:=straight
   ros2 launch gyre_sim fleet.launch.py robots:=10 flow:=/data/currents.nc mode:=realtime
+  ros2 launch gyre_sim fleet.launch.py robots:=100 fleet_topic:=true   # simulation speed
 
 policies:=fleet (default) runs one policy_node for all robots (batched inference);
 policies:=per_robot one policy_node under each robot's namespace (robot_0, ...), as each
-robot of a real fleet runs its own. Discovery stays on this machine
-(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the user set a range before launching.
+robot of a real fleet runs its own. fleet_topic:=true (with policies:=fleet) batches each
+step into one fleet/readings and one fleet/cmd message (docs/ros.md). Discovery stays on this
+machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the user set a range before
+launching.
 """
 import os
 
@@ -26,6 +29,7 @@ ARGS = {
     'seed': ('0', 'episode seed'),
     'flow': ('double_gyre', 'the flow: double_gyre or a CF NetCDF / Zarr file'),
     'lockstep_timeout': ('1.0', 'seconds after which a robot without an answer holds still'),
+    'fleet_topic': ('false', 'true: one fleet/readings and one fleet/cmd per step (speed)'),
 }
 
 
@@ -35,12 +39,18 @@ def _nodes(context):
     policy = {'ckpt': get('ckpt')} if get('ckpt') else {'controller': get('controller')}
     if get('policies') not in ('fleet', 'per_robot'):
         raise ValueError(f"policies must be fleet or per_robot, got {get('policies')!r}")
+    if get('fleet_topic') not in ('true', 'false'):
+        raise ValueError(f"fleet_topic must be true or false, got {get('fleet_topic')!r}")
+    batched = get('fleet_topic') == 'true'
+    if batched and get('policies') != 'fleet':
+        raise ValueError('fleet_topic:=true needs policies:=fleet (one node answers fleet/cmd)')
     actions = []
     if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
         actions.append(SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
     if get('policies') == 'fleet':
         actions.append(Node(package='gyre_agent', executable='policy_node', output='screen',
-                            parameters=[{**policy, 'robots': robots}]))
+                            parameters=[{**policy, 'robots': robots,
+                                         'fleet_topic': batched}]))
     else:
         actions += [Node(package='gyre_agent', executable='policy_node', output='screen',
                          namespace=f'robot_{i}', parameters=[policy]) for i in range(robots)]
@@ -49,7 +59,8 @@ def _nodes(context):
         on_exit=Shutdown(reason='sim_node finished its episodes'),
         parameters=[{'robots': robots, 'mode': get('mode'), 'episodes': int(get('episodes')),
                      'seed': int(get('seed')), 'flow': get('flow'),
-                     'lockstep_timeout': float(get('lockstep_timeout'))}]))
+                     'lockstep_timeout': float(get('lockstep_timeout')),
+                     'fleet_topic': batched}]))
     return actions
 
 
