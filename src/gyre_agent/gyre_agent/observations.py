@@ -101,7 +101,7 @@ class ObservationSpec:
     @functools.cached_property
     def dim(self) -> int:
         base = 2 + (1 if self.kind_row.time else 0) + self.channels * self.memory
-        return base + (2 if self.with_params else 0)
+        return base + len(self.params)
 
     @functools.cached_property
     def needs(self) -> frozenset[str]:

@@ -32,7 +32,7 @@ import rerun.blueprint as rrb
 from gyre_agent.contract.assembler import Step
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.constants import DOMAIN_X, DOMAIN_Y
-from gyre_sim.flows import DoubleGyre, Flow, load_flow
+from gyre_sim.flows import FLOWS, Flow, load_flow
 from gyre_sim.render import colourise, vorticity_limit
 from gyre_sim.reward import ALPHA, DELTA, reward_terms
 
@@ -169,11 +169,14 @@ def _loaded(spec: str) -> Flow:
 
 
 def flow_of(info: EpisodeInfo, config: 'VizConfig') -> Flow | None:
-    """The flow an episode ran in: the double gyre, or the configured file when its content
-    hash is the one the episode message names; None (nothing drawn) otherwise."""
-    if info.has_params:
-        return DoubleGyre()
-    if config.flow == 'double_gyre':
+    """The flow an episode ran in: a flow in closed form (the double gyre, a registered one)
+    by the id the episode message names, or the configured file when its content hash is
+    the one the message names; None (nothing drawn) otherwise."""
+    for cls in FLOWS.values():
+        flow = cls()
+        if flow.flow_id == info.flow:
+            return flow
+    if config.flow in FLOWS:
         return None
     flow = _loaded(config.flow)
     return flow if flow.content_hash == info.flow_hash else None

@@ -77,6 +77,10 @@ def test_the_env_observes_the_flows_own_parameters_by_name(drift):
         env.reset(options={'speed': 2.0})
     with pytest.raises(ValueError, match=r"read \['eps', 'omega'\], which flow drift_test"):
         DoubleGyreNavEnv('velocity', with_params=True, flow='drift_test')
+    shown = DoubleGyreNavEnv('naive', preset='drift_test', flow='drift_test',
+                             render_mode='rgb_array')
+    shown.reset(seed=1)
+    assert shown.render().shape == (200, 400, 3)  # frames of any flow
 
 
 def test_episode_record_flow_params_and_assembler_carry_the_names(drift):
@@ -89,9 +93,12 @@ def test_episode_record_flow_params_and_assembler_carry_the_names(drift):
     params = codec.flow_params(latched[topics.PARAMS], info.param_names)
     assert latched[topics.PARAMS].layout.dim[0].label == 'speed,heading'
     assert params == info.params
+    from gyre_sim import viz
+    assert isinstance(viz.flow_of(info, viz.VizConfig()), Drift)  # the viz draws this flow
     row = sim.summary(0, 0, 0, False)
     assert row['speed'] == dict(info.params)['speed'] and 'A' not in row
     spec = ObservationSpec('naive', with_params=True, params=('speed',))
+    assert spec.dim == 4 and spec.feature_names() == ['t', 'd_x', 'd_y', 'speed']
     asm = ReadingAssembler(spec.needs)
     asm.on_episode(info)
     asm.on_goal(info.start_ns, np.array(info.goal))

@@ -124,6 +124,14 @@ class Flow(abc.ABC):
         """What identifies the flow: its kind and every setting that changes its values
         (computed once: a file's bytes are hashed at the first call)."""
 
+    def __eq__(self, other: object) -> bool:
+        """Flows are equal when they are the same kind with the same content (a file's
+        bytes): what episode messages and checkpoints compare by hash."""
+        return type(other) is type(self) and other.content_hash == self.content_hash
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self.content_hash))
+
     @property
     def flow_id(self) -> str:
         """A stable, readable id: the kind and the source."""
