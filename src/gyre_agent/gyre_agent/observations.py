@@ -23,6 +23,9 @@ import numpy as np
 
 from gyre_agent.contract import sensors as table
 from gyre_agent.contract.constants import DT, HORIZON, MAX_MEMORY
+
+MAX_NEIGHBOURS = 8
+"""The most fleet-mates an observation may hold."""
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import sensor_of_feature
 
@@ -53,6 +56,9 @@ class ObservationSpec:
     params: tuple[str, ...] = ()
     """The flow parameters with_params appends, in order (a preset's `observed`: the double
     gyre's (eps, omega) under preset paper, (A, omega) under paper-literal)."""
+    neighbours: int = 0
+    """In a fleet: the relative positions (dx, dy) of the k nearest fleet-mates, nearest
+    first, appended last (0: none)."""
 
     def __post_init__(self) -> None:
         table.kind(self.kind)  # ValueError naming the kinds there are
@@ -72,6 +78,12 @@ class ObservationSpec:
             raise ValueError('observations with parameters need the names of the flow '
                              'parameters they observe (params, e.g. a preset\'s observed)')
         object.__setattr__(self, 'params', params if self.with_params else ())
+        k = self.neighbours
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or \
+                not 0 <= k <= MAX_NEIGHBOURS:
+            raise ValueError(f'neighbours must be an integer in [0, {MAX_NEIGHBOURS}], got '
+                             f'{self.neighbours!r}')
+        object.__setattr__(self, 'neighbours', int(self.neighbours))
         if not self.is_history:
             # Memory has no meaning for the memoryless kinds; normalise it so specs compare.
             object.__setattr__(self, 'memory', 1)
@@ -101,7 +113,7 @@ class ObservationSpec:
     @functools.cached_property
     def dim(self) -> int:
         base = 2 + (1 if self.kind_row.time else 0) + self.channels * self.memory
-        return base + len(self.params)
+        return base + len(self.params) + 2 * self.neighbours
 
     @functools.cached_property
     def needs(self) -> frozenset[str]:
@@ -111,6 +123,8 @@ class ObservationSpec:
             need.add(self.sensor.name)
         if self.with_params:
             need.add('params')
+        if self.neighbours:
+            need.add('neighbours')
         return frozenset(need)
 
     def feature_names(self) -> list[str]:
@@ -121,7 +135,10 @@ class ObservationSpec:
             names += [f'{f}{suffix}' for f in s.features]
         if self.with_params:
             names += list(self.params)
-        return names
+        return names + self.neighbour_features()
+
+    def neighbour_features(self) -> list[str]:
+        return [f'n{j}_{c}' for j in range(1, self.neighbours + 1) for c in ('dx', 'dy')]
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -236,6 +253,13 @@ def _layout(spec: ObservationSpec, r: Readings, window: np.ndarray | None) -> np
         col += width
     for i, name in enumerate(spec.params):
         out[:, col + i] = r.params[name]
+    col += len(spec.params)
+    if spec.neighbours:
+        if r.neighbours is None or r.neighbours.shape[1] < 2 * spec.neighbours:
+            have = 0 if r.neighbours is None else r.neighbours.shape[1] // 2
+            raise ValueError(f'observations of {spec.neighbours} neighbours need readings of '
+                             f'a fleet with them, got {have}')
+        out[:, col:] = r.neighbours[:, :2 * spec.neighbours]
     return out
 
 
@@ -258,6 +282,8 @@ def normalisation(spec: ObservationSpec, strength: float,
             loc.append(0.0), scale.append(1.0)
         elif name == 'd_y':
             loc.append(0.0), scale.append(0.5)
+        elif name in spec.neighbour_features():
+            loc.append(0.0), scale.append(1.0)
         elif name in spec.params:
             if param_normalisation is None:
                 raise ValueError(f'normalisation of parameter {name!r} needs the preset\'s '

@@ -138,6 +138,10 @@ class PolicyNode(GyreNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.actor = actor
         self.spec = actor.spec
+        if self.spec.neighbours:
+            raise ValueError(f'{path or get("controller")} observes {self.spec.neighbours} '
+                             'neighbours (a fleet\'s nearest robots), which no topic carries '
+                             'yet: run it in-process (DoubleGyreNavVectorEnv(fleet=...))')
         self.noise = np.random.default_rng(get('noise_seed'))
         self.u_max = U_MAX
         self.gaps = 0

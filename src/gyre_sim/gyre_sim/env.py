@@ -6,6 +6,7 @@ so both produce bit-identical numbers for the same seeds and actions.
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Mapping, Sequence
 
 import gymnasium as gym
@@ -80,6 +81,29 @@ def resolve_flow(flow: 'str | Flow | None', specs: Sequence[ObservationSpec] = (
     return f
 
 
+@dataclasses.dataclass(frozen=True)
+class Separation:
+    """The optional separation term of a fleet's reward: each robot pays
+    weight * sum over fleet-mates j of (max(0, radius - d_ij) / radius)^2 per step (0 when
+    every other robot is farther than radius)."""
+
+    radius: float = 0.1
+    """m: closer than this costs."""
+    weight: float = 0.0
+    """0: no separation term (the paper's reward)."""
+
+    def __post_init__(self) -> None:
+        if not (self.radius > 0 and np.isfinite(self.radius)):
+            raise ValueError(f'separation radius must be > 0 m, got {self.radius}')
+        if not (self.weight >= 0 and np.isfinite(self.weight)):
+            raise ValueError(f'separation weight must be >= 0, got {self.weight}')
+
+    def cost(self, dist: np.ndarray) -> np.ndarray:
+        """(N,) costs from a fleet's distances (F, R, R) (inf on the diagonal)."""
+        close = np.maximum(0.0, 1.0 - dist / self.radius)
+        return self.weight * (close * close).sum(axis=2).reshape(-1)
+
+
 class NavigationCore:
     """State and physics of N episodes that step together (all arrays float64) in one flow
     (default: the double gyre). The observations come from one ObservationBuilder of `spec`,
@@ -91,13 +115,29 @@ class NavigationCore:
                  horizon: int = HORIZON, integrator: str = 'rk4', alpha: float = ALPHA,
                  delta: float = DELTA, u_max: float = dynamics.U_MAX,
                  sensor_noise: Mapping[str, float] | None = None, noise_seed: int = 0,
-                 builder: 'BuilderGroup | None' = None, flow: 'str | Flow | None' = None
-                 ) -> None:
+                 builder: 'BuilderGroup | None' = None, flow: 'str | Flow | None' = None,
+                 fleet: int = 1, separation: Separation = Separation()) -> None:
         dynamics.check_settings(dt, horizon, integrator)
         if not u_max > 0:
             raise ValueError(f'u_max must be > 0, got {u_max}')
         group = builder.builders if builder is not None else ()
-        self.flow = resolve_flow(flow, [spec] + [b.spec for b in group])
+        specs = [spec] + [b.spec for b in group]
+        self.flow = resolve_flow(flow, specs)
+        if isinstance(fleet, bool) or not isinstance(fleet, (int, np.integer)) or fleet < 1 \
+                or n % fleet:
+            raise ValueError(f'fleet must be an integer >= 1 that divides the {n} episodes '
+                             f'into fleets, got {fleet!r}')
+        if not isinstance(separation, Separation):
+            raise TypeError(f'separation must be a Separation(radius, weight), got '
+                            f'{separation!r}')
+        if separation.weight > 0 and fleet == 1:
+            raise ValueError('a separation term needs fleets (fleet >= 2): with one robot per '
+                             'flow there is nobody to keep away from')
+        self.fleet, self.separation = int(fleet), separation
+        self.neighbours = max(s.neighbours for s in specs)
+        if self.neighbours > self.fleet - 1:
+            raise ValueError(f'observations of {self.neighbours} neighbours need fleets of at '
+                             f'least {self.neighbours + 1} robots, got fleet = {self.fleet}')
         self.sensor_noise = check_noise(sensor_noise)
         self.noise_rng = noise_rng(noise_seed)
         self.n, self.spec, self.preset = n, spec, preset
@@ -148,7 +188,32 @@ class NavigationCore:
         self._flow_now = (ff.vx, ff.vy)
         params = self.named_params()
         return Readings(t, self.position, ep.goal,
-                        read_sensors(self.x, self.y, t, params, ff), params)
+                        read_sensors(self.x, self.y, t, params, ff), params,
+                        self.neighbour_offsets() if self.neighbours else None)
+
+    def _fleet_offsets(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per fleet: offsets (F, R, R, 2) of robot j from robot i, and distances (F, R, R)
+        (infinite from a robot to itself)."""
+        pos = self.position.reshape(-1, self.fleet, 2)
+        rel = pos[:, None, :, :] - pos[:, :, None, :]
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        dist[:, np.arange(self.fleet), np.arange(self.fleet)] = np.inf
+        return rel, dist
+
+    def neighbour_offsets(self) -> np.ndarray:
+        """(N, 2k): each robot's k nearest fleet-mates relative to it (dx, dy), nearest
+        first."""
+        rel, dist = self._fleet_offsets()
+        k = self.neighbours
+        order = np.argsort(dist, axis=2, kind='stable')[:, :, :k]
+        near = np.take_along_axis(rel, order[..., None], axis=2)  # (F, R, k, 2)
+        return near.reshape(self.n, 2 * k)
+
+    def nearest_distance(self) -> np.ndarray:
+        """(N,): each robot's distance to its nearest fleet-mate (inf outside a fleet)."""
+        if self.fleet == 1:
+            return np.full(self.n, np.inf)
+        return self._fleet_offsets()[1].min(axis=2).reshape(self.n)
 
     def sensed(self, r: Readings) -> Readings:
         """The readings as the sensors report them (the physics keeps the exact ones)."""
@@ -162,6 +227,14 @@ class NavigationCore:
                             params)
         for field, new in zip(self.episodes, episodes):
             field[mask] = new
+        if self.fleet > 1:
+            # one flow per fleet: every robot takes its fleet's first robot's parameters
+            whole = mask.reshape(-1, self.fleet)
+            if not (whole.all(1) | ~whole.any(1)).all():
+                raise ValueError(f'a fleet of {self.fleet} starts its episodes together; the '
+                                 'mask starts part of one')
+            p = self.episodes.params.reshape(-1, self.fleet, self.episodes.params.shape[1])
+            p[:] = p[:, :1]
         self._columns()
         self.x[mask] = episodes.start[:, 0]
         self.y[mask] = episodes.start[:, 1]
@@ -185,6 +258,13 @@ class NavigationCore:
         info = {'reward': terms.reward, 'distance_cost': terms.distance_cost,
                 'control_cost': terms.control_cost, 'hits': self.hits.copy(),
                 'is_success': is_success(self.hits), 'applied_action': u}
+        if self.fleet > 1:
+            dist = self._fleet_offsets()[1]
+            info['nearest_neighbour'] = dist.min(axis=2).reshape(self.n)
+            if self.separation.weight > 0:
+                cost = self.separation.cost(dist)
+                info['separation_cost'] = cost
+                info['reward'] = terms.reward - cost
         return obs, info
 
 
@@ -227,9 +307,9 @@ def observation_bounds(spec: ObservationSpec, preset: Preset, horizon: int,
             lo, hi = -b, b
         elif name == 't':
             lo, hi = 0.0, horizon * dt
-        elif name == 'd_x':
+        elif name == 'd_x' or name.endswith('_dx'):  # a goal's or a neighbour's offset
             lo, hi = -(x1 - x0), x1 - x0
-        elif name == 'd_y':
+        elif name == 'd_y' or name.endswith('_dy'):
             lo, hi = -(y1 - y0), y1 - y0
         else:  # a flow parameter
             lo, hi = ranges[name]
@@ -392,6 +472,13 @@ class DoubleGyreNavVectorEnv(VectorEnv):
     next episodes; info['final_obs'] holds the last observations of the ended ones (mask
     info['_final_obs']) and the other info arrays describe the step that ended them.
     Env i seeded with seed + i draws exactly the episodes of DoubleGyreNavEnv seeded so.
+
+    `fleet=R` makes envs R*f .. R*f + R - 1 one fleet: R robots in one flow (each fleet's
+    first env's parameter draw), starting and ending together; an observation spec with
+    `neighbours=k` (k < R) sees the k nearest fleet-mates relative to itself, and
+    `separation=Separation(radius, weight)` adds the separation term to the reward
+    (info['separation_cost'], info['nearest_neighbour']). One policy acting on all envs is
+    one shared actor for every robot of every fleet (parameter sharing).
     """
 
     metadata = {'autoreset_mode': AutoresetMode.SAME_STEP, 'render_modes': []}
@@ -401,7 +488,8 @@ class DoubleGyreNavVectorEnv(VectorEnv):
                  dt: float = dynamics.DT, horizon: int = HORIZON, integrator: str = 'rk4',
                  ranges: Mapping[str, tuple[float, float]] | None = None,
                  render_mode: str | None = None, max_episode_steps: int | None = None,
-                 flow: str | Flow | None = None) -> None:
+                 flow: str | Flow | None = None, fleet: int = 1,
+                 separation: Separation = Separation()) -> None:
         if num_envs < 1:
             raise ValueError(f'num_envs must be >= 1, got {num_envs}')
         if max_episode_steps is not None:  # gym.make_vec passes the registry's time limit
@@ -413,7 +501,7 @@ class DoubleGyreNavVectorEnv(VectorEnv):
         self.preset = _preset(preset, ranges)
         self.spec_obs = make_spec(observation, memory, with_params, self.preset)
         self.core = NavigationCore(num_envs, self.spec_obs, self.preset, dt, horizon, integrator,
-                                   flow=flow)
+                                   flow=flow, fleet=fleet, separation=separation)
         low, high = observation_bounds(self.spec_obs, self.preset, horizon, dt, self.core.flow)
         self.single_observation_space = gym.spaces.Box(low, high, (self.spec_obs.dim,),
                                                        np.float32)
@@ -490,15 +578,20 @@ class AgentEnvs:
 
     def __init__(self, specs: Sequence[ObservationSpec], n: int,
                  preset: str | Preset = 'paper', horizon: int = HORIZON,
-                 flow: str | Flow | None = None) -> None:
+                 flow: str | Flow | None = None, fleet: int = 1,
+                 separation: Separation = Separation()) -> None:
         if n < 1 or not specs:
             raise ValueError(f'need at least one agent and one env each, got {len(specs)} x {n}')
         self.k, self.n = len(specs), n
         self.specs = list(specs)
         self.preset = _preset(preset, None)
         self.group = BuilderGroup(specs, n)
+        if n % fleet:
+            raise ValueError(f'an agent\'s {n} envs cannot be fleets of {fleet} robots (a '
+                             'multiple of it is needed)')
         self.core = NavigationCore(self.k * n, specs[0], self.preset, horizon=horizon,
-                                   builder=self.group, flow=flow)
+                                   builder=self.group, flow=flow, fleet=fleet,
+                                   separation=separation)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.k * n)]
         self._started = False
 

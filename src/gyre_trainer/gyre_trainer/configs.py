@@ -177,16 +177,33 @@ class RunConfig:
     torch sees one). The envs step in numpy on the CPU either way."""
     cuda_graph: bool = True
     """On CUDA, replay the update as a CUDA graph (gyre_trainer.algo.graphs)."""
+    fleet: int = 1
+    """Robots per fleet: each agent's envs_per_agent episodes are fleets of this many robots
+    in one flow, all acting with the agent's one actor (parameter sharing); validation runs
+    in fleets too (1: every robot alone, the paper's task)."""
+    separation_radius: float = 0.1
+    """m: a fleet-mate closer than this costs (gyre_sim.env.Separation)."""
+    separation_weight: float = 0.0
+    """Weight of the separation term of the reward in fleets (0: none)."""
 
     def __post_init__(self) -> None:
         check_fields(self, {'eval_every': (0, 10**8), 'eval_episodes': (1, 100_000),
-                            'checkpoint_minutes': (0, 10**6), 'threads': (0, 1024)},
-                     ints=('eval_every', 'eval_episodes', 'threads'),
+                            'checkpoint_minutes': (0, 10**6), 'threads': (0, 1024),
+                            'fleet': (1, MAX_ENVS), 'separation_radius': (0, 100, 'open'),
+                            'separation_weight': (0, 1e6)},
+                     ints=('eval_every', 'eval_episodes', 'threads', 'fleet'),
                      bools=('buffer_in_state', 'progress', 'cuda_graph'),
                      strings=('out', 'tensorboard', 'device', 'flow'),
                      choices={'preset': preset_names()})
         if not self.out:
             raise ConfigError('RunConfig', 'out', self.out, 'a run folder is needed')
+        if self.eval_episodes % self.fleet:
+            raise ConfigError('RunConfig', 'eval_episodes', self.eval_episodes,
+                              f'must be a multiple of fleet ({self.fleet}): validation runs '
+                              'in fleets')
+        if self.separation_weight > 0 and self.fleet == 1:
+            raise ConfigError('RunConfig', 'separation_weight', self.separation_weight,
+                              'needs fleet >= 2 (one robot per flow has nobody to avoid)')
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The agent-label scheme, in one place: `{kind}[_m{M}][_params]_s{seed}`, the name of an
+"""The agent-label scheme, in one place: `{kind}[_m{M}][_params][_n{k}]_s{seed}`, the name of an
 agent's folder in a run and of its files in a study; without the seed suffix it names the
 agent kind that the seeds of one study share. No torch here (the CLI and reports use it)."""
 from __future__ import annotations
@@ -13,16 +13,18 @@ SEEDED_LABEL = re.compile(r'^(?P<group>.+)_s(?P<seed>\d+)$')
 """An agent label: its group (kind, memory, params), then _s<seed>."""
 
 
-def kind_label(kind: str, memory: int, with_params: bool) -> str:
+def kind_label(kind: str, memory: int, with_params: bool, neighbours: int = 0) -> str:
     """The label of an agent kind without a seed (`velocity_history_m10_params`): the memory
-    of a history kind, `_params` for one that observes its flow's parameters (whichever)."""
+    of a history kind, `_params` for one that observes its flow's parameters (whichever),
+    `_n{k}` for one that observes its k nearest fleet-mates."""
     mem = f'_m{memory}' if sensor_table.kind(kind).history else ''
-    return f'{kind}{mem}{"_params" if with_params else ""}'
+    near = f'_n{neighbours}' if neighbours else ''
+    return f'{kind}{mem}{"_params" if with_params else ""}{near}'
 
 
 def spec_label(spec: ObservationSpec) -> str:
     """The label of an observation spec without a seed (kind_label)."""
-    return kind_label(spec.kind, spec.memory, spec.with_params)
+    return kind_label(spec.kind, spec.memory, spec.with_params, spec.neighbours)
 
 
 def group_label(label: str) -> str:

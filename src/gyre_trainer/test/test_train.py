@@ -329,3 +329,37 @@ def test_warm_start_clones_the_controller_before_td3(tmp_path):
     with pytest.raises(ValueError, match='needs --warmup-episodes > 0'):
         Trainer([AgentSpec(spec, 3)], dataclasses.replace(cfg, warmup_episodes=0),
                 RunConfig(str(tmp_path / 'y'), eval_every=0, progress=False))
+
+
+def test_a_shared_actor_trains_in_fleets_with_neighbours_and_separation(tmp_path, cli):
+    """gyre train --fleet: an agent's envs are fleets of robots in one flow acting with its
+    one actor; its observations hold the nearest fleet-mates; validation reports the
+    separation; the checkpoint evaluates in fleets only."""
+    import json
+
+    from gyre_agent.policy import Policy
+    run = tmp_path / 'run'
+    r = cli('train', '--observation', 'velocity', '--neighbours', '1', '--fleet', '4',
+            '--separation-weight', '1.0', '--separation-radius', '0.2', '--seeds', '2',
+            '--episodes', '16', '--warmup-episodes', '8', '--envs-per-agent', '8',
+            '--hidden', '16', '--batch-size', '32', '--eval-every', '8', '--eval-episodes',
+            '8', '--no-progress', '--threads', '1', '--out', run)
+    assert r.returncode == 0, r.stderr
+    agent = run / 'velocity_n1_s2'
+    evals = [json.loads(line) for line in (agent / 'evals.jsonl').read_text().splitlines()]
+    assert len(evals) == 2 and all(0 < e['mean_min_separation'] < 2.3 for e in evals)
+    policy = Policy.load(agent / 'policy.pt')
+    assert policy.spec.neighbours == 1 and policy.spec.dim == 6
+    ok = cli('eval', '--ckpt', agent / 'policy.pt', '--episodes', '8', '--fleet', '4',
+             '--no-progress')
+    assert ok.returncode == 0 and 'min sep m' in ok.stdout, ok.stderr
+    alone = cli('eval', '--ckpt', agent / 'policy.pt', '--episodes', '8', '--no-progress')
+    assert alone.returncode == 2 and 'need fleets of at least 2 robots' in alone.stderr
+    bad = cli('train', '--observation', 'naive', '--fleet', '3', '--envs-per-agent', '8',
+              '--episodes', '16', '--out', tmp_path / 'bad')
+    assert bad.returncode == 2 and 'eval-episodes 200: must be a multiple of fleet (3)' \
+        in bad.stderr, bad.stderr
+    bad = cli('train', '--observation', 'naive', '--fleet', '3', '--envs-per-agent', '8',
+              '--eval-episodes', '9', '--episodes', '16', '--warmup-episodes', '8', '--out',
+              tmp_path / 'bad')
+    assert bad.returncode == 2 and 'cannot be fleets of 3' in bad.stderr, bad.stderr

@@ -8,14 +8,17 @@ import numpy as np
 
 class Readings(NamedTuple):
     """Raw readings of N robots at one time: t (N,) [s], position and goal (N, 2) [m], one
-    (N, channels) array per sensor of the sensor table, and the flow's parameters by name
-    (N,) each (empty in a flow without parameters)."""
+    (N, channels) array per sensor of the sensor table, the flow's parameters by name
+    (N,) each (empty in a flow without parameters), and in a fleet the positions of each
+    robot's nearest fleet-mates relative to it, nearest first ((N, 2k): dx, dy per
+    neighbour; None outside a fleet)."""
 
     t: np.ndarray
     position: np.ndarray
     goal: np.ndarray
     sensors: Mapping[str, np.ndarray]
     params: Mapping[str, np.ndarray]
+    neighbours: np.ndarray | None = None
 
     @property
     def velocity(self) -> np.ndarray:
@@ -31,7 +34,8 @@ class Readings(NamedTuple):
         """The readings of robots `rows` (views, not copies)."""
         return Readings(self.t[rows], self.position[rows], self.goal[rows],
                         {n: v[rows] for n, v in self.sensors.items()},
-                        {n: v[rows] for n, v in self.params.items()})
+                        {n: v[rows] for n, v in self.params.items()},
+                        None if self.neighbours is None else self.neighbours[rows])
 
     def with_sensors(self, **values: np.ndarray) -> 'Readings':
         return self._replace(sensors={**self.sensors, **values})
@@ -44,4 +48,6 @@ class Readings(NamedTuple):
                         {n: np.concatenate([s.sensors[n] for s in steps])
                          for n in steps[0].sensors},
                         {n: np.concatenate([s.params[n] for s in steps])
-                         for n in steps[0].params})
+                         for n in steps[0].params},
+                        None if steps[0].neighbours is None else
+                        np.concatenate([s.neighbours for s in steps]))

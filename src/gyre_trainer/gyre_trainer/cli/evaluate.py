@@ -60,10 +60,16 @@ def cmd_eval(args) -> int:
     print(f'# {len(actors)} policies, {args.episodes} episodes of the {where}, '
           f'preset {args.preset}, flow {flow.flow_id}', flush=True)
     summaries, results = [], []
+    if args.episodes % args.fleet:
+        raise CliError(f'--episodes {args.episodes}: not a multiple of --fleet {args.fleet}')
     for actor in actors:
-        res = evaluate(actor, args.preset, args.episodes, args.seed,
-                       name=getattr(actor, 'name', 'policy'), keep_trace=bool(args.rerun),
-                       pinned=pinned, progress=not args.no_progress, flow=flow)
+        try:
+            res = evaluate(actor, args.preset, args.episodes, args.seed,
+                           name=getattr(actor, 'name', 'policy'), keep_trace=bool(args.rerun),
+                           pinned=pinned, progress=not args.no_progress, flow=flow,
+                           fleet=args.fleet)
+        except ValueError as e:  # e.g. an actor of neighbours outside fleets
+            raise CliError(f'{getattr(actor, "name", "policy")}: {e}') from None
         summaries.append(res.summary())
         results.append(res)
     for s in summaries:
@@ -148,6 +154,9 @@ def add_parsers(sub, presets: list[str]) -> None:
                    'validates on with --eval-every: choose checkpoints on it, never on test)')
     e.add_argument('--preset', choices=presets, default='paper')
     e.add_argument('--flow', default='double_gyre', help=FLOW_HELP)
+    e.add_argument('--fleet', type=int_at_least(1), default=1, metavar='R',
+                   help='episodes in fleets of R robots in one flow (each robot its own '
+                   'episode; the summary adds the mean smallest separation)'),
     e.add_argument('--json', help='also write the summaries as JSON to this file')
     e.add_argument('--store', action='store_true',
                    help="write each checkpoint's held-out result into its metadata")

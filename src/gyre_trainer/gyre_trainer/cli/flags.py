@@ -234,13 +234,16 @@ def add_observation_flags(parser: argparse.ArgumentParser, many: bool,
     combination of several (gyre train). Defaults are None ('not given'); observation_specs
     fills them."""
     from gyre_agent.contract.constants import MAX_MEMORY  # noqa: PLC0415
-    from gyre_agent.observations import kinds  # noqa: PLC0415 - numpy only
+    from gyre_agent.observations import MAX_NEIGHBOURS, kinds  # noqa: PLC0415 - numpy only
     g = parser.add_argument_group('observation')
     g.add_argument('--observation', nargs='+' if many else None, choices=list(kinds()),
                    default=None, help=f'observation kind{"s" if many else ""} (default: '
                    f'{default_kind})')
     g.add_argument('--memory', nargs='+' if many else None, type=int_between(1, MAX_MEMORY),
                    default=None, help='memory M of the history kinds, in readings (default: 10)')
+    g.add_argument('--neighbours', type=int_between(0, MAX_NEIGHBOURS), default=None,
+                   metavar='K', help='in fleets (--fleet): also observe the K nearest '
+                   'fleet-mates relative to the robot (default: 0)')
     if many:
         g.add_argument('--with-params', nargs='?', const='yes', default=None,
                        choices=['yes', 'no', 'both'], help='append the global flow parameters '
@@ -274,7 +277,8 @@ def observation_specs(args: argparse.Namespace, preset: str) -> list:
         for memory in memories:
             for with_params in params:
                 spec = ObservationSpec(kind, memory, with_params,
-                                       observed if with_params else ())
+                                       observed if with_params else (),
+                                       getattr(args, 'neighbours', None) or 0)
                 if spec not in specs:
                     specs.append(spec)
     if args.memory is not None and not any(spec.is_history for spec in specs):

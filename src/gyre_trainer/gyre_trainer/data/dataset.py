@@ -417,6 +417,10 @@ class DatasetBuilder:
 def build_transitions(messages: Iterable[BagMessage], specs: Sequence[ObservationSpec],
                       namespace: str = '') -> tuple[list[Transitions], dict]:
     """Transitions for each spec from one recorded message stream (one robot)."""
+    for spec in specs:
+        if spec.neighbours:
+            raise ValueError(f'observations of {spec.neighbours} neighbours (a fleet\'s '
+                             'nearest robots) are not in recordings: no topic carries them yet')
     builder = DatasetBuilder(specs, namespace)
     builder.feed(messages)
     return builder.result()

@@ -33,7 +33,7 @@ import torch
 
 from gyre_agent.contract.constants import HORIZON, U_MAX
 from gyre_agent.policy import Policy, atomic_torch_save, load_torch_file
-from gyre_sim.env import AgentEnvs
+from gyre_sim.env import AgentEnvs, Separation
 from gyre_sim.flows import load_flow
 from gyre_sim.episodes import Episodes, get_preset, heldout_episodes
 from gyre_sim.reward import is_success
@@ -131,7 +131,9 @@ class Trainer:
         self.warmup_rounds = cfg.warmup_episodes // n
         self.refill_to = 0  # transitions to collect before updating (resume without buffer)
         self.flow = load_flow(run.flow)
-        self.envs = AgentEnvs([a.spec for a in agents], n, self.preset, flow=self.flow)
+        self.separation = Separation(run.separation_radius, run.separation_weight)
+        self.envs = AgentEnvs([a.spec for a in agents], n, self.preset, flow=self.flow,
+                              fleet=run.fleet, separation=self.separation)
         dims = [a.spec.dim for a in agents]
         self.width = max(dims)
         self.loc, self.scale = agent_normalisation([a.spec for a in agents], self.preset)
@@ -488,7 +490,8 @@ class Trainer:
         for i in range(self.k):
             policy = self.policy_of(i)
             s = evaluate(policy, self.preset, pinned=self.validation,
-                         name=self.agents[i].label, flow=self.flow).summary()
+                         name=self.agents[i].label, flow=self.flow, fleet=self.run.fleet,
+                         separation=self.separation).summary()
             s['train_episodes'] = episodes
             s['set'] = 'validation'
             if self.writers:
