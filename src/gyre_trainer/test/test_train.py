@@ -345,6 +345,9 @@ def test_a_shared_actor_trains_in_fleets_with_neighbours_and_separation(tmp_path
             '--hidden', '16', '--batch-size', '32', '--eval-every', '8', '--eval-episodes',
             '8', '--no-progress', '--threads', '1', '--out', run)
     assert r.returncode == 0, r.stderr
+    est = cli('train', '--observation', 'velocity', '--neighbours', '1', '--fleet', '4',
+              '--hidden', '16', '--batch-size', '32', '--out', tmp_path / 'est', '--estimate')
+    assert est.returncode == 0 and 'total about' in est.stdout, est.stderr
     agent = run / 'velocity_n1_s2'
     evals = [json.loads(line) for line in (agent / 'evals.jsonl').read_text().splitlines()]
     assert len(evals) == 2 and all(0 < e['mean_min_separation'] < 2.3 for e in evals)

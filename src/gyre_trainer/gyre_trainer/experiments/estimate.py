@@ -21,13 +21,20 @@ from gyre_trainer.labels import AgentSpec
 from gyre_trainer.training.online import RunConfig, Trainer
 
 
+def fleet_settings(run: RunConfig) -> dict:
+    """The RunConfig fields of fleets, for the scratch runs that time a run like it."""
+    return {'fleet': run.fleet, 'separation_radius': run.separation_radius,
+            'separation_weight': run.separation_weight}
+
+
 def measure_batch(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, device: str,
-                  updates: int = 10, steps: int = 50) -> tuple[float, float]:
+                  updates: int = 10, steps: int = 50,
+                  fleet: dict | None = None) -> tuple[float, float]:
     """Seconds per batched update and per env step (action and step of every env) of
     `agents` trained as one batch with `cfg` on `device`, as the trainer runs them."""
     cfg = dataclasses.replace(cfg, buffer_size=max(cfg.batch_size, 10_000))
     tr = Trainer(agents, cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
-                                        progress=False, device=device))
+                                        progress=False, device=device, **(fleet or {})))
     sync = torch.cuda.synchronize if tr.device.type == 'cuda' else (lambda: None)
     tr.buffer.size = tr.buffer.capacity  # zeros are as fast to learn from as data
     idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, updates + 2)
@@ -72,7 +79,7 @@ def makespan(hours: Sequence[float], workers: int) -> float:
 
 
 def validation_hours(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str,
-                     eval_every: int, eval_episodes: int) -> float:
+                     eval_every: int, eval_episodes: int, fleet: dict | None = None) -> float:
     """Wall time of the periodic validation of a run: one agent's validation measured
     (an untrained actor: the episodes run to the horizon either way), times the agents and
     the validations of the run."""
@@ -80,15 +87,16 @@ def validation_hours(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str,
         return 0.0
     small = dataclasses.replace(cfg, buffer_size=cfg.batch_size)
     tr = Trainer(agents[:1], small, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
-                                              progress=False))
+                                              progress=False, **(fleet or {})))
     t0 = time.perf_counter()
     evaluate(tr.policy_of(0), preset, pinned=heldout_episodes(eval_episodes, preset,
-                                                              name='validation'))
+                                                              name='validation'),
+             fleet=tr.run.fleet, separation=tr.separation)
     return (time.perf_counter() - t0) * len(agents) * (cfg.episodes // eval_every) / 3600
 
 
 def measure_slice(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, device: str,
-                  episodes: int) -> dict:
+                  episodes: int, fleet: dict | None = None) -> dict:
     """Train the batch for real for `episodes` episodes (half of them warm-up) in a scratch
     folder; median seconds of a warm-up round and of a training round, and the projection of
     the whole run (cfg) from them."""
@@ -98,7 +106,8 @@ def measure_slice(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, devi
     with tempfile.TemporaryDirectory(prefix='gyre-slice-') as tmp:
         tr = Trainer(agents, part, RunConfig(out=tmp, preset=preset, eval_every=0,
                                              checkpoint_minutes=1e9, buffer_in_state=False,
-                                             progress=False, device=device))
+                                             progress=False, device=device,
+                                             **(fleet or {})))
         t0 = time.perf_counter()
         tr.train()
         wall = time.perf_counter() - t0
@@ -118,7 +127,9 @@ def estimate_run(agents: Sequence[AgentSpec], cfg: TD3Config, run: RunConfig,
     (slice_episodes > 0: also from that many episodes trained for real)."""
     if run.threads:
         torch.set_num_threads(run.threads)
-    per_update, per_step = measure_batch(agents, cfg, run.preset, run.device, updates, steps)
+    fleet = fleet_settings(run)
+    per_update, per_step = measure_batch(agents, cfg, run.preset, run.device, updates, steps,
+                                         fleet)
     out: dict[str, Any] = {
         'agents': [a.label for a in agents], 'episodes': cfg.episodes,
         'updates_per_step': cfg.updates_per_step,
@@ -128,9 +139,10 @@ def estimate_run(agents: Sequence[AgentSpec], cfg: TD3Config, run: RunConfig,
         'ms_per_env_step_all_agents': 1e3 * per_step,
         'training_hours': training_hours(cfg, per_update, per_step),
         'validation_hours': validation_hours(agents, cfg, run.preset, run.eval_every,
-                                             run.eval_episodes)}
+                                             run.eval_episodes, fleet)}
     if slice_episodes:
-        out['slice'] = measure_slice(agents, cfg, run.preset, run.device, slice_episodes)
+        out['slice'] = measure_slice(agents, cfg, run.preset, run.device, slice_episodes,
+                                     fleet)
     out['total_hours'] = (out.get('slice', out)['training_hours'] + out['validation_hours'])
     return out
 
