@@ -16,6 +16,7 @@ from gyre_agent.controllers import uses_readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim.env import NavigationCore, Separation
 from gyre_sim.episodes import Episodes, Preset, draw_episode, get_preset, heldout_episodes
+from gyre_sim.reward import DELTA
 from gyre_trainer.experiments.stats import wilson_interval
 from gyre_trainer.progress import progress as make_progress
 
@@ -67,6 +68,8 @@ class EvalResult:
                'mean_hits': float(self.hits.mean())}
         if self.min_separation is not None:
             out['mean_min_separation'] = float(self.min_separation.mean())
+            # robots that came within the target radius of a fleet-mate: a near-collision
+            out['close_share'] = float((self.min_separation < DELTA).mean())
         return out
 
 

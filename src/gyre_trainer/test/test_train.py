@@ -350,7 +350,8 @@ def test_a_shared_actor_trains_in_fleets_with_neighbours_and_separation(tmp_path
     assert est.returncode == 0 and 'total about' in est.stdout, est.stderr
     agent = run / 'velocity_n1_s2'
     evals = [json.loads(line) for line in (agent / 'evals.jsonl').read_text().splitlines()]
-    assert len(evals) == 2 and all(0 < e['mean_min_separation'] < 2.3 for e in evals)
+    assert len(evals) == 2 and all(0 < e['mean_min_separation'] < 2.3 and
+                                   0 <= e['close_share'] <= 1 for e in evals)
     policy = Policy.load(agent / 'policy.pt')
     assert policy.spec.neighbours == 1 and policy.spec.dim == 6
     ok = cli('eval', '--ckpt', agent / 'policy.pt', '--episodes', '8', '--fleet', '4',
