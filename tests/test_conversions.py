@@ -181,6 +181,11 @@ def test_fleet_batches_round_trip_and_refuse_what_does_not_fit():
     msg = wire(enc.fleet_batch_msg(ns, fields, values), Float64MultiArray)
     stamp, names, back = dec.fleet_batch(msg, fields)
     assert stamp == ns and names == fields and np.array_equal(back, values)
+    sensed = {'velocity': values[:, 2:4], 'vorticity': values[:, 4:]}
+    stamp, pos, got = dec.fleet_readings(wire(enc.fleet_readings_msg(ns, values[:, :2], sensed),
+                                              Float64MultiArray))
+    assert stamp == ns and np.array_equal(pos, values[:, :2])
+    assert got.keys() == sensed.keys() and all(np.array_equal(got[k], sensed[k]) for k in got)
     cmd = wire(enc.fleet_batch_msg(ns, dec.FLEET_CMD_FIELDS, [[2, 0.1, -0.2]]),
                Float64MultiArray)
     assert dec.fleet_batch(cmd, dec.FLEET_CMD_FIELDS)[2].tolist() == [[2.0, 0.1, -0.2]]

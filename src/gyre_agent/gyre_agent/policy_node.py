@@ -39,7 +39,6 @@ from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
 from gyre_agent.contract.episode import EpisodeInfo
-from gyre_agent.contract.sensors import SENSORS
 from gyre_agent.controllers import controller_names, make_controller, uses_readings
 from gyre_agent.observations import ObservationBuilder
 
@@ -238,9 +237,10 @@ class PolicyNode(GyreNode):
 
     def _on_fleet_readings(self, msg) -> None:
         try:
-            ns, _, rows = codec.fleet_batch(msg, codec.fleet_fields())
-            if len(rows) != len(self.seats):
-                raise ValueError(f'{len(rows)} robots, this node serves {len(self.seats)}')
+            ns, positions, sensed = codec.fleet_readings(msg)
+            if len(positions) != len(self.seats):
+                raise ValueError(f'{len(positions)} robots, this node serves '
+                                 f'{len(self.seats)}')
         except ValueError as e:
             self.dropped_message(topics.FLEET_READINGS, str(e))
             return
@@ -248,14 +248,12 @@ class PolicyNode(GyreNode):
         if again:  # a resend: the same commands again
             self._publish(again)
             return
-        col = 2
-        for name, sensor in SENSORS.items():
+        for name, values in sensed.items():
             if name in self.spec.needs:
-                for seat, row in zip(self.seats, rows):
-                    seat.assembler.on_sensor(name, ns, row[col:col + sensor.channels])
-            col += sensor.channels
-        for seat, row in zip(self.seats, rows):
-            seat.assembler.on_odom(ns, row[:2])
+                for seat, value in zip(self.seats, values):
+                    seat.assembler.on_sensor(name, ns, value)
+        for seat, position in zip(self.seats, positions):
+            seat.assembler.on_odom(ns, position)
             self._drain(seat)
 
     def _drain(self, seat: Seat) -> None:

@@ -330,8 +330,7 @@ class SimNode(GyreNode):
         ns = self.sim.stamp_ns
         if self.fleet_topic:
             r = self.sim.readings()
-            values = np.concatenate([r.position, *(r.sensors[name] for name in SENSORS)], 1)
-            self._fleet_message = codec.fleet_batch_msg(ns, codec.fleet_fields(), values)
+            self._fleet_message = codec.fleet_readings_msg(ns, r.position, r.sensors)
         else:
             # serialized straight from the values: no message objects on the per-step path
             per_robot = self.sim.robot_messages([r.encoder for r in self.robots])

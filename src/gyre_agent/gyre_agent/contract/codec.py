@@ -43,11 +43,17 @@ def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
-def fill_stamp(stamp: Any, ns: int) -> Any:
+def split_stamp(ns: int) -> tuple[int, int]:
+    """Integer nanoseconds -> (sec, nanosec) of builtin_interfaces/Time, or a ValueError
+    when it does not fit (sec is int32)."""
     sec, nanosec = divmod(int(ns), NS_PER_S)
-    if not 0 <= sec < 2**31:  # builtin_interfaces/Time.sec is int32
+    if not 0 <= sec < 2**31:
         raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
-    stamp.sec, stamp.nanosec = sec, nanosec
+    return sec, nanosec
+
+
+def fill_stamp(stamp: Any, ns: int) -> Any:
+    stamp.sec, stamp.nanosec = split_stamp(ns)
     return stamp
 
 
@@ -108,14 +114,30 @@ def fleet_fields() -> tuple[str, ...]:
     return ('x', 'y') + tuple(f for s in sensor_table.SENSORS.values() for f in s.features)
 
 
+def fleet_readings_msg(stamp_ns: int, positions: np.ndarray,
+                       sensors: dict[str, np.ndarray]) -> Float64MultiArray:
+    """fleet/readings of a step: positions (N, 2) and every sensor's readings (N, channels)."""
+    values = np.concatenate([positions, *(sensors[name] for name in sensor_table.SENSORS)], 1)
+    return fleet_batch_msg(stamp_ns, fleet_fields(), values)
+
+
+def fleet_readings(msg: Any) -> tuple[int, np.ndarray, dict[str, np.ndarray]]:
+    """fleet/readings -> (stamp_ns, positions (N, 2), sensor name -> (N, channels)), or a
+    ValueError naming what does not fit."""
+    ns, _, rows = fleet_batch(msg, fleet_fields())
+    sensors, col = {}, 2
+    for name, sensor in sensor_table.SENSORS.items():
+        sensors[name] = rows[:, col:col + sensor.channels]
+        col += sensor.channels
+    return ns, rows[:, :2], sensors
+
+
 def fleet_batch_msg(stamp_ns: int, fields: tuple[str, ...],
                     values: np.ndarray) -> Float64MultiArray:
     values = np.asarray(values, dtype=np.float64)
     n, f = values.shape
     msg = Float64MultiArray()
-    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-    if not 0 <= sec < 2**31:
-        raise ValueError(f'stamp {stamp_ns} ns does not fit builtin_interfaces/Time')
+    sec, nanosec = split_stamp(stamp_ns)
     msg.layout.dim = [MultiArrayDimension(label='robot', size=n, stride=n * f),
                       MultiArrayDimension(label=','.join(fields), size=f, stride=f)]
     msg.layout.data_offset = 2
@@ -443,10 +465,7 @@ class CdrTemplate:
         values) written at its offset."""
         buf = self.buf[:]
         if ns is not None:
-            sec, nanosec = divmod(int(ns), NS_PER_S)
-            if not 0 <= sec < 2**31:
-                raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
-            _STAMP.pack_into(buf, self.stamp_at, sec, nanosec)
+            _STAMP.pack_into(buf, self.stamp_at, *split_stamp(ns))
         for field in fields:
             _F64[len(field) - 1].pack_into(buf, *field)
         return bytes(buf)
@@ -466,9 +485,7 @@ class TfBatch:
 
     def encode(self, ns: int, positions: np.ndarray) -> bytes:
         """The message at stamp ns with the robots at positions (N, 2)."""
-        sec, nanosec = divmod(int(ns), NS_PER_S)
-        if not 0 <= sec < 2**31:
-            raise ValueError(f'stamp {ns} ns does not fit builtin_interfaces/Time')
+        sec, nanosec = split_stamp(ns)
         buf = self._t.buf[:]
         for at in self._stamps:
             _STAMP.pack_into(buf, at, sec, nanosec)
