@@ -104,6 +104,17 @@ class Separation:
         return self.weight * (close * close).sum(axis=2).reshape(-1)
 
 
+def fleet_offsets(position: np.ndarray, fleet: int) -> tuple[np.ndarray, np.ndarray]:
+    """Robots at (N, 2) positions in consecutive fleets of `fleet`: per fleet the offsets
+    (F, R, R, 2) of robot j from robot i and their lengths (F, R, R), infinite from a robot
+    to itself."""
+    pos = position.reshape(-1, fleet, 2)
+    rel = pos[:, None, :, :] - pos[:, :, None, :]
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    dist[:, np.arange(fleet), np.arange(fleet)] = np.inf
+    return rel, dist
+
+
 class NavigationCore:
     """State and physics of N episodes that step together (all arrays float64) in one flow
     (default: the double gyre). The observations come from one ObservationBuilder of `spec`,
@@ -156,6 +167,7 @@ class NavigationCore:
         self.episodes = Episodes(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, len(names))))
         self._columns()
         self.last_readings: Readings | None = None  # readings at the current step
+        self._fleet_dist: np.ndarray | None = None  # fleets: their distances at those readings
         self._flow_now: tuple[np.ndarray, np.ndarray] | None = None  # flow there (x, y)
 
     @property
@@ -187,33 +199,28 @@ class NavigationCore:
         ff = self.flow.fields(self.x, self.y, t, self.params)
         self._flow_now = (ff.vx, ff.vy)
         params = self.named_params()
+        neighbours = None
+        if self.fleet > 1:  # the fleet's distances at these positions, for the step's terms
+            rel, self._fleet_dist = fleet_offsets(self.position, self.fleet)
+            if self.neighbours:
+                neighbours = self._nearest(rel, self._fleet_dist)
         return Readings(t, self.position, ep.goal,
-                        read_sensors(self.x, self.y, t, params, ff), params,
-                        self.neighbour_offsets() if self.neighbours else None)
+                        read_sensors(self.x, self.y, t, params, ff), params, neighbours)
 
-    def _fleet_offsets(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per fleet: offsets (F, R, R, 2) of robot j from robot i, and distances (F, R, R)
-        (infinite from a robot to itself)."""
-        pos = self.position.reshape(-1, self.fleet, 2)
-        rel = pos[:, None, :, :] - pos[:, :, None, :]
-        dist = np.hypot(rel[..., 0], rel[..., 1])
-        dist[:, np.arange(self.fleet), np.arange(self.fleet)] = np.inf
-        return rel, dist
-
-    def neighbour_offsets(self) -> np.ndarray:
+    def _nearest(self, rel: np.ndarray, dist: np.ndarray) -> np.ndarray:
         """(N, 2k): each robot's k nearest fleet-mates relative to it (dx, dy), nearest
         first."""
-        rel, dist = self._fleet_offsets()
         k = self.neighbours
         order = np.argsort(dist, axis=2, kind='stable')[:, :, :k]
         near = np.take_along_axis(rel, order[..., None], axis=2)  # (F, R, k, 2)
         return near.reshape(self.n, 2 * k)
 
     def nearest_distance(self) -> np.ndarray:
-        """(N,): each robot's distance to its nearest fleet-mate (inf outside a fleet)."""
+        """(N,): each robot's distance to its nearest fleet-mate at the current readings
+        (inf outside a fleet)."""
         if self.fleet == 1:
             return np.full(self.n, np.inf)
-        return self._fleet_offsets()[1].min(axis=2).reshape(self.n)
+        return self._fleet_dist.min(axis=2).reshape(self.n)
 
     def sensed(self, r: Readings) -> Readings:
         """The readings as the sensors report them (the physics keeps the exact ones)."""
@@ -259,10 +266,9 @@ class NavigationCore:
                 'control_cost': terms.control_cost, 'hits': self.hits.copy(),
                 'is_success': is_success(self.hits), 'applied_action': u}
         if self.fleet > 1:
-            dist = self._fleet_offsets()[1]
-            info['nearest_neighbour'] = dist.min(axis=2).reshape(self.n)
+            info['nearest_neighbour'] = self.nearest_distance()
             if self.separation.weight > 0:
-                cost = self.separation.cost(dist)
+                cost = self.separation.cost(self._fleet_dist)
                 info['separation_cost'] = cost
                 info['reward'] = terms.reward - cost
         return obs, info

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.episode import EpisodeInfo, params_key
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import SENSORS
 
@@ -101,7 +101,7 @@ class ReadingAssembler:
 
     def on_params(self, params: tuple[tuple[str, float], ...]) -> None:
         """A flow/params vector as (name, value) pairs (codec.flow_params), in any order."""
-        key = tuple(sorted(params))
+        key = params_key(params)
         self.params.pop(key, None)
         self.params[key] = None
         while len(self.params) > 8:
@@ -153,7 +153,7 @@ class ReadingAssembler:
             return None
         if any(ns not in store for store in self.sensed.values()):
             return None
-        if 'params' in self.needs and tuple(sorted(info.params)) not in self.params:
+        if 'params' in self.needs and params_key(info.params) not in self.params:
             return None  # flow/params of this episode not received yet
         k = info.step_of(ns)
         values = {name: (self.sensed[name][ns][None] if name in self.sensed
@@ -183,7 +183,7 @@ class ReadingAssembler:
             if newest is not None and ns <= newest.end_ns:
                 return True  # inside an episode but off its step grid: no such step
             return later
-        if 'params' in self.needs and tuple(sorted(info.params)) not in self.params:
+        if 'params' in self.needs and params_key(info.params) not in self.params:
             return later
         return any(ns not in store and self.newest[name] > ns
                    for name, store in self.sensed.items())

@@ -25,6 +25,13 @@ LEGACY_PARAM_KEYS = ('A', 'eps', 'omega')
 MAX_PARAMS = 64
 
 
+def params_key(params) -> tuple[tuple[str, float], ...]:
+    """A parameter vector's (name, value) pairs in an order of their own: flow/params and
+    the episode message name the same vector in either order (earlier recordings label it
+    A,omega,eps)."""
+    return tuple(sorted(params))
+
+
 def _no_constant(name: str) -> float:
     raise ValueError(f'{name} is not a finite number')
 

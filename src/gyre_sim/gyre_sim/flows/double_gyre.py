@@ -90,11 +90,6 @@ class DoubleGyre(Flow):
             return 1.3, 0.8
         return high / 2, max(high / 2, 1e-3)
 
-    @staticmethod
-    def stream_function(x, y, t, params) -> np.ndarray:
-        A, eps, omega = params
-        return flow.stream_function(x, y, t, A, eps, omega)
-
 
 def velocity_bound(ranges: Mapping[str, tuple[float, float]]) -> list[float]:
     """The largest |v_x|, |v_y| under the ranges: pi A and pi A (1 + 2 eps)."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.assembler import ReadingAssembler, Step
-from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.episode import EpisodeInfo, params_key
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import SENSORS
 from gyre_agent.observations import ObservationSpec, episode_observations
@@ -253,7 +253,7 @@ class DatasetBuilder:
         self.report: dict = {'episodes_complete': 0, 'skipped': [], 'messages': 0}
         self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info, not yet finished
         self.goals: dict[int, np.ndarray] = {}
-        self.params: set[tuple[tuple[str, float], ...]] = set()  # sorted (name, value)
+        self.params: set[tuple[tuple[str, float], ...]] = set()  # params_key of each
         self.columns = {base: _Columns() for base in self.column_topics}
         self.pending: dict[str, list[BagMessage]] = {base: [] for base in self.column_topics}
         self.newest = {base: -1 for base in self.column_topics}  # newest stamp decoded
@@ -286,7 +286,7 @@ class DatasetBuilder:
         elif base == topics.GOAL:
             self.goals[value[0]] = value[1]
         else:
-            self.params.add(tuple(sorted(value)))
+            self.params.add(params_key(value))
 
     # ---------------------------------------------------------------- step 2: decode
     def _decode_pending(self) -> None:
@@ -347,7 +347,7 @@ class DatasetBuilder:
                               else f'cut short after step {ks[-1]} of {horizon}')
         if start not in self.goals:
             return self._skip(info, 'no goal_pose')
-        if 'params' in self.needs and tuple(sorted(info.params)) not in self.params:
+        if 'params' in self.needs and params_key(info.params) not in self.params:
             return self._skip(info, 'no flow/params')
         step_ns = start + np.arange(horizon + 1) * info.dt_ns
         n = horizon + 1
