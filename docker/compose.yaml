@@ -45,4 +45,4 @@ services:
     volumes: ["./bags:/bags"]
     command: ["ros2", "bag", "record", "-s", "mcap", "-o", "/bags/ros2bag", "/clock", "/odom",
               "/goal_pose", "/flow/velocity", "/flow/vorticity", "/flow/params", "/episode",
-              "/cmd_vel", "/cmd_vel/stamped", "/cmd_vel/applied"]
+              "/cmd_vel", "/cmd_vel/stamped", "/cmd_vel/applied", "/neighbours"]

@@ -10,7 +10,7 @@ from gyre_agent.contract import codec as dec
 from gyre_agent.contract import codec as enc
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.sensors import SENSORS
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import PoseArray, PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
@@ -182,7 +182,7 @@ def test_fleet_batches_round_trip_and_refuse_what_does_not_fit():
     stamp, names, back = dec.fleet_batch(msg, fields)
     assert stamp == ns and names == fields and np.array_equal(back, values)
     sensed = {'velocity': values[:, 2:4], 'vorticity': values[:, 4:]}
-    stamp, pos, got = dec.fleet_readings(wire(enc.fleet_readings_msg(ns, values[:, :2], sensed),
+    stamp, pos, got, _ = dec.fleet_readings(wire(enc.fleet_readings_msg(ns, values[:, :2], sensed),
                                               Float64MultiArray))
     assert stamp == ns and np.array_equal(pos, values[:, :2])
     assert got.keys() == sensed.keys() and all(np.array_equal(got[k], sensed[k]) for k in got)
@@ -201,3 +201,28 @@ def test_fleet_batches_round_trip_and_refuse_what_does_not_fit():
     bad.data = [0.5] + list(bad.data)[1:]
     with pytest.raises(ValueError, match='is not a time'):
         dec.fleet_batch(bad)
+
+
+def test_neighbours_bytes_read_as_rclpys_message_and_fleet_readings_carry_them():
+    offsets = np.array([0.25, -0.5, 1.0, 0.125, -0.75, 0.0])
+    ns = 7 * 10**9 + 11
+    raw = enc.Encoder('robot_2/odom', 'robot_2/base_link').neighbours(ns, offsets)
+    want = enc.neighbours_msg(ns, offsets, 'robot_2/base_link')
+    back = deserialize_message(raw, PoseArray)  # (rclpy leaves its padding bytes unset)
+    assert back == want and len(raw) == len(serialize_message(want))
+    assert back.header.frame_id == 'robot_2/base_link' and len(back.poses) == 3
+    assert np.array_equal(dec.neighbour_offsets(back), offsets)
+    assert np.array_equal(dec.decode('neighbours', back), offsets)
+    rng = np.random.default_rng(2)
+    pos, near = rng.normal(size=(4, 2)), rng.normal(size=(4, 4))
+    sensed = {'velocity': rng.normal(size=(4, 2)), 'vorticity': rng.normal(size=(4, 1))}
+    msg = wire(enc.fleet_readings_msg(ns, pos, sensed, near), Float64MultiArray)
+    assert msg.layout.dim[1].label == 'x,y,v_x,v_y,zeta,n1_dx,n1_dy,n2_dx,n2_dy'
+    stamp, got_pos, got, got_near = dec.fleet_readings(msg)
+    assert stamp == ns and np.array_equal(got_pos, pos) and np.array_equal(got_near, near)
+    assert dec.fleet_readings(wire(enc.fleet_readings_msg(ns, pos, sensed),
+                                   Float64MultiArray))[3] is None
+    odd = wire(enc.fleet_batch_msg(ns, enc.fleet_fields() + ('n1_dx', 'n2_dx'),
+                                   np.zeros((4, 7))), Float64MultiArray)
+    with pytest.raises(ValueError, match=r'followed by n1_dx, n1_dy, \.\.\. \(neighbours\)'):
+        dec.fleet_readings(odd)

@@ -31,14 +31,20 @@ def fleet_rollout(actor, seed: int, robots: tuple[str, ...], horizon: int) -> np
     return np.stack(pos, axis=1)
 
 
-def fleet_returns(actor, seed: int, robots: tuple[str, ...], horizon: int) -> np.ndarray:
+def fleet_returns(actor, seed: int, robots: tuple[str, ...], horizon: int,
+                  blind: bool = False) -> np.ndarray:
     """Each robot's return over the fleet's first episode rolled out in-process, and the
-    fleet's smallest separation."""
+    fleet's smallest separation. blind: the actor's neighbour block zeroed (what it would
+    do if the neighbours never reached it)."""
     sim = Simulator(SimConfig(seed=seed, horizon=horizon, robots=robots))
-    core = NavigationCore(len(robots), actor.spec, sim.preset, horizon=horizon)
+    core = NavigationCore(len(robots), actor.spec, sim.preset, horizon=horizon,
+                          fleet=len(robots))
+    near = slice(actor.spec.dim - 2 * actor.spec.neighbours, None)
     obs = core.start(sim.draw_fleet_episode(), np.ones(len(robots), dtype=bool))
     total, sep = np.zeros(len(robots)), min_pairwise_distance(core.position)
     for _ in range(horizon):
+        if blind:
+            obs[:, near] = 0.0
         obs, terms = core.step(actor.act(obs.astype(np.float32)))
         total += terms['reward']
         sep = min(sep, min_pairwise_distance(core.position))
@@ -172,6 +178,61 @@ def test_fleet_topic_batches_a_step_in_one_message_each_way(tmp_path, ros_domain
     assert rows[0]['min_separation'] == pytest.approx(sep, abs=1e-12)
 
 
+def neighbours_checkpoint(path, k: int):
+    """An untrained velocity actor observing k neighbours (its commands depend on them)."""
+    import torch
+
+    from gyre_agent.observations import ObservationSpec, normalisation
+    from gyre_agent.policy import ActorMLP, Policy
+    spec = ObservationSpec('velocity', neighbours=k)
+    torch.manual_seed(3)
+    actor = ActorMLP(spec.dim, (32, 32))
+    loc, scale = normalisation(spec, 0.1)
+    actor.obs_loc.copy_(torch.from_numpy(loc))
+    actor.obs_scale.copy_(torch.from_numpy(scale / 4))  # a sharper response to the offsets
+    policy = Policy(spec, actor, {'name': 'untrained'}, (32, 32))
+    policy.save(path)
+    return Policy.load(path)
+
+
+@pytest.mark.parametrize('fleet_topic', [False, True])
+def test_a_policy_with_neighbours_reads_them_from_sim_node(fleet_topic, tmp_path, ros_domain):
+    """sim_node neighbours:=2 publishes each robot's two nearest fleet-mates (per robot, or
+    as fleet/readings columns); one policy_node runs a neighbours checkpoint on them: every
+    robot's return equals the in-process fleet env's, which the neighbours change."""
+    _, env = ros_domain
+    robots, horizon, seed = fleet_namespaces(3), 80, 11
+    actor = neighbours_checkpoint(tmp_path / 'near.pt', 2)
+    summary = tmp_path / 'summary.jsonl'
+    cmds = [node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'near.pt')],
+                         params={'robots': 3, 'fleet_wait': 1.0, 'fleet_topic': fleet_topic}),
+            node_command('gyre_sim.sim_node', params={
+                'robots': 3, 'neighbours': 2, 'episodes': 1, 'seed': seed,
+                'horizon': horizon, 'fleet_topic': fleet_topic, 'summary_path': str(summary)})]
+    with processes(cmds, env, tmp_path / 'logs') as procs:
+        assert procs[-1].wait(timeout=120) == 0
+    assert 'observes 2 neighbours' in (tmp_path / 'logs' /
+                                       '0_gyre_agent.policy_node.log').read_text()
+    rows = [json.loads(line) for line in summary.read_text().splitlines()]
+    assert all(r['steps'] == horizon and r['timed_out'] == 0 for r in rows)
+    got = [r['return'] for r in rows]
+    want, sep = fleet_returns(actor, seed, robots, horizon)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+    assert rows[0]['min_separation'] == pytest.approx(sep, abs=1e-12)
+    blind, _ = fleet_returns(actor, seed, robots, horizon, blind=True)
+    assert np.max(np.abs(blind - want)) > 1e-3, 'the test actor ignores its neighbours'
+
+
+def test_neighbours_are_refused_by_name():
+    with pytest.raises(ValueError, match=r'neighbours must be an integer in \[0, robots - 1 = 1'):
+        SimConfig(robots=('a', 'b'), neighbours=2)
+    with pytest.raises(ValueError, match='robots - 1 = 0'):
+        SimConfig(neighbours=1)
+    sim = Simulator(SimConfig(robots=('a', 'b', 'c'), neighbours=2))
+    with pytest.raises(ValueError, match='neighbours cannot change'):
+        sim.reconfigure(SimConfig(robots=('a', 'b', 'c'), neighbours=1))
+
+
 def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, ros_domain,
                                                                      listener_factory):
     """robot_1's policy is killed mid-episode and restarted: robot_0 keeps stepping (no step
@@ -213,10 +274,12 @@ def test_a_robot_whose_policy_dies_holds_still_and_the_fleet_goes_on(tmp_path, r
 def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, ros_domain,
                                                                       cli):
     """recorder_node robots:=2 writes both robots' topics into one bag; the offline dataset
-    reads each robot's episodes from it (gyre train-offline --namespace robot_0,robot_1);
-    gyre viz draws each fleet episode once with a track per robot."""
+    reads each robot's episodes from it (gyre train-offline --namespace robot_0,robot_1),
+    the neighbours topic (sim_node neighbours:=1) included; gyre viz draws each fleet
+    episode once with a track per robot."""
     from gyre_agent.observations import ObservationSpec
-    from gyre_trainer.data.dataset import build_transitions
+    from gyre_agent.contract.assembler import Step
+    from gyre_trainer.data.dataset import build_transitions, replay_steps
     from gyre_trainer.data.mcap import read_messages
     from gyre_trainer.training.offline import load_transitions
     _, env = ros_domain
@@ -226,17 +289,28 @@ def test_a_fleet_recorded_into_one_bag_gives_every_robots_transitions(tmp_path, 
             node_command('gyre_trainer.data.recorder_node', ['--out', str(bag)],
                          params={'robots': 2}),
             node_command('gyre_sim.sim_node', params={
-                'robots': 2, 'episodes': 2, 'horizon': horizon, 'wait_subscribers': 2})]
+                'robots': 2, 'episodes': 2, 'horizon': horizon, 'wait_subscribers': 2,
+                'neighbours': 1})]
     with processes(cmds, env, tmp_path / 'logs') as procs:
         assert procs[2].wait(timeout=120) == 0
         time.sleep(1.0)  # the recorder takes in the last messages
     spec = ObservationSpec('velocity_history', 3)
-    actions = []
+    near = ObservationSpec('velocity_history', 3, neighbours=1)
+    actions, offsets = [], []
     for ns in ('robot_0', 'robot_1'):
-        (trans,), report = build_transitions(read_messages([bag]), [spec], ns)
+        (trans, with_near), report = build_transitions(read_messages([bag]), [spec, near], ns)
         assert report['episodes_complete'] == 2 and len(trans) == 2 * horizon, (ns, report)
+        assert np.array_equal(with_near.obs[:, :spec.dim], trans.obs)
         actions.append(trans.action)
+        offsets.append(with_near.obs[:, spec.dim:])
     assert not np.array_equal(actions[0], actions[1])  # two robots, two trajectories
+    # with two robots each one's neighbour is the other: the offset is the other's position
+    # minus its own, at every recorded step
+    pos = {ns: np.array([s.readings.position[0] for s in replay_steps(
+        read_messages([bag]), frozenset(), ns) if isinstance(s, Step) and s.k < horizon])
+        for ns in ('robot_0', 'robot_1')}
+    np.testing.assert_allclose(offsets[0], pos['robot_1'] - pos['robot_0'], atol=1e-6)
+    np.testing.assert_allclose(offsets[1], pos['robot_0'] - pos['robot_1'], atol=1e-6)
     both, report = load_transitions([str(bag)], spec, 'robot_0,robot_1')
     assert len(both) == 4 * horizon and report['episodes_complete'] == 4
     rrd = tmp_path / 'fleet.rrd'

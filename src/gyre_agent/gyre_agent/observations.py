@@ -23,10 +23,7 @@ import numpy as np
 
 from gyre_agent.contract import sensors as table
 from gyre_agent.contract.constants import DT, HORIZON, MAX_MEMORY
-
-MAX_NEIGHBOURS = 8
-"""The most fleet-mates an observation may hold."""
-from gyre_agent.contract.readings import Readings
+from gyre_agent.contract.readings import MAX_NEIGHBOURS, Readings, neighbour_features
 from gyre_agent.contract.sensors import sensor_of_feature
 
 LEGACY_OBSERVED = {'eps': ('eps', 'omega'), 'A': ('A', 'omega')}
@@ -138,7 +135,7 @@ class ObservationSpec:
         return names + self.neighbour_features()
 
     def neighbour_features(self) -> list[str]:
-        return [f'n{j}_{c}' for j in range(1, self.neighbours + 1) for c in ('dx', 'dy')]
+        return list(neighbour_features(self.neighbours))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -10,11 +10,11 @@ file's `parameters=`; the flags are aliases of them. A bare checkpoint name reso
 shipped checkpoints; the file loaded is the read-only parameter checkpoint_path.
 
 Subscribes the topics its observation spec needs (odom, goal_pose, episode, and the sensor
-topic and flow/params as needed), builds observations with the shared ObservationBuilder, and
-for each complete set of readings of one stamp publishes cmd_vel (Twist) and cmd_vel/stamped
-(TwistStamped with the readings' stamp). The memory is reset at every episode start.
-Undecodable messages are counted and dropped; readings that can never complete (an episode
-cut short by a reset) are dropped and counted, never waited for.
+topic, flow/params and a fleet's neighbours as needed), builds observations with the shared
+ObservationBuilder, and for each complete set of readings of one stamp publishes cmd_vel
+(Twist) and cmd_vel/stamped (TwistStamped with the readings' stamp). The memory is reset at
+every episode start. Undecodable messages are counted and dropped; readings that can never
+complete (an episode cut short by a reset) are dropped and counted, never waited for.
 
 A fleet (robots:=N, or robot_names, as sim_node's): one node serves N robots, each on its own
 namespace's topics (robot_0/odom -> robot_0/cmd_vel/stamped) with its own memory, and one
@@ -36,7 +36,7 @@ from gyre_agent.base_node import (BUSY_POLL_PARAM, LATCHED_QOS, READINGS_QOS, Gy
                                   ParamTable, frame_prefix, print_help, robot_frame,
                                   spin_node, topic_class)
 from gyre_agent.contract import codec, topics
-from gyre_agent.contract.assembler import ReadingAssembler
+from gyre_agent.contract.assembler import NEIGHBOURS, ReadingAssembler
 from gyre_agent.contract.constants import U_MAX
 from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.controllers import controller_names, make_controller, uses_readings
@@ -137,10 +137,6 @@ class PolicyNode(GyreNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.actor = actor
         self.spec = actor.spec
-        if self.spec.neighbours:
-            raise ValueError(f'{path or get("controller")} observes {self.spec.neighbours} '
-                             'neighbours (a fleet\'s nearest robots), which no topic carries '
-                             'yet: run it in-process (DoubleGyreNavVectorEnv(fleet=...))')
         self.noise = np.random.default_rng(get('noise_seed'))
         self.u_max = U_MAX
         self.gaps = 0
@@ -170,6 +166,10 @@ class PolicyNode(GyreNode):
                 self.subscribe_readings(
                     seat.topic(sensor.topic), lambda ns, value, seat=seat, name=sensor.name:
                     self._on_sensor(seat, name, ns, value), read_as=sensor.topic)
+            if NEIGHBOURS in needs:
+                self.subscribe_messages(seat.topic(topics.NEIGHBOURS),
+                                        lambda msg, seat=seat: self._on_neighbours(seat, msg),
+                                        READINGS_QOS)
         for seat in self.seats:
             if 'params' in needs:
                 self.subscribe_messages(seat.topic(topics.PARAMS),
@@ -184,8 +184,11 @@ class PolicyNode(GyreNode):
             self.steady_timer(max(self.fleet_wait / 2, 1e-4), self._flush_late)
         s = self.spec
         fleet = f'; serves {len(self.seats)} robots' if self.fleet else ''
+        near = (f'; observes {s.neighbours} neighbours (sim_node neighbours:={s.neighbours} or '
+                'more)') if s.neighbours else ''
         self.get_logger().info(f'{getattr(actor, "name", "policy")}: {s.kind} M={s.memory} '
-                               f'with_params={s.with_params}; reads {sorted(needs)}' + fleet)
+                               f'with_params={s.with_params}; reads {sorted(needs)}' + fleet
+                               + near)
 
     def _on_episode(self, seat: Seat, info, new_run: bool) -> None:
         """A new episode message: what was answered belongs to the episode before (stamps
@@ -224,6 +227,15 @@ class PolicyNode(GyreNode):
         seat.assembler.on_sensor(name, stamp_ns, value)
         self._drain(seat)
 
+    def _on_neighbours(self, seat: Seat, msg) -> None:
+        offsets = codec.neighbour_offsets(msg)
+        if len(offsets) < 2 * self.spec.neighbours:
+            self.dropped_message(seat.topic(topics.NEIGHBOURS),
+                                 f'{len(offsets) // 2} neighbours, the policy observes '
+                                 f'{self.spec.neighbours} (sim_node neighbours:=k)')
+            return
+        self._on_sensor(seat, NEIGHBOURS, codec.stamp_to_ns(msg.header.stamp), offsets)
+
     def _on_odom(self, seat: Seat, ns: int, position: np.ndarray) -> None:
         done = seat.answered.get(ns)
         if done is not None:
@@ -237,10 +249,14 @@ class PolicyNode(GyreNode):
 
     def _on_fleet_readings(self, msg) -> None:
         try:
-            ns, positions, sensed = codec.fleet_readings(msg)
+            ns, positions, sensed, near = codec.fleet_readings(msg)
             if len(positions) != len(self.seats):
                 raise ValueError(f'{len(positions)} robots, this node serves '
                                  f'{len(self.seats)}')
+            k = 0 if near is None else near.shape[1] // 2
+            if k < self.spec.neighbours:
+                raise ValueError(f'{k} neighbours, the policy observes {self.spec.neighbours} '
+                                 '(sim_node neighbours:=k)')
         except ValueError as e:
             self.dropped_message(topics.FLEET_READINGS, str(e))
             return
@@ -248,6 +264,8 @@ class PolicyNode(GyreNode):
         if again:  # a resend: the same commands again
             self._publish(again)
             return
+        if self.spec.neighbours:
+            sensed = {**sensed, NEIGHBOURS: near}
         for name, values in sensed.items():
             if name in self.spec.needs:
                 for seat, value in zip(self.seats, values):

@@ -47,6 +47,19 @@ def test_a_step_waits_for_its_episodes_params():
     assert [s.k for s in asm.pop_ready()] == [0]
 
 
+def test_a_step_waits_for_its_neighbours_and_carries_them():
+    asm = ReadingAssembler(frozenset({'neighbours'}))
+    e0 = _episode(0, 0, 0.1)
+    asm.on_episode(e0)
+    asm.on_goal(0, np.array(e0.goal))
+    asm.on_odom(0, np.array([0.3, 0.4]))
+    assert asm.pop_ready() == []
+    asm.on_sensor('neighbours', 0, np.array([0.1, -0.2, 0.5, 0.0]))
+    (step,) = asm.pop_ready()
+    assert step.readings.neighbours.tolist() == [[0.1, -0.2, 0.5, 0.0]]
+    assert ReadingAssembler(frozenset()).pop_ready() == []  # no neighbours: none awaited
+
+
 def test_odom_runs_releases_what_pop_ready_releases():
     """The batch form for a viewer: same steps, same order; a stamp past the newest known
     episode waits for that episode's message, and a later stamp never overtakes it."""

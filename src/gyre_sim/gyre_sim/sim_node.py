@@ -7,7 +7,8 @@ subscribes cmd_vel/stamped (or cmd_vel); serves `reset` (std_srvs/Trigger).
 A fleet (robots:=N, or robot_names): N robots in one flow with one /clock, each on the
 contract's topics under its own namespace (robot_0/odom, ...) with its own frames
 (robot_0/odom, robot_0/base_link), start, goal and episode record. One robot (the default)
-uses the node's own topics.
+uses the node's own topics. neighbours:=k adds each robot's neighbours topic: its k nearest
+fleet-mates relative to it (geometry_msgs/PoseArray), for policies trained with neighbours.
 
 lockstep: publish the readings of step k (one stamp), wait for the command of every robot
 that answers them (cmd_vel/stamped with that stamp; or, with lockstep_source:=cmd_vel, the
@@ -43,6 +44,7 @@ from gyre_agent.base_node import (BUSY_POLL_PARAM, COMMANDS_QOS, LATCHED_QOS, RE
                                   robot_frame, spin_node, topic_class)
 from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import DT, HORIZON
+from gyre_agent.contract.readings import MAX_NEIGHBOURS
 from gyre_agent.contract.sensors import SENSORS
 from gyre_sim.dynamics import INTEGRATORS
 from gyre_sim.episodes import PRESETS, TASK_RANGE_KEYS
@@ -80,6 +82,10 @@ TABLE = ParamTable([
           high=topics.MAX_ROBOTS),
     Param('robot_names', 'strs', [''], "the fleet's namespaces, relative to the node's "
           "(['']: robot_0 .. robot_{N-1} for robots > 1)", read_only=True),
+    Param('neighbours', 'int', 0, "a fleet: publish each robot's k nearest fleet-mates "
+          '(relative positions, nearest first) on its neighbours topic, for a policy trained '
+          'with neighbours (k < robots; 0: none)', read_only=True, low=0,
+          high=MAX_NEIGHBOURS),
     Param('dt', 'float', DT, 'control step in s', low=1e-6, high=10.0),
     Param('horizon', 'int', HORIZON, 'steps per episode', low=1, high=10**7),
     Param('integrator', 'str', 'rk4', ' | '.join(INTEGRATORS), choices=tuple(INTEGRATORS)),
@@ -153,7 +159,8 @@ def config_from(raw: dict) -> SimConfig:
         horizon=values['horizon'], integrator=values['integrator'],
         sensor_noise=tuple((name, values[s.noise_parameter]) for name, s in SENSORS.items()),
         cmd_timeout=values['cmd_timeout'], flow=values['flow'],
-        robots=topics.fleet_namespaces(values['robots'], values['robot_names']))
+        robots=topics.fleet_namespaces(values['robots'], values['robot_names']),
+        neighbours=values['neighbours'])
 
 
 def check_summary_path(path: str) -> None:
@@ -224,7 +231,8 @@ class SimNode(GyreNode):
                 publisher(topics.FLEET_READINGS)
         for r in self.robots:
             per_step = () if self.fleet_topic else \
-                (topics.ODOM, topics.CMD_APPLIED, *(s.topic for s in SENSORS.values()))
+                (topics.ODOM, topics.CMD_APPLIED, *(s.topic for s in SENSORS.values()),
+                 *((topics.NEIGHBOURS,) if self.cfg.neighbours else ()))
             for name in per_step:
                 self.publishers_by_topic[r.index, name] = publisher(r.topic(name))
             for name in (topics.EPISODE, topics.GOAL, topics.PARAMS):
@@ -330,7 +338,8 @@ class SimNode(GyreNode):
         ns = self.sim.stamp_ns
         if self.fleet_topic:
             r = self.sim.readings()
-            self._fleet_message = codec.fleet_readings_msg(ns, r.position, r.sensors)
+            self._fleet_message = codec.fleet_readings_msg(
+                ns, r.position, r.sensors, r.neighbours if self.cfg.neighbours else None)
         else:
             # serialized straight from the values: no message objects on the per-step path
             per_robot = self.sim.robot_messages([r.encoder for r in self.robots])

@@ -20,7 +20,7 @@ from gyre_agent.contract import codec, topics
 from gyre_agent.contract.constants import HORIZON, NS_PER_S
 from gyre_agent.contract.sensors import SENSORS
 from gyre_agent.contract.episode import EpisodeInfo
-from gyre_agent.contract.readings import Readings
+from gyre_agent.contract.readings import MAX_NEIGHBOURS, Readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
 from gyre_sim.env import NavigationCore, check_actions, fleet_offsets
@@ -56,9 +56,16 @@ class SimConfig:
     """double_gyre, or a CF NetCDF / Zarr flow file (gyre_sim.flows)."""
     robots: tuple[str, ...] = ('',)
     """The fleet: one namespace per robot ('' once: one robot on the simulator's topics)."""
+    neighbours: int = 0
+    """k: each robot's k nearest fleet-mates are published (topic neighbours); k < robots."""
 
     def __post_init__(self) -> None:
         topics.check_namespaces(self.robots)
+        if isinstance(self.neighbours, bool) or not isinstance(self.neighbours, int) or \
+                not 0 <= self.neighbours <= min(MAX_NEIGHBOURS, len(self.robots) - 1):
+            raise ValueError(f'neighbours must be an integer in [0, robots - 1 = '
+                             f'{len(self.robots) - 1}] (at most {MAX_NEIGHBOURS}): the nearest '
+                             f'fleet-mates of each robot, got {self.neighbours!r}')
         if self.mode not in MODES:
             raise ValueError(f'mode {self.mode!r} is not one of {MODES}')
         if not (self.real_time_factor > 0 and math.isfinite(self.real_time_factor)):
@@ -128,8 +135,10 @@ class Simulator:
         self.cfg = cfg
         self.n = len(cfg.robots)
         self.preset = cfg.preset_obj()
-        self.core = NavigationCore(self.n, ObservationSpec('naive'), self.preset, cfg.dt,
-                                   cfg.horizon, cfg.integrator, flow=load_flow(cfg.flow))
+        # one fleet: its distances come with every step's readings (neighbours, separation)
+        self.core = NavigationCore(self.n, ObservationSpec('naive', neighbours=cfg.neighbours),
+                                   self.preset, cfg.dt, cfg.horizon, cfg.integrator,
+                                   flow=load_flow(cfg.flow), fleet=self.n)
         self.rng = seeding.np_random(cfg.seed)[0]
         self.noise_rng = noise_rng(cfg.seed)
         self.episode_index = -1
@@ -150,6 +159,8 @@ class Simulator:
             raise ValueError('the fleet cannot change while the simulator runs')
         if cfg.flow != self.cfg.flow:
             raise ValueError('the flow cannot change while the simulator runs')
+        if cfg.neighbours != self.cfg.neighbours:
+            raise ValueError('neighbours cannot change while the simulator runs')
         self.cfg = cfg
         self.preset = cfg.preset_obj()
         self.core.preset = self.preset
@@ -200,7 +211,7 @@ class Simulator:
         self.next_start_ns = self.info.start_ns + (self.cfg.horizon + 1) * self.cfg.dt_ns
         self.last_applied = np.zeros((self.n, 2))
         self.totals[:] = 0.0
-        self.min_separation = min_pairwise_distance(self.core.position)
+        self.min_separation = self._separation()
         return self.info
 
     def readings(self) -> Readings:
@@ -210,16 +221,21 @@ class Simulator:
 
     def robot_messages(self, encoders: Sequence[codec.Encoder]) -> list[list[tuple[str, bytes]]]:
         """Each robot's per-step messages of the current step as (topic, CDR bytes), in the
-        order sim_node publishes them: every sensor of the table, then odom (a policy that has
-        odom for a stamp has all of that stamp's readings). encoders: one per robot (its
-        frame ids)."""
+        order sim_node publishes them: every sensor of the table, the neighbours (neighbours
+        k > 0), then odom (a policy that has odom for a stamp has all of that stamp's
+        readings). encoders: one per robot (its frame ids)."""
         ns = self.stamp_ns
         r = self.readings()
         ground = self.ground_velocity_all()
-        return [[*((s.topic, enc.sensor(s, ns, r.sensors[name][i]))
-                   for name, s in SENSORS.items()),
-                 (topics.ODOM, enc.odom(ns, r.position[i], ground[i]))]
-                for i, enc in enumerate(encoders)]
+        out = []
+        for i, enc in enumerate(encoders):
+            messages = [(s.topic, enc.sensor(s, ns, r.sensors[name][i]))
+                        for name, s in SENSORS.items()]
+            if self.cfg.neighbours:
+                messages.append((topics.NEIGHBOURS, enc.neighbours(ns, r.neighbours[i])))
+            messages.append((topics.ODOM, enc.odom(ns, r.position[i], ground[i])))
+            out.append(messages)
+        return out
 
     def reading_messages(self, encoder: codec.Encoder) -> list[tuple[str, bytes]]:
         """One robot's per-step messages (robot_messages), its /tf, then /clock."""
@@ -278,9 +294,7 @@ class Simulator:
         terms = (info['reward'].copy(), info['distance_cost'].copy(),
                  info['control_cost'].copy())
         self.totals += np.stack(terms, axis=1)
-        if self.n > 1:
-            self.min_separation = min(self.min_separation,
-                                      min_pairwise_distance(self.core.position))
+        self.min_separation = min(self.min_separation, self._separation())
         done = self.k >= self.info.horizon
         if done:
             self.finished.extend(self.summary(i, self.info.horizon, int(info['hits'][i]),
@@ -288,6 +302,10 @@ class Simulator:
                                  for i in range(self.n))
             self.episodes_done += 1
         return FleetStep(*terms, self.last_applied, done)
+
+    def _separation(self) -> float:
+        """The fleet's smallest pairwise distance now (from the readings' distances)."""
+        return float(self.core.nearest_distance().min())
 
     def step(self, u) -> StepResult:
         """One robot: apply command u (2,) (m/s; saturated here). u must be finite."""

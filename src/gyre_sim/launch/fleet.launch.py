@@ -4,6 +4,7 @@
   ros2 launch gyre_sim fleet.launch.py robots:=4 policies:=per_robot controller:=straight
   ros2 launch gyre_sim fleet.launch.py robots:=10 flow:=/data/currents.nc mode:=realtime
   ros2 launch gyre_sim fleet.launch.py robots:=100 fleet_topic:=true   # simulation speed
+  ros2 launch gyre_sim fleet.launch.py robots:=4 neighbours:=2 ckpt:=runs/x/velocity_n2_s1/best.pt
 
 policies:=fleet (default) runs one policy_node for all robots (batched inference);
 policies:=per_robot one policy_node under each robot's namespace (robot_0, ...), as each
@@ -30,6 +31,8 @@ ARGS = {
     'flow': ('double_gyre', 'the flow: double_gyre or a CF NetCDF / Zarr file'),
     'lockstep_timeout': ('1.0', 'seconds after which a robot without an answer holds still'),
     'fleet_topic': ('false', 'true: one fleet/readings and one fleet/cmd per step (speed)'),
+    'neighbours': ('0', "each robot's k nearest fleet-mates on its neighbours topic (for a "
+                   'checkpoint trained with neighbours)'),
 }
 
 
@@ -60,7 +63,7 @@ def _nodes(context):
         parameters=[{'robots': robots, 'mode': get('mode'), 'episodes': int(get('episodes')),
                      'seed': int(get('seed')), 'flow': get('flow'),
                      'lockstep_timeout': float(get('lockstep_timeout')),
-                     'fleet_topic': batched}]))
+                     'fleet_topic': batched, 'neighbours': int(get('neighbours'))}]))
     return actions
 
 

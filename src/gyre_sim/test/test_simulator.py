@@ -51,3 +51,28 @@ def test_sensor_noise_only_on_readings():
     for s in (clean, noisy):
         s.step(np.array([0.1, 0.1]))
     assert np.array_equal(clean.core.position, noisy.core.position)
+
+
+def test_neighbours_messages_hold_each_robots_nearest_fleet_mates():
+    from geometry_msgs.msg import PoseArray
+    from rclpy.serialization import deserialize_message
+
+    from gyre_agent.contract import codec
+    robots = ('a', 'b', 'c', 'd')
+    sim = Simulator(SimConfig(seed=3, robots=robots, neighbours=2))
+    sim.begin_episode()
+    sim.step_fleet(np.full((4, 2), 0.1))
+    encoders = [codec.Encoder(f'{r}/odom', f'{r}/base_link') for r in robots]
+    pos = sim.core.position
+    for i, messages in enumerate(sim.robot_messages(encoders)):
+        topics = [t for t, _ in messages]
+        assert topics[-1] == 'odom' and topics.count('neighbours') == 1
+        msg = deserialize_message(dict(messages)['neighbours'], PoseArray)
+        assert msg.header.frame_id == f'{robots[i]}/base_link'
+        others = sorted((j for j in range(4) if j != i),
+                        key=lambda j: np.hypot(*(pos[j] - pos[i])))[:2]
+        want = np.concatenate([pos[j] - pos[i] for j in others])
+        np.testing.assert_allclose(codec.neighbour_offsets(msg), want, atol=1e-15)
+    plain = Simulator(SimConfig(seed=3, robots=robots))
+    plain.begin_episode()
+    assert all('neighbours' not in dict(m) for m in plain.robot_messages(encoders))

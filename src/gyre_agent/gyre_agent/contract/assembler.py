@@ -2,10 +2,10 @@
 
 Messages of one step arrive on several topics in any order. The assembler keeps them by
 stamp and releases a step once everything the observation spec needs is there: odom, the
-sensors it reads, the goal of the episode, and (with_params) flow/params matching the
-episode. Sensors it does not read are zero in the released readings. Steps come out in
-stamp order with their episode and step index, so the policy node
-and the bag dataset builder treat episode boundaries the same way.
+sensors it reads, the goal of the episode, (with_params) flow/params matching the episode,
+and (neighbours) the neighbours message. Sensors it does not read are zero in the released
+readings. Steps come out in stamp order with their episode and step index, so the policy
+node and the bag dataset builder treat episode boundaries the same way.
 
 Every store is bounded whatever stamps arrive: at most `keep` readings per stream (beyond
 it the stamps farthest past the newest episode go first, a forged future stamp before a
@@ -26,6 +26,10 @@ from gyre_agent.contract.episode import EpisodeInfo, params_key
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import SENSORS
 
+NEIGHBOURS = 'neighbours'
+"""The need of an observation with neighbours (the neighbours topic, per stamp like a
+sensor's)."""
+
 
 @functools.lru_cache(maxsize=16)
 def _no_reading(channels: int) -> np.ndarray:
@@ -44,11 +48,11 @@ class Step(NamedTuple):
 
 
 class ReadingAssembler:
-    """needs: the sensors (and 'params') to wait for (ObservationSpec.needs, or a union of
-    them)."""
+    """needs: the sensors (and 'params', 'neighbours') to wait for (ObservationSpec.needs, or
+    a union of them)."""
 
     def __init__(self, needs: frozenset[str], keep: int = 4096) -> None:
-        unknown = set(needs) - set(SENSORS) - {'params'}
+        unknown = set(needs) - set(SENSORS) - {'params', NEIGHBOURS}
         if unknown:
             raise ValueError(f'the assembler knows no sensor {sorted(unknown)}; the sensor '
                              f'table has {sorted(SENSORS)}')
@@ -115,7 +119,8 @@ class ReadingAssembler:
             self._evict(self.odom)
 
     def on_sensor(self, name: str, stamp_ns: int, value: np.ndarray) -> None:
-        """A reading (channels,) of sensor `name`; ignored when not needed."""
+        """A reading (channels,) of sensor `name`, or the neighbours' offsets (2k,) under
+        NEIGHBOURS; ignored when not needed."""
         store = self.sensed.get(name)
         if store is not None:
             store[stamp_ns] = np.atleast_1d(np.asarray(value, dtype=np.float64))
@@ -158,9 +163,11 @@ class ReadingAssembler:
         k = info.step_of(ns)
         values = {name: (self.sensed[name][ns][None] if name in self.sensed
                          else _no_reading(s.channels)) for name, s in SENSORS.items()}
+        near = self.sensed.get(NEIGHBOURS)
         r = Readings(t=np.array([k * info.dt]), position=self.odom[ns][None],
                      goal=self.goal_of(info)[None], sensors=values,
-                     params={n: np.array([v]) for n, v in info.params})
+                     params={n: np.array([v]) for n, v in info.params},
+                     neighbours=None if near is None else near[ns][None])
         return Step(ns, info, k, r)
 
     def goal_of(self, info: EpisodeInfo) -> np.ndarray:

@@ -18,7 +18,7 @@ import struct
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
@@ -26,6 +26,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from gyre_agent.contract import sensors as sensor_table
 from gyre_agent.contract.constants import NS_PER_S
 from gyre_agent.contract.episode import EpisodeInfo
+from gyre_agent.contract.readings import neighbour_features
 
 FRAME_ID = 'odom'
 """Default frame of odometry, goal, readings and commands (REP 105)."""
@@ -78,6 +79,12 @@ def sensor_value(sensor: sensor_table.Sensor, msg: Any) -> np.ndarray:
     return np.array([getattr(msg.vector, f) for f in sensor.fields], dtype=np.float64)
 
 
+def neighbour_offsets(msg: Any) -> np.ndarray:
+    """neighbours (PoseArray) -> the fleet-mates' offsets (2k,): dx, dy per pose, in order."""
+    return np.array([c for p in msg.poses for c in (p.position.x, p.position.y)],
+                    dtype=np.float64)
+
+
 LEGACY_PARAM_LABEL = 'A,omega,eps'
 """The layout of recordings of the earliest builds, which had no label: the double gyre's
 vector in this order."""
@@ -108,28 +115,40 @@ def flow_params(msg: Any, names: tuple[str, ...] | None = None
 # in float64), then an (N, F) row-major block: dim[0] 'robot' (N rows), dim[1] labelled with
 # the F field names.
 
-def fleet_fields() -> tuple[str, ...]:
-    """The columns of fleet/readings: the robot's position, then every sensor's features in
-    the sensor table's order."""
-    return ('x', 'y') + tuple(f for s in sensor_table.SENSORS.values() for f in s.features)
+def fleet_fields(neighbours: int = 0) -> tuple[str, ...]:
+    """The columns of fleet/readings: the robot's position, every sensor's features in the
+    sensor table's order, then with sim_node neighbours:=k the k nearest fleet-mates'
+    offsets (n1_dx, n1_dy, ...)."""
+    return ('x', 'y') + tuple(f for s in sensor_table.SENSORS.values()
+                              for f in s.features) + neighbour_features(neighbours)
 
 
-def fleet_readings_msg(stamp_ns: int, positions: np.ndarray,
-                       sensors: dict[str, np.ndarray]) -> Float64MultiArray:
-    """fleet/readings of a step: positions (N, 2) and every sensor's readings (N, channels)."""
-    values = np.concatenate([positions, *(sensors[name] for name in sensor_table.SENSORS)], 1)
-    return fleet_batch_msg(stamp_ns, fleet_fields(), values)
+def fleet_readings_msg(stamp_ns: int, positions: np.ndarray, sensors: dict[str, np.ndarray],
+                       neighbours: np.ndarray | None = None) -> Float64MultiArray:
+    """fleet/readings of a step: positions (N, 2), every sensor's readings (N, channels) and
+    the neighbours' offsets (N, 2k) when given."""
+    blocks = [positions, *(sensors[name] for name in sensor_table.SENSORS)]
+    k = 0 if neighbours is None else neighbours.shape[1] // 2
+    if k:
+        blocks.append(neighbours)
+    return fleet_batch_msg(stamp_ns, fleet_fields(k), np.concatenate(blocks, 1))
 
 
-def fleet_readings(msg: Any) -> tuple[int, np.ndarray, dict[str, np.ndarray]]:
-    """fleet/readings -> (stamp_ns, positions (N, 2), sensor name -> (N, channels)), or a
-    ValueError naming what does not fit."""
-    ns, _, rows = fleet_batch(msg, fleet_fields())
+def fleet_readings(msg: Any) -> tuple[int, np.ndarray, dict[str, np.ndarray],
+                                      np.ndarray | None]:
+    """fleet/readings -> (stamp_ns, positions (N, 2), sensor name -> (N, channels),
+    neighbours' offsets (N, 2k) or None), or a ValueError naming what does not fit."""
+    ns, names, rows = fleet_batch(msg)
+    base = fleet_fields()
+    k = (len(names) - len(base)) // 2
+    if k < 0 or names != fleet_fields(k):
+        raise ValueError(f'fleet/readings columns {list(names)} are not {list(base)} '
+                         'followed by n1_dx, n1_dy, ... (neighbours)')
     sensors, col = {}, 2
     for name, sensor in sensor_table.SENSORS.items():
         sensors[name] = rows[:, col:col + sensor.channels]
         col += sensor.channels
-    return ns, rows[:, :2], sensors
+    return ns, rows[:, :2], sensors, rows[:, col:] if k else None
 
 
 def fleet_batch_msg(stamp_ns: int, fields: tuple[str, ...],
@@ -238,6 +257,18 @@ def flow_params_msg(params: tuple[tuple[str, float], ...]) -> Float64MultiArray:
 
 def episode_msg(info: EpisodeInfo) -> String:
     return String(data=info.to_json())
+
+
+def neighbours_msg(ns: int, offsets: np.ndarray, frame_id: str = CHILD_FRAME_ID) -> PoseArray:
+    """The neighbours message as an object (Encoder.neighbours writes its bytes)."""
+    msg = PoseArray()
+    fill_stamp(msg.header.stamp, ns)
+    msg.header.frame_id = frame_id
+    for dx, dy in np.asarray(offsets, dtype=np.float64).reshape(-1, 2).tolist():
+        pose = Pose()
+        pose.position.x, pose.position.y = dx, dy
+        msg.poses.append(pose)
+    return msg
 
 
 def twist_stamped_msg(ns: int, u: np.ndarray, frame_id: str = FRAME_ID) -> TwistStamped:
@@ -413,6 +444,8 @@ def decode(base: str, msg: Any):
         return odom_position(msg), odom_ground_velocity(msg)
     if base in _TWIST_TOPICS:
         return twist_command(msg)
+    if base == 'neighbours':
+        return neighbour_offsets(msg)
     s = _sensor(base)
     if s is None:
         raise ValueError(f'no decoder for topic {base!r}')
@@ -525,6 +558,7 @@ class Encoder:
         # tf2_msgs/TFMessage of one TransformStamped, odom frame -> robot frame
         self._tf = CdrTemplate().count(1).header(frame_id).string(child_frame_id)
         self._tf_translation = self._tf.doubles(0, 0, 0, 0, 0, 0, 1.0)  # rotation w = 1
+        self._neighbours: dict[int, tuple[CdrTemplate, list[int]]] = {}  # k -> template
 
     def clock(self, ns: int) -> bytes:
         return self._clock.encode(ns)
@@ -545,3 +579,15 @@ class Encoder:
     def twist_stamped(self, ns: int, u: np.ndarray) -> bytes:
         """cmd_vel/stamped and cmd_vel/applied: the command u at stamp ns."""
         return self._twist_stamped.encode(ns, (self._twist_stamped_linear, u[0], u[1]))
+
+    def neighbours(self, ns: int, offsets: np.ndarray) -> bytes:
+        """neighbours (PoseArray in the robot frame): one pose per fleet-mate at its offset
+        (2k,) = dx, dy, ... from the robot, nearest first."""
+        k = len(offsets) // 2
+        if k not in self._neighbours:
+            t = CdrTemplate().header(self.child_frame_id).count(k)
+            self._neighbours[k] = t, [t.doubles(0, 0, 0, 0, 0, 0, 1.0) for _ in range(k)]
+        t, at = self._neighbours[k]
+        xy = offsets.tolist()
+        return t.encode(ns, *((a, xy[2 * j], xy[2 * j + 1]) for j, a in enumerate(at)))
+

@@ -6,6 +6,15 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 
+MAX_NEIGHBOURS = 8
+"""The most fleet-mates an observation (and sim_node's neighbours topic) may hold."""
+
+
+def neighbour_features(k: int) -> tuple[str, ...]:
+    """Names of the k nearest fleet-mates' offsets, nearest first: n1_dx, n1_dy, n2_dx, ..."""
+    return tuple(f'n{j}_{c}' for j in range(1, k + 1) for c in ('dx', 'dy'))
+
+
 class Readings(NamedTuple):
     """Raw readings of N robots at one time: t (N,) [s], position and goal (N, 2) [m], one
     (N, channels) array per sensor of the sensor table, the flow's parameters by name

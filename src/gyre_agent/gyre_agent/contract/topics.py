@@ -43,7 +43,7 @@ class Topic:
     recorded: bool = True
     """In a recording by default (/tf is not: odom carries the same pose)."""
     only_with: str = ''
-    """The node parameter that turns the topic on (fleet_topic); '' for always."""
+    """The node parameter that turns the topic on (fleet_topic, neighbours); '' for always."""
 
 
 _BASE = (
@@ -66,6 +66,11 @@ _BASE = (
     Topic('/tf', 'tf2_msgs/msg/TFMessage', READINGS, True, 'sim_node',
           'odom frame -> robot frame at the robot (global; frames prefixed by the namespace: '
           'robot1/odom -> robot1/base_link)', recorded=False),
+    Topic('neighbours', 'geometry_msgs/msg/PoseArray', READINGS, True, 'sim_node',
+          'neighbours:=k (a fleet): the positions of the k nearest fleet-mates relative to '
+          'the robot, nearest first (poses[j].position.x, .y in m; frame the robot\'s, '
+          'robot_0/base_link); the observation block of a policy trained with neighbours',
+          only_with='neighbours'),
     Topic('fleet/readings', 'std_msgs/msg/Float64MultiArray', READINGS, True, 'sim_node',
           'fleet_topic:=true (simulation speed): every robot\'s position and sensor readings '
           'of one stamp in one message, instead of the per-robot odom and sensor topics',
@@ -118,6 +123,7 @@ TF = '/tf'
 CMD_VEL = 'cmd_vel'
 CMD_STAMPED = 'cmd_vel/stamped'
 CMD_APPLIED = 'cmd_vel/applied'
+NEIGHBOURS = 'neighbours'
 FLEET_READINGS = 'fleet/readings'
 FLEET_CMD = 'fleet/cmd'
 RESET_SERVICE = 'reset'

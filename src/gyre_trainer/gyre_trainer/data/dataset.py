@@ -25,7 +25,7 @@ from typing import Iterable, Iterator, NamedTuple, Sequence
 import numpy as np
 
 from gyre_agent.contract import codec, topics
-from gyre_agent.contract.assembler import ReadingAssembler, Step
+from gyre_agent.contract.assembler import NEIGHBOURS, ReadingAssembler, Step
 from gyre_agent.contract.episode import EpisodeInfo, params_key
 from gyre_agent.contract.readings import Readings
 from gyre_agent.contract.sensors import SENSORS
@@ -70,7 +70,9 @@ class Applied(NamedTuple):
 
 
 def sensor_topics(needs: frozenset[str]) -> list[str]:
-    return [SENSORS[n].topic for n in sorted(needs - {'params'})]
+    """The per-step topics besides odom that observations of these needs read."""
+    return [SENSORS[n].topic for n in sorted(needs & SENSORS.keys())] + \
+        ([topics.NEIGHBOURS] if NEIGHBOURS in needs else [])
 
 
 class RobotStream:
@@ -133,15 +135,35 @@ class RobotStream:
             return None
         return codec.stamp_to_ns(m.header.stamp), codec.decode(base, m)
 
-    def many(self, base: str, msgs: Sequence[BagMessage]) -> tuple[np.ndarray, np.ndarray]:
+    def many(self, base: str, msgs: Sequence[BagMessage], neighbours: int = 0
+             ) -> tuple[np.ndarray, np.ndarray]:
         """Stamps and values (n, width) of many per-step messages of one topic, the
-        undecodable ones left out."""
+        undecodable ones left out. neighbours (PoseArray, read as objects): the first
+        `neighbours` fleet-mates of each message, one holding fewer left out and counted."""
+        if base == topics.NEIGHBOURS:
+            return self._neighbours(msgs, neighbours)
         stamps, values, ok = codec.fast_decode_many(base, [m.data for m in msgs])
         for i in np.flatnonzero(~ok):  # another layout: one by one
             one = self.one(base, msgs[i])
             if one is not None:
                 stamps[i], values[i] = one
                 ok[i] = True
+        return stamps[ok], values[ok]
+
+    def _neighbours(self, msgs: Sequence[BagMessage], k: int) -> tuple[np.ndarray, np.ndarray]:
+        stamps, values = np.zeros(len(msgs), np.int64), np.zeros((len(msgs), 2 * k))
+        ok = np.zeros(len(msgs), bool)
+        for i, msg in enumerate(msgs):
+            one = self.one(topics.NEIGHBOURS, msg)
+            if one is None:
+                continue
+            if len(one[1]) < 2 * k:
+                self.undecodable[msg.topic] = self.undecodable.get(msg.topic, 0) + 1
+                warnings.warn(f'{msg.topic} at log time {msg.log_ns} holds '
+                              f'{len(one[1]) // 2} neighbours, the observations need {k} '
+                              '(sim_node neighbours:=k)', stacklevel=4)
+                continue
+            stamps[i], values[i], ok[i] = one[0], one[1][:2 * k], True
         return stamps[ok], values[ok]
 
     def require(self, needed: Sequence[str]) -> None:
@@ -191,11 +213,11 @@ def replay_steps(messages: Iterable[BagMessage], needs: frozenset[str], namespac
             if one is not None:
                 yield Applied(*one)
             continue
-        elif base in sensors:
+        elif base in sensors or (base == topics.NEIGHBOURS and NEIGHBOURS in needs):
             one = stream.one(base, msg)
             if one is None:
                 continue
-            assembler.on_sensor(sensors[base], *one)
+            assembler.on_sensor(sensors.get(base, NEIGHBOURS), *one)
         else:
             continue
         stream.messages += 1
@@ -247,8 +269,10 @@ class DatasetBuilder:
         self.specs = list(specs)
         self.needs = frozenset().union(*(s.needs for s in self.specs))
         self.stream = RobotStream(namespace)
-        self.sensors = {SENSORS[n].topic: n for n in self.needs - {'params'}}
-        self.column_topics = [topics.ODOM, topics.CMD_APPLIED, *self.sensors]
+        self.sensors = {SENSORS[n].topic: n for n in self.needs & SENSORS.keys()}
+        self.neighbours = max(s.neighbours for s in self.specs) if self.specs else 0
+        self.column_topics = [topics.ODOM, topics.CMD_APPLIED, *self.sensors,
+                              *([topics.NEIGHBOURS] if self.neighbours else [])]
         self.rows: list[list[dict]] = [[] for _ in self.specs]
         self.report: dict = {'episodes_complete': 0, 'skipped': [], 'messages': 0}
         self.episodes: dict[int, EpisodeInfo] = {}  # start_ns -> info, not yet finished
@@ -293,7 +317,7 @@ class DatasetBuilder:
         for base, msgs in self.pending.items():
             if not msgs:
                 continue
-            stamps, values = self.stream.many(base, msgs)
+            stamps, values = self.stream.many(base, msgs, self.neighbours)
             self.columns[base].add(stamps, values)
             if len(stamps):
                 self.newest[base] = max(self.newest[base], int(stamps.max()))
@@ -356,11 +380,18 @@ class DatasetBuilder:
             sensed[name], missing = _at(*cols[topic], step_ns)
             if sensed[name] is None:
                 return self._skip(info, f'no {topic} for step {missing}')
+        near = None
+        if self.neighbours:
+            near, missing = _at(*cols[topics.NEIGHBOURS], step_ns)
+            if near is None:
+                return self._skip(info, f'no {topics.NEIGHBOURS} for step {missing}')
         acts, missing = _at(*cols[topics.CMD_APPLIED], step_ns[:-1])
         if acts is None:
             return self._skip(info, f'no cmd_vel/applied for step {missing}')
         named = [(topics.ODOM, pos, step_ns), (topics.CMD_APPLIED, acts, step_ns[:-1])]
         named += [(topic, sensed[name], step_ns) for topic, name in self.sensors.items()]
+        if near is not None:
+            named.append((topics.NEIGHBOURS, near, step_ns))
         for topic, values, stamps in named:
             bad = ~np.isfinite(values).reshape(len(values), -1).all(1)
             if bad.any():
@@ -372,7 +403,7 @@ class DatasetBuilder:
             return self._skip(info, 'non-finite goal or flow parameters')
         readings = Readings(
             t=np.arange(n) * info.dt, position=pos, goal=np.repeat(self.goals[start][None], n, 0),
-            sensors=sensed, params={k: np.full(n, v) for k, v in info.params})
+            sensors=sensed, params={k: np.full(n, v) for k, v in info.params}, neighbours=near)
         terms = reward_terms(pos[1:], np.repeat(np.array(info.goal)[None], horizon, 0), acts)
         obs = [episode_observations(spec, readings).astype(np.float32) for spec in self.specs]
         for spec, ob in zip(self.specs, obs):
@@ -417,10 +448,6 @@ class DatasetBuilder:
 def build_transitions(messages: Iterable[BagMessage], specs: Sequence[ObservationSpec],
                       namespace: str = '') -> tuple[list[Transitions], dict]:
     """Transitions for each spec from one recorded message stream (one robot)."""
-    for spec in specs:
-        if spec.neighbours:
-            raise ValueError(f'observations of {spec.neighbours} neighbours (a fleet\'s '
-                             'nearest robots) are not in recordings: no topic carries them yet')
     builder = DatasetBuilder(specs, namespace)
     builder.feed(messages)
     return builder.result()
