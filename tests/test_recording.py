@@ -384,3 +384,36 @@ def test_rerun_reads_the_recorders_mcap(recorded, tmp_path):
         time.sleep(0.5)
     rec.disconnect()
     assert rows == want
+
+
+def test_the_simulator_records_itself_as_recorder_node_does(tmp_path):
+    """recording_sim_node --record writes what sim_node publishes from its own process:
+    beside a recorder_node on the same run, the dataset builder reads the same transitions
+    from both bags; the policy's own topics are in recorder_node's only. A bag that exists
+    is refused by parameter name, before anything runs."""
+    import subprocess
+
+    from gyre_trainer.closed_loop import ros_env
+    mine, theirs, horizon = tmp_path / 'in-process', tmp_path / 'recorder', 120
+    rows = run_closed_loop(
+        ['--controller', 'flow_compensating'], 2, 3,
+        sim_params={'wait_subscribers': 2, 'horizon': horizon}, workdir=str(tmp_path / 'loop'),
+        extra=[node_command('gyre_trainer.data.recorder_node', ['--out', str(theirs)])],
+        sim_module='gyre_trainer.data.recording_sim_node', sim_args=['--record', str(mine)])
+    assert len(rows) == 2
+    a, report_a = build_transitions(read_messages([mine]), SPECS)
+    b, report_b = build_transitions(read_messages([theirs]), SPECS)
+    assert report_a['episodes_complete'] == report_b['episodes_complete'] == 2
+    for x, y in zip(a, b):
+        assert len(x) == 2 * horizon
+        assert np.array_equal(x.obs, y.obs) and np.array_equal(x.action, y.action)
+        assert np.array_equal(x.reward, y.reward)
+    counts = collections.Counter(m.topic for m in read_messages([mine]))
+    assert counts['/odom'] == counts['/clock'] == 2 * (horizon + 1)
+    assert counts['/cmd_vel/applied'] == 2 * horizon and counts['/episode'] == 2
+    assert '/cmd_vel' not in counts and '/cmd_vel/stamped' not in counts
+    again = subprocess.run(node_command('gyre_trainer.data.recording_sim_node',
+                                        ['--record', str(mine)]),
+                           env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and 'parameter record' in again.stderr and \
+        'exists already' in again.stderr, again.stderr

@@ -29,6 +29,7 @@ setup(
         'console_scripts': [
             'gyre = gyre_trainer.cli:main',
             'recorder_node = gyre_trainer.data.recorder_node:main',
+            'recording_sim_node = gyre_trainer.data.recording_sim_node:main',
         ],
     },
 )

@@ -30,11 +30,14 @@ import math
 import os
 import sys
 import time
+from typing import Callable
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
@@ -207,10 +210,29 @@ class Robot:
         self.latencies = []
 
 
+class TappedPublisher:
+    """A publisher that also hands what it sent to a writer (SimNode.tap)."""
+
+    def __init__(self, publisher, msg_type: str, write: Callable[[str, str, bytes], None]
+                 ) -> None:
+        self.publisher, self.msg_type, self.write = publisher, msg_type, write
+        self.topic_name = publisher.topic_name  # resolved once (a property of rclpy's)
+
+    def publish(self, msg) -> None:
+        self.publisher.publish(msg)
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self.write(self.topic_name, self.msg_type, data)
+
+    def __getattr__(self, name: str):  # the rest of the Publisher interface
+        return getattr(self.publisher, name)
+
+
 class SimNode(GyreNode):
-    def __init__(self) -> None:
-        super().__init__('sim_node')
-        self.values = self.declare_table(TABLE)  # ValueError: reported by spin_node
+    def __init__(self, overrides: list[Parameter] | None = None,
+                 table: ParamTable = TABLE) -> None:
+        """table: TABLE, or TABLE with a wrapper's own parameters added (recording)."""
+        super().__init__('sim_node', parameter_overrides=overrides or [])
+        self.values = self.declare_table(table)  # ValueError: reported by spin_node
         self.cfg = config_from(self.values)
         self.use_busy_poll(self.values['busy_poll'])
         self.sim = Simulator(self.cfg)
@@ -289,6 +311,16 @@ class SimNode(GyreNode):
                                f'{self.cfg.seed}, episodes {self.cfg.episodes or "forever"}'
                                + fleet)
 
+    def tap(self, write: Callable[[str, str, bytes], None]) -> None:
+        """Hand write(topic, message type, CDR bytes) every message this node publishes on a
+        recorded topic, just after publishing it: an in-process recorder (gyre_trainer's
+        recording sim_node), which costs the lockstep loop no DDS delivery to another
+        process. Latched messages are serialized once each."""
+        for key, pub in list(self.publishers_by_topic.items()):
+            row = topics.topic(key[1])
+            if row.recorded and not row.only_with:
+                self.publishers_by_topic[key] = TappedPublisher(pub, row.msg_type, write)
+
     @property
     def waiting(self) -> bool:
         """lockstep: some robot's answer to the current step is still awaited."""
@@ -313,7 +345,8 @@ class SimNode(GyreNode):
                 values[p.name] = p.value
         try:
             cfg = config_from(values)
-            values = {name: TABLE.typed(name, v) for name, v in values.items()}
+            values = {name: TABLE.typed(name, v) if name in TABLE.by_name else v
+                      for name, v in values.items()}
         except (ValueError, TypeError) as e:
             return SetParametersResult(successful=False, reason=str(e))
         self.values, self.cfg = values, cfg

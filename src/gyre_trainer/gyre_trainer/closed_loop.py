@@ -140,8 +140,11 @@ def exit_message(cmd: list[str], proc: subprocess.Popen, log: pathlib.Path) -> s
 def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0,
                     sim_params: dict | None = None, timeout: float = 300.0,
                     workdir: str | None = None, domain_id: int | None = None,
-                    extra: Sequence[list[str]] = ()) -> list[dict]:
-    """Run `episodes` lockstep episodes; returns the per-episode summaries of sim_node."""
+                    extra: Sequence[list[str]] = (), sim_module: str = 'gyre_sim.sim_node',
+                    sim_args: Sequence[str] = ()) -> list[dict]:
+    """Run `episodes` lockstep episodes; returns the per-episode summaries of sim_node
+    (sim_module: the simulator's module, e.g. gyre_trainer.data.recording_sim_node, with its own
+    flags sim_args)."""
     work = pathlib.Path(workdir or tempfile.mkdtemp(prefix='gyre-loop-'))
     work.mkdir(parents=True, exist_ok=True)
     summary = work / 'summary.jsonl'
@@ -150,7 +153,7 @@ def run_closed_loop(policy_args: Sequence[str], episodes: int = 3, seed: int = 0
     params = {'episodes': episodes, 'seed': seed, 'summary_path': str(summary),
               **(sim_params or {})}
     env = ros_env(domain_id)
-    sim = node_command('gyre_sim.sim_node', params=params)
+    sim = node_command(sim_module, sim_args, params=params)
     pol = node_command('gyre_agent.policy_node', policy_args)
     cmds = [pol, *extra, sim]
     with processes(cmds, env, work / 'logs') as procs:

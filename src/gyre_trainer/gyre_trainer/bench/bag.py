@@ -23,7 +23,7 @@ from gyre_trainer.data.mcap import read_messages, typestore
 # sim_node's readings, horizon + 1 per episode; the commands, horizon per episode
 PER_STEP = tuple('/' + t.name.lstrip('/') for t in topics.table().values()
                  if t.per_step and t.publisher == 'sim_node' and t.name != topics.CMD_APPLIED
-                 and t.recorded)
+                 and t.recorded and not t.only_with)
 """The per-step topics sim_node publishes that a recording holds (/tf is not recorded)."""
 PER_COMMAND = tuple('/' + t for t in (topics.CMD_VEL, topics.CMD_STAMPED, topics.CMD_APPLIED))
 
@@ -64,9 +64,15 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
     rates, cpu = rates_with_and_without(args, episodes, rounds, 0, 'recorder_node', lambda w, r: [
         node_command('gyre_trainer.data.recorder_node', ['--out', str(w / f'round{r}')])])
     cost = print_cost('recorder_node', args, episodes, rounds, rates, cpu)
+    # the simulator writing what it publishes itself: no DDS delivery to a recorder
+    rates, _ = rates_with_and_without(
+        args, episodes, rounds, 0, 'in-process recording', lambda w, r: [],
+        lambda w, r: ('gyre_trainer.data.recording_sim_node', ['--record', str(w / f'bag{r}')]))
+    in_process = print_cost('in-process recording', args, episodes, rounds, rates, [])
     return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
             'parse_messages_per_s': total / read, 'builder_messages_per_s': total / build,
-            'replay_messages_per_s': total / replay, 'recording_cost': cost}
+            'replay_messages_per_s': total / replay, 'recording_cost': cost,
+            'in_process_recording_cost': in_process}
 
 
 def missing_messages(counts: collections.Counter, episodes: int,

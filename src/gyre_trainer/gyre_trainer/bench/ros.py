@@ -74,18 +74,25 @@ def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: 
 
 
 def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: int,
-                           name: str, make_extra) -> tuple[dict[str, list[float]], list[float]]:
+                           name: str, make_extra, make_sim=None
+                           ) -> tuple[dict[str, list[float]], list[float]]:
     """Lockstep steps/s without and with extra nodes, in interleaved rounds on the same
     machine (the ratio of the medians is their cost). make_extra(work, round) -> the extra
-    node commands. Also returns the CPU per step that each extra node's log reports."""
+    node commands; make_sim(work, round) -> (module, flags) of the simulator of the 'with'
+    side (default: sim_node). Also returns the CPU per step that each extra node's log
+    reports."""
     work = pathlib.Path(tempfile.mkdtemp(prefix=f'gyre-bench-{name}-'))
     rates: dict[str, list[float]] = {f'without {name}': [], f'with {name}': []}
     for r in range(rounds):
         for label in rates:
-            extra = make_extra(work, r) if label.startswith('with ') else []
+            with_it = label.startswith('with ')
+            extra = make_extra(work, r) if with_it else []
+            module, flags = make_sim(work, r) if with_it and make_sim else \
+                ('gyre_sim.sim_node', [])
             params = {'wait_subscribers': 1 + len(extra)}
             rows = run_closed_loop(args, episodes, seed, sim_params=params, extra=extra,
-                                   workdir=str(work / f'{"with" if extra else "plain"}{r}'))
+                                   workdir=str(work / f'{"with" if with_it else "plain"}{r}'),
+                                   sim_module=module, sim_args=flags)
             steady = rows[1:] if len(rows) > 1 else rows
             rates[label] += [x['steps'] / x['wall_s'] for x in steady]
     cpu = []
@@ -113,8 +120,9 @@ def print_cost(name: str, args: list[str], episodes: int, rounds: int,
     print(f'with / without: {ratio:.3f} (slowdown {100 * (1 - ratio):.1f}%; bootstrap 95% '
           f'interval of the slowdown {100 * (1 - hi):.1f}% to {100 * (1 - lo):.1f}%)')
     cpu_ms = float(np.median(cpu)) if cpu else float('nan')
-    print(f'{name} CPU per step: {cpu_ms:.3f} ms (median of {len(cpu)} runs) against '
-          f'{1e3 / med[f"without {name}"]:.3f} ms of wall time per lockstep step')
+    if cpu:
+        print(f'{name} CPU per step: {cpu_ms:.3f} ms (median of {len(cpu)} runs) against '
+              f'{1e3 / med[f"without {name}"]:.3f} ms of wall time per lockstep step')
     return {'steps_per_s': med, 'ratio': ratio, 'ratio_interval': (float(lo), float(hi)),
             'cpu_ms_per_step': cpu_ms}
 

@@ -1,0 +1,91 @@
+"""recording_sim_node: sim_node that records what it publishes into a bag in its own process.
+
+  ros2 run gyre_trainer recording_sim_node --record bags/run1 [--compression zstd]
+      [--ros-args -p episodes:=10 -p robots:=4 ...]
+
+The same node as sim_node (name, parameters, topics, behaviour), and every message it
+publishes on a recorded topic (/clock, odom, the sensors, cmd_vel/applied, goal_pose,
+flow/params, episode; every robot's in a fleet) is also written, just after it is published,
+to a rosbag2 directory (metadata.yaml + MCAP, the format recorder_node writes). A recorder in
+another process costs the lockstep loop a DDS delivery per message on the critical path (a
+second reader makes Fast DDS's publish() about 4x slower: docs/performance.md); here the write
+happens while the policy computes. What other nodes publish (the policy's cmd_vel and
+cmd_vel/stamped) is not in this bag: cmd_vel/applied, the command the simulator integrated, is
+what the dataset builder and `gyre train-offline` read. Each episode's data is flushed when
+the next one starts; SIGINT or SIGTERM closes the bag; a disk that fails stops the node with
+exit 1 (the flushed episodes stay readable: `gyre bag repair`).
+"""
+from __future__ import annotations
+
+import pathlib
+import sys
+import time
+
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+
+from gyre_agent.base_node import Param, ParamTable, print_help, spin_node
+from gyre_agent.contract import topics
+from gyre_sim.sim_node import TABLE as SIM_TABLE
+from gyre_sim.sim_node import SimNode
+from gyre_trainer.data.mcap import COMPRESSIONS
+from gyre_trainer.data.recorder_node import BagSink
+from gyre_trainer.locks import FolderLocked
+
+TABLE = ParamTable([
+    *SIM_TABLE,
+    Param('record', 'str', '', 'the bag directory to create (never overwritten)',
+          read_only=True, flag=True),
+    Param('compression', 'str', 'none', 'MCAP chunk compression: none or zstd',
+          read_only=True, choices=COMPRESSIONS, flag=True),
+])
+
+
+class RecordingSimNode(SimNode):
+    def __init__(self, overrides: list[Parameter] | None = None) -> None:
+        super().__init__(overrides, TABLE)  # ValueError: exit 2, before anything is written
+        out = self.values['record']
+        if not out:
+            raise ValueError('parameter record (--record): the bag directory to create is '
+                             'needed')
+        try:
+            self.sink = BagSink(pathlib.Path(out), compression=self.values['compression'])
+        except (OSError, FolderLocked) as e:  # it exists, a recorder writes it, no access
+            raise ValueError(f'parameter record = {out!r}: {e}') from None
+        self.cpu0 = time.process_time()
+        self.tap(self._write)
+        self.get_logger().info(f'recording what it publishes to {out}')
+
+    def _write(self, topic: str, msg_type: str, data: bytes) -> None:
+        if self.failure is not None:
+            return
+        try:
+            if topic.endswith('/' + topics.EPISODE) and self.sink.counts.get(topic):
+                self.sink.checkpoint()  # the episode before is complete: make it durable
+            self.sink.write(topic, msg_type, time.time_ns(), data)
+        except OSError as e:
+            self.failure = (1, f'cannot write {self.sink.out} ({e.strerror or e}): stopped. '
+                               'The episodes flushed before are readable; `gyre bag repair '
+                               f'{self.sink.out} --out NEW` makes them a complete bag')
+
+    def close(self) -> None:
+        try:
+            self.sink.close()
+        except OSError as e:
+            print(f'recording_sim_node: cannot close {self.sink.out}: {e}', file=sys.stderr)
+            return
+        print(f'recording_sim_node: closed {self.sink.out} ({sum(self.sink.counts.values())} '
+              f'messages on {len(self.sink.counts)} topics)', file=sys.stderr)
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    if print_help('recording_sim_node', __doc__, TABLE.help_rows(), argv):
+        return 0
+    overrides = TABLE.flag_overrides('recording_sim_node', remove_ros_args(argv)[1:])
+    return spin_node('recording_sim_node', lambda: RecordingSimNode(overrides), args,
+                     until=lambda node: node.done, on_exit=lambda node: node.close())
+
+
+if __name__ == '__main__':
+    sys.exit(main())
