@@ -211,17 +211,17 @@ class Robot:
 
 
 class TappedPublisher:
-    """A publisher that also hands what it sent to a writer (SimNode.tap)."""
+    """A publisher that also queues what it sent, (topic, type, CDR bytes), for a writer
+    (SimNode.tap)."""
 
-    def __init__(self, publisher, msg_type: str, write: Callable[[str, str, bytes], None]
-                 ) -> None:
-        self.publisher, self.msg_type, self.write = publisher, msg_type, write
+    def __init__(self, publisher, msg_type: str, queue: list) -> None:
+        self.publisher, self.msg_type, self.queue = publisher, msg_type, queue
         self.topic_name = publisher.topic_name  # resolved once (a property of rclpy's)
 
     def publish(self, msg) -> None:
         self.publisher.publish(msg)
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
-        self.write(self.topic_name, self.msg_type, data)
+        self.queue.append((self.topic_name, self.msg_type, data))
 
     def __getattr__(self, name: str):  # the rest of the Publisher interface
         return getattr(self.publisher, name)
@@ -247,6 +247,7 @@ class SimNode(GyreNode):
         # (robot index, contract topic) -> publisher; the node's own ones under index None
         self.publishers_by_topic: dict[tuple[int | None, str], object] = {}
         self.fleet_topic = self.values['fleet_topic']
+        self._tapped: list[tuple[str, str, bytes]] = []  # tap: published, not yet written
         self._fleet_message = None  # fleet_topic: the current step's fleet/readings
         if self.fleet_topic:
             self.publishers_by_topic[None, topics.FLEET_READINGS] = \
@@ -313,13 +314,22 @@ class SimNode(GyreNode):
 
     def tap(self, write: Callable[[str, str, bytes], None]) -> None:
         """Hand write(topic, message type, CDR bytes) every message this node publishes on a
-        recorded topic, just after publishing it: an in-process recorder (gyre_trainer's
-        recording sim_node), which costs the lockstep loop no DDS delivery to another
-        process. Latched messages are serialized once each."""
+        recorded topic, in order: an in-process recorder (gyre_trainer's recording_sim_node),
+        which costs the lockstep loop no DDS delivery to another process. The messages of a
+        step are written once they are all out, while the policies compute (flush_tap);
+        latched ones are serialized once each."""
+        self._tap_write = write
         for key, pub in list(self.publishers_by_topic.items()):
             row = topics.topic(key[1])
             if row.recorded and not row.only_with:
-                self.publishers_by_topic[key] = TappedPublisher(pub, row.msg_type, write)
+                self.publishers_by_topic[key] = TappedPublisher(pub, row.msg_type,
+                                                                self._tapped)
+
+    def flush_tap(self) -> None:
+        """Write what the tapped publishers sent since the last flush."""
+        queued, self._tapped[:] = self._tapped[:], []
+        for item in queued:
+            self._tap_write(*item)
 
     @property
     def waiting(self) -> bool:
@@ -403,6 +413,8 @@ class SimNode(GyreNode):
         clock = self.publishers_by_topic.get((None, topics.CLOCK))
         if clock is not None:
             clock.publish(self._clock_message)
+        if self._tapped:
+            self.flush_tap()
         if self.cfg.mode == 'lockstep':
             self.await_reply()
 

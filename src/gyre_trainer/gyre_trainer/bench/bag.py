@@ -15,7 +15,7 @@ import numpy as np
 from gyre_agent.contract import topics
 from gyre_agent.contract.constants import DT, HORIZON  # real_time_factor = steps/s * DT
 from gyre_agent.observations import ObservationSpec
-from gyre_trainer.bench.ros import print_cost, rates_with_and_without
+from gyre_trainer.bench.ros import SIM_NODE, loop_rates, print_cost
 from gyre_trainer.closed_loop import node_command, run_closed_loop
 from gyre_trainer.data.dataset import build_transitions, replay_steps
 from gyre_trainer.data.mcap import read_messages, typestore
@@ -61,14 +61,21 @@ def bench_bag(episodes: int = 3, controller: str = 'flow_compensating', rounds: 
           f'path of `gyre viz BAG`): {total / replay:,.0f} messages/s; builder / replay '
           f'{replay / build:.2f}x')
     args = ['--controller', controller]
-    rates, cpu = rates_with_and_without(args, episodes, rounds, 0, 'recorder_node', lambda w, r: [
-        node_command('gyre_trainer.data.recorder_node', ['--out', str(w / f'round{r}')])])
-    cost = print_cost('recorder_node', args, episodes, rounds, rates, cpu)
-    # the simulator writing what it publishes itself: no DDS delivery to a recorder
-    rates, _ = rates_with_and_without(
-        args, episodes, rounds, 0, 'in-process recording', lambda w, r: [],
-        lambda w, r: ('gyre_trainer.data.recording_sim_node', ['--record', str(w / f'bag{r}')]))
-    in_process = print_cost('in-process recording', args, episodes, rounds, rates, [])
+    # recorder_node, and the simulator writing what it publishes itself (no DDS delivery to
+    # a recorder), against the same interleaved baseline
+    rates, cpu = loop_rates(args, episodes, rounds, 0, 'recording', {
+        'without': lambda w, r: ([], SIM_NODE, []),
+        'recorder_node': lambda w, r: ([node_command('gyre_trainer.data.recorder_node',
+                                                     ['--out', str(w / f'round{r}')])],
+                                       SIM_NODE, []),
+        'in-process': lambda w, r: ([], 'gyre_trainer.data.recording_sim_node',
+                                    ['--record', str(w / f'bag{r}')])})
+    cost = print_cost('recorder_node', args, episodes, rounds, {
+        'without recorder_node': rates['without'],
+        'with recorder_node': rates['recorder_node']}, cpu)
+    in_process = print_cost('in-process recording', args, episodes, rounds, {
+        'without in-process recording': rates['without'],
+        'with in-process recording': rates['in-process']}, [])
     return {'messages': total, 'recorded_messages_per_s': total / wall, 'dropped': missing,
             'parse_messages_per_s': total / read, 'builder_messages_per_s': total / build,
             'replay_messages_per_s': total / replay, 'recording_cost': cost,

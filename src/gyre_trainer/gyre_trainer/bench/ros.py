@@ -73,25 +73,22 @@ def bench_ros(ckpt: str | None = None, controller: str | None = None, episodes: 
     return out
 
 
-def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: int,
-                           name: str, make_extra, make_sim=None
-                           ) -> tuple[dict[str, list[float]], list[float]]:
-    """Lockstep steps/s without and with extra nodes, in interleaved rounds on the same
-    machine (the ratio of the medians is their cost). make_extra(work, round) -> the extra
-    node commands; make_sim(work, round) -> (module, flags) of the simulator of the 'with'
-    side (default: sim_node). Also returns the CPU per step that each extra node's log
-    reports."""
+def loop_rates(args: list[str], episodes: int, rounds: int, seed: int, name: str,
+               arms: dict) -> tuple[dict[str, list[float]], list[float]]:
+    """Lockstep steps/s of several setups in interleaved rounds on the same machine (the
+    ratio of two medians is the cost of their difference; the order reverses every other
+    round). arms: label -> make(work, round)
+    -> (extra node commands, the simulator's module, its flags). Also returns the CPU per
+    step that the extra nodes' logs report."""
     work = pathlib.Path(tempfile.mkdtemp(prefix=f'gyre-bench-{name}-'))
-    rates: dict[str, list[float]] = {f'without {name}': [], f'with {name}': []}
+    rates: dict[str, list[float]] = {label: [] for label in arms}
     for r in range(rounds):
-        for label in rates:
-            with_it = label.startswith('with ')
-            extra = make_extra(work, r) if with_it else []
-            module, flags = make_sim(work, r) if with_it and make_sim else \
-                ('gyre_sim.sim_node', [])
+        order = list(enumerate(arms.items()))
+        for i, (label, make) in order if r % 2 == 0 else order[::-1]:  # drift cancels
+            extra, module, flags = make(work, r)
             params = {'wait_subscribers': 1 + len(extra)}
             rows = run_closed_loop(args, episodes, seed, sim_params=params, extra=extra,
-                                   workdir=str(work / f'{"with" if with_it else "plain"}{r}'),
+                                   workdir=str(work / f'{"with" if extra else "plain"}{r}_{i}'),
                                    sim_module=module, sim_args=flags)
             steady = rows[1:] if len(rows) > 1 else rows
             rates[label] += [x['steps'] / x['wall_s'] for x in steady]
@@ -101,6 +98,17 @@ def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: in
         if m:
             cpu.append(float(m.group(1)))
     return rates, cpu
+
+
+SIM_NODE = 'gyre_sim.sim_node'
+
+
+def rates_with_and_without(args: list[str], episodes: int, rounds: int, seed: int,
+                           name: str, make_extra) -> tuple[dict[str, list[float]], list[float]]:
+    """loop_rates without and with extra nodes (make_extra(work, round) -> their commands)."""
+    return loop_rates(args, episodes, rounds, seed, name, {
+        f'without {name}': lambda w, r: ([], SIM_NODE, []),
+        f'with {name}': lambda w, r: (make_extra(w, r), SIM_NODE, [])})
 
 
 def print_cost(name: str, args: list[str], episodes: int, rounds: int,

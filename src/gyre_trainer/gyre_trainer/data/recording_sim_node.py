@@ -4,16 +4,17 @@
       [--ros-args -p episodes:=10 -p robots:=4 ...]
 
 The same node as sim_node (name, parameters, topics, behaviour), and every message it
-publishes on a recorded topic (/clock, odom, the sensors, cmd_vel/applied, goal_pose,
-flow/params, episode; every robot's in a fleet) is also written, just after it is published,
-to a rosbag2 directory (metadata.yaml + MCAP, the format recorder_node writes). A recorder in
-another process costs the lockstep loop a DDS delivery per message on the critical path (a
-second reader makes Fast DDS's publish() about 4x slower: docs/performance.md); here the write
-happens while the policy computes. What other nodes publish (the policy's cmd_vel and
-cmd_vel/stamped) is not in this bag: cmd_vel/applied, the command the simulator integrated, is
-what the dataset builder and `gyre train-offline` read. Each episode's data is flushed when
-the next one starts; SIGINT or SIGTERM closes the bag; a disk that fails stops the node with
-exit 1 (the flushed episodes stay readable: `gyre bag repair`).
+publishes on a recorded topic (/clock, odom, the sensors, neighbours, cmd_vel/applied,
+goal_pose, flow/params, episode; every robot's in a fleet) is also written to a rosbag2
+directory (metadata.yaml + MCAP, the format recorder_node writes). A recorder in another
+process costs the lockstep loop a DDS delivery per message on the critical path (a second
+reader makes Fast DDS's publish() about 4x slower: docs/performance.md); here a step's
+messages are written once they are all out, while the policy computes. What other nodes
+publish (the policy's cmd_vel and cmd_vel/stamped) is not in this bag: cmd_vel/applied, the
+command the simulator integrated, is what the dataset builder and `gyre train-offline` read.
+Each episode's data is flushed when the next one starts; SIGINT or SIGTERM closes the bag; a
+disk that fails stops the node with exit 1 (the flushed episodes stay readable: `gyre bag
+repair`).
 """
 from __future__ import annotations
 
@@ -69,6 +70,7 @@ class RecordingSimNode(SimNode):
                                f'{self.sink.out} --out NEW` makes them a complete bag')
 
     def close(self) -> None:
+        self.flush_tap()  # the last step's messages
         try:
             self.sink.close()
         except OSError as e:
