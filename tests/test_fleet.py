@@ -2,6 +2,7 @@
 lockstep over real processes (Fast DDS, localhost rule, own domain)."""
 from __future__ import annotations
 
+import collections
 import json
 import signal
 import time
@@ -199,14 +200,18 @@ def neighbours_checkpoint(path, k: int):
 def test_a_policy_with_neighbours_reads_them_from_sim_node(fleet_topic, tmp_path, ros_domain):
     """sim_node neighbours:=2 publishes each robot's two nearest fleet-mates (per robot, or
     as fleet/readings columns); one policy_node runs a neighbours checkpoint on them: every
-    robot's return equals the in-process fleet env's, which the neighbours change."""
+    robot's return equals the in-process fleet env's, which the neighbours change. (Per robot
+    the simulator is recording_sim_node, whose bag then holds every robot's neighbours.)"""
+    from gyre_trainer.data.mcap import read_messages
     _, env = ros_domain
     robots, horizon, seed = fleet_namespaces(3), 80, 11
     actor = neighbours_checkpoint(tmp_path / 'near.pt', 2)
-    summary = tmp_path / 'summary.jsonl'
+    summary, bag = tmp_path / 'summary.jsonl', tmp_path / 'bag'
+    sim = ('gyre_sim.sim_node', []) if fleet_topic else \
+        ('gyre_trainer.data.recording_sim_node', ['--record', str(bag)])
     cmds = [node_command('gyre_agent.policy_node', ['--ckpt', str(tmp_path / 'near.pt')],
                          params={'robots': 3, 'fleet_wait': 1.0, 'fleet_topic': fleet_topic}),
-            node_command('gyre_sim.sim_node', params={
+            node_command(sim[0], sim[1], params={
                 'robots': 3, 'neighbours': 2, 'episodes': 1, 'seed': seed,
                 'horizon': horizon, 'fleet_topic': fleet_topic, 'summary_path': str(summary)})]
     with processes(cmds, env, tmp_path / 'logs') as procs:
@@ -221,6 +226,9 @@ def test_a_policy_with_neighbours_reads_them_from_sim_node(fleet_topic, tmp_path
     assert rows[0]['min_separation'] == pytest.approx(sep, abs=1e-12)
     blind, _ = fleet_returns(actor, seed, robots, horizon, blind=True)
     assert np.max(np.abs(blind - want)) > 1e-3, 'the test actor ignores its neighbours'
+    if not fleet_topic:
+        counts = collections.Counter(m.topic for m in read_messages([bag]))
+        assert all(counts[f'/{r}/neighbours'] == horizon + 1 for r in robots), counts
 
 
 def test_neighbours_are_refused_by_name():

@@ -417,3 +417,9 @@ def test_the_simulator_records_itself_as_recorder_node_does(tmp_path):
                            env=ros_env(), capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and 'parameter record' in again.stderr and \
         'exists already' in again.stderr, again.stderr
+    batched = subprocess.run(node_command('gyre_trainer.data.recording_sim_node',
+                                          ['--record', str(tmp_path / 'new')],
+                                          params={'robots': 2, 'fleet_topic': True}),
+                             env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert batched.returncode == 2 and 'fleet_topic' in batched.stderr, batched.stderr
+    assert not (tmp_path / 'new').exists()

@@ -321,7 +321,7 @@ class SimNode(GyreNode):
         self._tap_write = write
         for key, pub in list(self.publishers_by_topic.items()):
             row = topics.topic(key[1])
-            if row.recorded and not row.only_with:
+            if row.recorded:
                 self.publishers_by_topic[key] = TappedPublisher(pub, row.msg_type,
                                                                 self._tapped)
 

@@ -46,6 +46,9 @@ class RecordingSimNode(SimNode):
     def __init__(self, overrides: list[Parameter] | None = None) -> None:
         super().__init__(overrides, TABLE)  # ValueError: exit 2, before anything is written
         out = self.values['record']
+        if self.fleet_topic:
+            raise ValueError('parameter fleet_topic = true: the fleet topic publishes no '
+                             'per-robot readings, so there is nothing per step to record')
         if not out:
             raise ValueError('parameter record (--record): the bag directory to create is '
                              'needed')
