@@ -294,7 +294,9 @@ class Simulator:
         terms = (info['reward'].copy(), info['distance_cost'].copy(),
                  info['control_cost'].copy())
         self.totals += np.stack(terms, axis=1)
-        self.min_separation = min(self.min_separation, self._separation())
+        if self.n > 1:  # the core's distances at the new positions
+            self.min_separation = min(self.min_separation,
+                                      float(info['nearest_neighbour'].min()))
         done = self.k >= self.info.horizon
         if done:
             self.finished.extend(self.summary(i, self.info.horizon, int(info['hits'][i]),
