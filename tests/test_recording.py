@@ -387,9 +387,10 @@ def test_rerun_reads_the_recorders_mcap(recorded, tmp_path):
 
 
 def test_the_simulator_records_itself_as_recorder_node_does(tmp_path):
-    """recording_sim_node --record writes what sim_node publishes from its own process:
-    beside a recorder_node on the same run, the dataset builder reads the same transitions
-    from both bags; the policy's own topics are in recorder_node's only. A bag that exists
+    """recording_sim_node --record writes what sim_node publishes from its own process (here
+    split into a part per episode): beside a recorder_node on the same run, the dataset
+    builder reads the same transitions from both bags; the policy's own topics are in
+    recorder_node's only. A bag that exists
     is refused by parameter name, before anything runs."""
     import subprocess
 
@@ -399,8 +400,13 @@ def test_the_simulator_records_itself_as_recorder_node_does(tmp_path):
         ['--controller', 'flow_compensating'], 2, 3,
         sim_params={'wait_subscribers': 2, 'horizon': horizon}, workdir=str(tmp_path / 'loop'),
         extra=[node_command('gyre_trainer.data.recorder_node', ['--out', str(theirs)])],
-        sim_module='gyre_trainer.data.recording_sim_node', sim_args=['--record', str(mine)])
+        sim_module='gyre_trainer.data.recording_sim_node',
+        sim_args=['--record', str(mine), '--split-size-mb', '0.02'])
     assert len(rows) == 2
+    # an episode is about 90 KB here: the second one starts a part of its own
+    assert sorted(p.name for p in mine.iterdir()) == ['part-0000', 'part-0001']
+    second = collections.Counter(m.topic for m in read_messages([mine / 'part-0001']))
+    assert second['/episode'] == 2 and second['/odom'] == horizon + 1  # latched again first
     a, report_a = build_transitions(read_messages([mine]), SPECS)
     b, report_b = build_transitions(read_messages([theirs]), SPECS)
     assert report_a['episodes_complete'] == report_b['episodes_complete'] == 2
@@ -410,7 +416,8 @@ def test_the_simulator_records_itself_as_recorder_node_does(tmp_path):
         assert np.array_equal(x.reward, y.reward)
     counts = collections.Counter(m.topic for m in read_messages([mine]))
     assert counts['/odom'] == counts['/clock'] == 2 * (horizon + 1)
-    assert counts['/cmd_vel/applied'] == 2 * horizon and counts['/episode'] == 2
+    assert counts['/cmd_vel/applied'] == 2 * horizon
+    assert counts['/episode'] == 3  # the second part repeats the first episode's message
     assert '/cmd_vel' not in counts and '/cmd_vel/stamped' not in counts
     again = subprocess.run(node_command('gyre_trainer.data.recording_sim_node',
                                         ['--record', str(mine)]),

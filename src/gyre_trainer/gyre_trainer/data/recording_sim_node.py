@@ -1,7 +1,7 @@
 """recording_sim_node: sim_node that records what it publishes into a bag in its own process.
 
   ros2 run gyre_trainer recording_sim_node --record bags/run1 [--compression zstd]
-      [--ros-args -p episodes:=10 -p robots:=4 ...]
+      [--split-size-mb 512] [--split-duration 600] [--ros-args -p episodes:=10 ...]
 
 The same node as sim_node (name, parameters, topics, behaviour), and every message it
 publishes on a recorded topic (/clock, odom, the sensors, neighbours, cmd_vel/applied,
@@ -12,9 +12,11 @@ reader makes Fast DDS's publish() about 4x slower: docs/performance.md); here a 
 messages are written once they are all out, while the policy computes. What other nodes
 publish (the policy's cmd_vel and cmd_vel/stamped) is not in this bag: cmd_vel/applied, the
 command the simulator integrated, is what the dataset builder and `gyre train-offline` read.
-Each episode's data is flushed when the next one starts; SIGINT or SIGTERM closes the bag; a
-disk that fails stops the node with exit 1 (the flushed episodes stay readable: `gyre bag
-repair`).
+Each episode's data is flushed when the next one starts; with --split-size-mb or
+--split-duration a new part (OUT/part-0000, part-0001, ...) starts at an episode start once
+the part is that large or old, beginning with the latched messages again, as recorder_node's
+do. SIGINT or SIGTERM closes the bag; a disk that fails stops the node with exit 1 (the
+flushed episodes stay readable: `gyre bag repair`).
 """
 from __future__ import annotations
 
@@ -39,6 +41,11 @@ TABLE = ParamTable([
           read_only=True, flag=True),
     Param('compression', 'str', 'none', 'MCAP chunk compression: none or zstd',
           read_only=True, choices=COMPRESSIONS, flag=True),
+    Param('split_size_mb', 'float', 0.0, 'start a new part at an episode start once the part '
+          'holds this many MiB (0: never)', low=0.0, high=1e6, read_only=True, flag=True),
+    Param('split_duration', 'float', 0.0, 'start a new part at an episode start once the part '
+          'is this many wall seconds old (0: never)', low=0.0, high=1e9, read_only=True,
+          flag=True),
 ])
 
 
@@ -53,20 +60,27 @@ class RecordingSimNode(SimNode):
             raise ValueError('parameter record (--record): the bag directory to create is '
                              'needed')
         try:
-            self.sink = BagSink(pathlib.Path(out), compression=self.values['compression'])
+            self.sink = BagSink(pathlib.Path(out), int(self.values['split_size_mb'] * 2**20),
+                                self.values['split_duration'], self.values['compression'])
         except (OSError, FolderLocked) as e:  # it exists, a recorder writes it, no access
             raise ValueError(f'parameter record = {out!r}: {e}') from None
-        self.cpu0 = time.process_time()
         self.tap(self._write)
+        self.latched = {pub.topic_name for (_, name), pub in self.publishers_by_topic.items()
+                        if name in topics.latched()}
+        self.latched_cache: dict[str, tuple[str, bytes]] = {}  # topic -> its last message
         self.get_logger().info(f'recording what it publishes to {out}')
 
     def _write(self, topic: str, msg_type: str, data: bytes) -> None:
         if self.failure is not None:
             return
         try:
-            if topic.endswith('/' + topics.EPISODE) and self.sink.counts.get(topic):
-                self.sink.checkpoint()  # the episode before is complete: make it durable
+            if topic.endswith('/' + topics.EPISODE) and self.sink.counts.get(topic) and \
+                    self.sink.checkpoint():  # the episode before is complete: durable
+                for name, (t, d) in self.latched_cache.items():  # a new part starts
+                    self.sink.write(name, t, time.time_ns(), d)
             self.sink.write(topic, msg_type, time.time_ns(), data)
+            if topic in self.latched:
+                self.latched_cache[topic] = (msg_type, data)
         except OSError as e:
             self.failure = (1, f'cannot write {self.sink.out} ({e.strerror or e}): stopped. '
                                'The episodes flushed before are readable; `gyre bag repair '
