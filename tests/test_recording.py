@@ -430,3 +430,25 @@ def test_the_simulator_records_itself_as_recorder_node_does(tmp_path):
                              env=ros_env(), capture_output=True, text=True, timeout=60)
     assert batched.returncode == 2 and 'fleet_topic' in batched.stderr, batched.stderr
     assert not (tmp_path / 'new').exists()
+
+
+def test_a_split_recording_reads_as_one(tmp_path):
+    """recorder_node --split-size-mb: a new part (with the latched messages again) once the
+    part is that large, at the checkpoint after an episode start; the parts together give
+    every transition, each part is a bag of its own."""
+    from rosbags.rosbag2 import Reader
+    horizon = 120
+    bag, _ = record(tmp_path, episodes=2, seed=6, horizon=horizon,
+                    recorder_args=['--split-size-mb', '0.02'])
+    parts = sorted(p.name for p in bag.iterdir())
+    assert parts == ['part-0000', 'part-0001'], parts
+    for part in parts:
+        with Reader(bag / part) as reader:
+            assert reader.message_count > 0
+    (trans,), report = build_transitions(read_messages([bag]), SPECS[:1])
+    assert report['episodes_complete'] == 2 and len(trans) == 2 * horizon
+    ref = in_process_transitions(SPECS[0], make_controller('flow_compensating'), 6, 2,
+                                 horizon=horizon)
+    assert np.array_equal(trans.obs, ref['obs']) and np.array_equal(trans.action, ref['action'])
+    second = collections.Counter(m.topic for m in read_messages([bag / 'part-0001']))
+    assert second['/episode'] >= 1 and second['/goal_pose'] >= 1  # latched again
