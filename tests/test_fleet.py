@@ -13,10 +13,20 @@ import pytest
 from gyre_agent.controllers import make_controller
 from gyre_sim.env import NavigationCore
 from gyre_agent.contract.topics import fleet_namespaces
-from gyre_sim.simulator import SimConfig, Simulator, min_pairwise_distance
+from gyre_sim.simulator import SimConfig, Simulator
 from gyre_trainer.closed_loop import node_command, processes
 
 pytestmark = pytest.mark.ros
+
+
+def min_pairwise_distance(position: np.ndarray) -> float:
+    """The smallest distance between two of the robots at (N, 2) positions (inf for N < 2):
+    the reference the simulator's min_separation is checked against."""
+    if len(position) < 2:
+        return float('inf')
+    d = np.linalg.norm(position[:, None, :] - position[None, :, :], axis=-1)
+    d[np.diag_indices(len(position))] = np.inf
+    return float(d.min())
 
 
 def fleet_rollout(actor, seed: int, robots: tuple[str, ...], horizon: int) -> np.ndarray:

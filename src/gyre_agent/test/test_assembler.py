@@ -34,12 +34,18 @@ def test_next_episodes_params_before_the_last_readings_of_this_one():
     assert [float(s.readings.params['A'][0]) for s in steps] == [0.1] * 4 + [0.15] * 4
 
 
-def test_a_step_waits_for_its_episodes_params():
-    asm = ReadingAssembler(frozenset({'params'}))
+def _first_odom(needs: set[str]) -> tuple[ReadingAssembler, EpisodeInfo]:
+    """An assembler of `needs` that has episode 0, its goal and the odom of its step 0."""
+    asm = ReadingAssembler(frozenset(needs))
     e0 = _episode(0, 0, 0.1)
     asm.on_episode(e0)
     asm.on_goal(0, np.array(e0.goal))
     asm.on_odom(0, np.array([0.3, 0.4]))
+    return asm, e0
+
+
+def test_a_step_waits_for_its_episodes_params():
+    asm, e0 = _first_odom({'params'})
     assert asm.pop_ready() == []
     asm.on_params((('A', 0.2),) + e0.params[1:])  # another episode's
     assert asm.pop_ready() == []
@@ -48,16 +54,14 @@ def test_a_step_waits_for_its_episodes_params():
 
 
 def test_a_step_waits_for_its_neighbours_and_carries_them():
-    asm = ReadingAssembler(frozenset({'neighbours'}))
-    e0 = _episode(0, 0, 0.1)
-    asm.on_episode(e0)
-    asm.on_goal(0, np.array(e0.goal))
-    asm.on_odom(0, np.array([0.3, 0.4]))
+    asm, _ = _first_odom({'neighbours'})
     assert asm.pop_ready() == []
     asm.on_sensor('neighbours', 0, np.array([0.1, -0.2, 0.5, 0.0]))
     (step,) = asm.pop_ready()
     assert step.readings.neighbours.tolist() == [[0.1, -0.2, 0.5, 0.0]]
-    assert ReadingAssembler(frozenset()).pop_ready() == []  # no neighbours: none awaited
+    plain, _ = _first_odom(set())  # without the need: none awaited, none carried
+    (step,) = plain.pop_ready()
+    assert step.readings.neighbours is None
 
 
 def test_odom_runs_releases_what_pop_ready_releases():

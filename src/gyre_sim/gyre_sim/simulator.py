@@ -23,7 +23,7 @@ from gyre_agent.contract.episode import EpisodeInfo
 from gyre_agent.contract.readings import MAX_NEIGHBOURS, Readings
 from gyre_agent.observations import ObservationSpec
 from gyre_sim import dynamics
-from gyre_sim.env import NavigationCore, check_actions, fleet_offsets
+from gyre_sim.env import NavigationCore, check_actions
 from gyre_sim.flows import load_flow
 from gyre_sim.episodes import Episodes, draw_episode, get_preset
 from gyre_sim.sensors import add_sensor_noise, check_noise, noise_rng
@@ -118,13 +118,6 @@ class FleetStep(NamedTuple):
     control_cost: np.ndarray
     applied: np.ndarray
     done: bool
-
-
-def min_pairwise_distance(position: np.ndarray) -> float:
-    """The smallest distance between two of the robots at (N, 2) positions (inf for N < 2)."""
-    if len(position) < 2:
-        return math.inf
-    return float(fleet_offsets(position, len(position))[1].min())
 
 
 class Simulator:

@@ -141,7 +141,7 @@ def fleet_readings(msg: Any) -> tuple[int, np.ndarray, dict[str, np.ndarray],
     ns, names, rows = fleet_batch(msg)
     base = fleet_fields()
     k = (len(names) - len(base)) // 2
-    if k < 0 or names != fleet_fields(k):
+    if k < 0 or names != base + neighbour_features(k):
         raise ValueError(f'fleet/readings columns {list(names)} are not {list(base)} '
                          'followed by n1_dx, n1_dy, ... (neighbours)')
     sensors, col = {}, 2

@@ -156,7 +156,7 @@ def add_parsers(sub, presets: list[str]) -> None:
     e.add_argument('--flow', default='double_gyre', help=FLOW_HELP)
     e.add_argument('--fleet', type=int_at_least(1), default=1, metavar='R',
                    help='episodes in fleets of R robots in one flow (each robot its own '
-                   'episode; the summary adds the mean smallest separation)'),
+                   'episode; the summary adds the mean smallest separation)')
     e.add_argument('--json', help='also write the summaries as JSON to this file')
     e.add_argument('--store', action='store_true',
                    help="write each checkpoint's held-out result into its metadata")
