@@ -1,6 +1,7 @@
 """Print a study part's table: its agents' validation success and training moving average at
 given episode counts beside the blind grid's agents of the same kind and seed
-(results/paper-blind/train; an agent with parameters, velocity_params_s1, beside velocity_s1),
+(results/paper-blind/train; an agent with parameters, velocity_params_s1, beside velocity_s1;
+velocity_history_m5_s1 beside velocity_history_m10_s1),
 paired by seed, and the held-out figures of its evaluations.
 
     python scripts/velocity_study_table.py results/velocity-study/warm-start \
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import re
 import sys
 
 from gyre_agent.policy import Policy
@@ -29,8 +31,8 @@ BLIND = REPO / 'results' / 'paper-blind'
 
 
 def blind_label(agent: str) -> str:
-    """The blind grid's agent of the same kind and seed."""
-    return agent.replace('_params', '')
+    """The blind grid's agent of the same kind and seed (a history kind at its M = 10)."""
+    return re.sub(r'_history_m\d+_', '_history_m10_', agent.replace('_params', ''))
 
 
 def curve(agent_dir: pathlib.Path) -> tuple[dict[int, float], dict[int, float]]:

@@ -283,3 +283,23 @@ def test_the_comparisons_table_gives_a_p_below_the_smallest_float_as_a_bound():
         pair, {**pair, 'seed': 5, 'p': 0.031}]
     table = comparisons_table(res)
     assert 's1: +0.540 (p < 1e-300)' in table and 's5: +0.540 (p 0.031)' in table, table
+
+
+def test_a_claim_read_on_a_training_curve_judges_that_curve_with_higher_better():
+    from gyre_trainer.experiments.claims import CLAIMS, at_episodes
+    claim = next(c for c in CLAIMS if c.text.startswith("Global parameters decrease the "
+                                                         "velocity agent's"))
+    curve = at_episodes(claim, 'validation', 2000)
+    assert [t.metric for t in curve.tests] == ['validation@2000']
+    res = _results({})
+    res['agents'] = [{'group': g, 'kind': 'velocity', 'memory': 1, 'with_params': p}
+                     for g, p in (('velocity', False), ('velocity_params', True))]
+    # stored as with - without parameters: -0.2 [-0.3, -0.1]; the claim reads without - with
+    res['comparisons'] = {'velocity_params vs velocity': {'validation@2000': {
+        'mean': -0.2, 'lo': -0.3, 'hi': -0.1, 'n': 3, 'method': 'paired t over 3 seed pairs'}}}
+    judged = judge_claims(res, (curve,))[0]
+    assert judged['verdict'] == 'confirmed', judged
+    assert 'validation success at 2,000 training episodes 0.200 [0.100, 0.300]' in \
+        judged['tests'][0]['evidence']
+    with pytest.raises(ValueError, match='validation or training_ma200'):
+        at_episodes(claim, 'control_cost', 2000)

@@ -48,6 +48,9 @@ def wait_exit(proc, timeout: float) -> int | None:
         return None
 
 
+POLICY_TOPICS = ('odom', 'flow/velocity', 'goal_pose', 'episode')
+
+
 def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factory):
     """Random bytes on cmd_vel/stamped (read by sim_node) and on odom, flow/velocity,
     goal_pose and episode (read by policy_node), all through the run: both nodes live, the
@@ -79,6 +82,14 @@ def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factor
         thread.start()
         unmatched = listener.wait_for_readers(pubs, 60)
         assert not unmatched, f'no reader discovered for {unmatched}'
+        # a matched reader may still get its first garbage after the two short episodes
+        # ended (seen under a loaded 4-worker run): the gate opens once policy_node has
+        # logged a drop on every topic it reads
+        policy_log = tmp_path / 'logs' / '0_gyre_agent.policy_node.log'
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not all(
+                f'{t}: dropped a message' in policy_log.read_text() for t in POLICY_TOPICS):
+            time.sleep(0.05)
         # raw: the gate also receives the garbage on odom and must not deserialise it
         listener.node.create_subscription(topic_class(topics.ODOM), topics.ODOM,
                                           lambda m: None, READINGS_QOS, raw=True)
@@ -93,7 +104,7 @@ def test_garbage_on_every_subscribed_topic(tmp_path, ros_domain, listener_factor
     logs = ''.join(p.read_text() for p in (tmp_path / 'logs').glob('*.log'))
     assert 'Traceback' not in logs
     policy = (tmp_path / 'logs' / '0_gyre_agent.policy_node.log').read_text()
-    for topic in ('odom', 'flow/velocity', 'goal_pose', 'episode'):
+    for topic in POLICY_TOPICS:
         assert f'{topic}: dropped a message' in policy, topic
 
 

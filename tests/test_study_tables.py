@@ -2,6 +2,7 @@
 of the committed logs and evaluations, and bad input is named."""
 from __future__ import annotations
 
+import json
 import pathlib
 
 import pytest
@@ -30,3 +31,24 @@ def test_the_warm_start_table_is_the_one_its_readme_quotes(table):
 def test_a_folder_without_agents_is_refused_by_name(table, tmp_path):
     r = table(tmp_path)
     assert r.returncode == 2 and f'{tmp_path}: no agent folder with an evals.jsonl' in r.stderr
+
+
+def test_study_verdicts_pair_each_seed_with_the_blind_agent_at_the_same_count(script, tmp_path):
+    r = script('study_verdicts.py')(REPO / 'results' / 'paper-params', '--at', '2000',
+                                    '--json', tmp_path / 'v.json')
+    assert r.returncode == 0, r.stderr
+    # velocity with parameters seed 1 at 2,000: validation 0.070 against the blind 0.340
+    assert '| velocity_params vs velocity | validation | s1 -0.270' in r.stdout
+    v = json.loads((tmp_path / 'v.json').read_text())
+    claims = {c['claim']: c for c in v['claims']['validation']}
+    unaffected = claims['Global parameters leave the naive agent unaffected (0.49 both)']
+    assert unaffected['tests'][0]['metric'] == 'validation@2000'
+    assert 'validation success at 2,000 training episodes' in unaffected['tests'][0]['evidence']
+    assert any(c['claim'].startswith('Agents with memory are less sensitive')
+               for c in v['claims']['training_ma200'])
+
+
+def test_study_verdicts_name_a_count_no_agent_reached(script):
+    r = script('study_verdicts.py')(REPO / 'results' / 'paper-params', '--at', '9000')
+    assert r.returncode != 0
+    assert 'no agent folder trained to 9000 episodes' in r.stderr

@@ -18,7 +18,11 @@ LABELS = {'naive': 'naive', 'velocity': 'velocity', 'vorticity': 'vorticity',
           'velocity_history': 'velocity history', 'vorticity_history': 'vorticity history'}
 METRIC_TEXT = {'success': 'held-out success', 'control_cost': 'control cost',
                'distance_cost': 'distance cost', 'episodes_to_0.5': 'episodes to 0.5 validation',
-               'episodes_to_0.7': 'episodes to 0.7 validation'}
+               'episodes_to_0.7': 'episodes to 0.7 validation',
+               'validation': 'validation success',
+               'training_ma200': "the paper's metric (training moving average of 200)"}
+HIGHER_IS_BETTER = ('success', 'validation', 'training_ma200')
+"""Metrics where A beats B by a higher value (costs and episode counts: by a lower one)."""
 
 
 def group_name(kind: str, memory: int | None = None, params: bool = False) -> str:
@@ -37,7 +41,8 @@ class Test:
     """Group label of agent kind A."""
     b: str
     metric: str
-    """success, control_cost, distance_cost, episodes_to_0.5 or episodes_to_0.7."""
+    """success, control_cost, distance_cost, episodes_to_0.5 or episodes_to_0.7 (held-out or
+    over the whole training), or validation@N / training_ma200@N (a curve at N episodes)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +110,23 @@ CLAIMS = _claims()
 """The claims every grid report judges, in the report's order."""
 
 
+def metric_text(metric: str) -> str:
+    """What a test's metric is, in words ('validation@2000': validation success at 2,000
+    training episodes)."""
+    name, _, at = metric.partition('@')
+    return METRIC_TEXT[name] + (f' at {int(at):,} training episodes' if at else '')
+
+
+def at_episodes(claim: Claim, metric: str, episodes: int) -> Claim:
+    """The claim with its success tests read on a training curve (validation or
+    training_ma200) at a number of training episodes instead of held-out."""
+    if metric not in ('validation', 'training_ma200'):
+        raise ValueError(f'at_episodes reads validation or training_ma200, got {metric!r}')
+    return dataclasses.replace(claim, tests=tuple(
+        dataclasses.replace(t, metric=f'{metric}@{episodes}') if t.metric == 'success' else t
+        for t in claim.tests))
+
+
 # ----------------------------------------------------------------------------- judging
 def display(row: dict) -> str:
     mem = f' M={row["memory"]}' if 'history' in row['kind'] else ''
@@ -139,7 +161,7 @@ def _censored_evidence(d: dict, a: str, b: str, metric: str) -> str:
     never = [f'{name} seeds {", ".join(map(str, d[f"never_reached_{x}"]))} never reached '
              f'{level} in {d[f"budget_{x}"]:,} episodes'
              for x, name in (('a', a), ('b', b)) if d[f'never_reached_{x}']]
-    bound = (f'{a} - {b}: {METRIC_TEXT[metric]} {d["bound"]} {d["mean"]:+,.0f} (a censored '
+    bound = (f'{a} - {b}: {metric_text(metric)} {d["bound"]} {d["mean"]:+,.0f} (a censored '
              f'seed counted at its budget; a bound, not an interval)'
              if d['bound'] else f'{a} - {b}: no bound (censored on both sides)')
     return f'{bound}; {"; ".join(never)}'
@@ -175,13 +197,14 @@ def judge_test(results: dict, t: Test) -> tuple[str, str]:
     if d.get('censored'):
         return stats.UNRESOLVED, _censored_evidence(d, display(rows[t.a]), display(rows[t.b]),
                                                      t.metric)
+    name = t.metric.partition('@')[0]
     if t.test == 'beats':
-        verdict = stats.superiority(d, higher_is_better=t.metric == 'success')
+        verdict = stats.superiority(d, higher_is_better=name in HIGHER_IS_BETTER)
     else:
         verdict = stats.equivalence(d, results.get('equivalence_margin',
                                                    stats.EQUIVALENCE_MARGIN))
-    digits = {'success': 3, 'control_cost': 1, 'distance_cost': 1}.get(t.metric, 0)
-    return verdict, (f'{display(rows[t.a])} - {display(rows[t.b])}: {METRIC_TEXT[t.metric]} '
+    digits = 3 if name in HIGHER_IS_BETTER else 1 if name.endswith('_cost') else 0
+    return verdict, (f'{display(rows[t.a])} - {display(rows[t.b])}: {metric_text(t.metric)} '
                      f'{estimate_text(d, digits)} ({d["method"]})')
 
 
