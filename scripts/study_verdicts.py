@@ -20,8 +20,8 @@ import sys
 from typing import NamedTuple
 
 from gyre_trainer.experiments import stats
-from gyre_trainer.experiments.claims import (CLAIMS, LABELS, at_episodes, display,
-                                             estimate_text, judge_claims, metric_text)
+from gyre_trainer.experiments.claims import (CLAIMS, LABELS, NOT_JUDGED, at_episodes, combine,
+                                             display, estimate_text, judge_claims, metric_text)
 from gyre_trainer.experiments.results import success_of
 from gyre_trainer.jsonl import read_records
 from gyre_trainer.labels import SEEDED_LABEL, kind_label
@@ -30,6 +30,9 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind' / 'train'
 GROUP = re.compile(r'^(?P<kind>[a-z_]+?)(?:_m(?P<memory>\d+))?(?P<params>_params)?$')
 METRICS = ('validation', 'training_ma200')
+MIN_SEEDS = 3
+"""Seed pairs a test needs before it is judged (the grid's three seeds; a t interval over two
+has one degree of freedom and, with validation rates on a 0.005 grid, often no width)."""
 LESS_SENSITIVE = (('velocity_history', 'velocity'), ('vorticity_history', 'vorticity'))
 """The paper: 'agents with memory are less sensitive to the presence of mu'."""
 
@@ -116,11 +119,35 @@ def verdicts(study: pathlib.Path, episodes: int) -> dict:
                       parse_group(t.a).memory not in (1, 10) or
                       parse_group(t.b).memory not in (1, 10) for t in c.tests)]
     claims = {m: judge_claims(results, tuple(at_episodes(c, m, episodes) for c in chosen))
-              for m in METRICS}
+              + less_sensitive(comparisons, f'{m}@{episodes}') for m in METRICS}
     for m in METRICS:
-        claims[m] += less_sensitive(comparisons, f'{m}@{episodes}')
+        for c in claims[m]:
+            require_seeds(c, comparisons)
     return {'study': study.name, 'episodes': episodes, 'comparisons': comparisons,
             'claims': claims, 'heldout': heldout(study, list(mine))}
+
+
+def seed_differences(test: dict, comparisons: dict) -> list[float]:
+    """The per-seed differences a judged test rests on."""
+    if 'per_seed' in test:
+        return test['per_seed']
+    for key in (f'{test["a"]} vs {test["b"]}', f'{test["b"]} vs {test["a"]}'):
+        if key in comparisons:
+            return list(comparisons[key][test['metric']]['per_seed'].values())
+    return []
+
+
+def require_seeds(claim: dict, comparisons: dict) -> None:
+    """Tests on fewer than MIN_SEEDS seed pairs are not judged; a test whose seed pairs all
+    differ by the same amount says so (its t interval has no width)."""
+    for t in claim['tests']:
+        diffs = seed_differences(t, comparisons)
+        if t['verdict'] != NOT_JUDGED and len(diffs) < MIN_SEEDS:
+            t['verdict'] = NOT_JUDGED
+            t['evidence'] += f'; {len(diffs)} seed pairs, judged from {MIN_SEEDS}'
+        elif len(diffs) > 1 and len(set(diffs)) == 1:
+            t['evidence'] += '; every seed pair differs by the same amount: no spread'
+    claim['verdict'] = combine([t['verdict'] for t in claim['tests']])
 
 
 def less_sensitive(comparisons: dict, metric: str) -> list[dict]:
@@ -137,13 +164,13 @@ def less_sensitive(comparisons: dict, metric: str) -> list[dict]:
         d = stats.difference_of_means(seeds, [eh[s] for s in seeds],
                                       seeds, [ep[s] for s in seeds]).to_dict()
         tests.append({'test': 'beats', 'a': h['a'], 'b': p['a'], 'metric': metric,
+                      'per_seed': [eh[s] - ep[s] for s in seeds],
                       'verdict': stats.superiority(d),
                       'evidence': f'effect of parameters on {metric_text(metric)}, '
                                   f'{LABELS[hist]} minus {LABELS[plain]}: '
                                   f'{estimate_text(d)} ({d["method"]})'})
     if not tests:
         return []
-    from gyre_trainer.experiments.claims import combine  # noqa: PLC0415
     return [{'claim': 'Agents with memory are less sensitive to the parameters (the effect of '
                       'parameters on velocity history and vorticity history smaller than on '
                       'velocity and vorticity)',

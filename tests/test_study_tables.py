@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shutil
 
 import pytest
 
@@ -46,6 +47,34 @@ def test_study_verdicts_pair_each_seed_with_the_blind_agent_at_the_same_count(sc
     assert 'validation success at 2,000 training episodes' in unaffected['tests'][0]['evidence']
     assert any(c['claim'].startswith('Agents with memory are less sensitive')
                for c in v['claims']['training_ma200'])
+
+
+@pytest.mark.parametrize('study', ['paper-params'])
+def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study):
+    r = script('study_verdicts.py')(REPO / 'results' / study)
+    assert r.returncode == 0, r.stderr
+    committed = (REPO / 'results' / study / 'verdicts.md').read_text()
+    assert r.stdout.strip() in committed, 'regenerate verdicts.md (its first lines say how)'
+
+
+def test_study_verdicts_judge_a_test_only_on_three_seed_pairs(script, tmp_path):
+    # seed 1's logs of velocity with parameters, standing for seeds 1, 5 and 10 in turn
+    source = REPO / 'results' / 'paper-params' / 'velocity_params_s1'
+    run = script('study_verdicts.py')
+    for seeds in ((1, 5), (1, 5, 10)):
+        for s in seeds:
+            shutil.copytree(source, tmp_path / f'{seeds}' / f'velocity_params_s{s}')
+        r = run(tmp_path / f'{seeds}', '--json', tmp_path / 'v.json')
+        assert r.returncode == 0, r.stderr
+        claim = next(c for c in json.loads((tmp_path / 'v.json').read_text())[
+            'claims']['validation'] if c['claim'].startswith('Global parameters decrease '
+                                                              "the velocity agent's"))
+        evidence = claim['tests'][0]['evidence']
+        if len(seeds) == 2:
+            assert claim['verdict'] == 'not judged' and '2 seed pairs, judged from 3' in evidence
+        else:  # 0.070 with parameters against the blind 0.340, 0.240 and 0.130 at 2,000
+            assert claim['verdict'] == 'not resolved', evidence
+            assert '0.167 [-0.094, 0.428] (paired t over 3 seed pairs)' in evidence, evidence
 
 
 def test_study_verdicts_name_a_count_no_agent_reached(script):
