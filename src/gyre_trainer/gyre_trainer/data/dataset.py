@@ -154,9 +154,10 @@ class RobotStream:
         stamps, values = np.zeros(len(msgs), np.int64), np.zeros((len(msgs), 2 * k))
         ok = np.zeros(len(msgs), bool)
         for i, msg in enumerate(msgs):
-            one = self.one(topics.NEIGHBOURS, msg)
-            if one is None:
+            m = self.deserialize(msg)  # a PoseArray: no fixed-layout fast path
+            if m is None:
                 continue
+            one = codec.stamp_to_ns(m.header.stamp), codec.decode(topics.NEIGHBOURS, m)
             if len(one[1]) < 2 * k:
                 self.undecodable[msg.topic] = self.undecodable.get(msg.topic, 0) + 1
                 warnings.warn(f'{msg.topic} at log time {msg.log_ns} holds '
