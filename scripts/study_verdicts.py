@@ -181,9 +181,10 @@ def heldout(study: pathlib.Path, groups: list[Group]) -> dict:
     """Held-out success of each group's validation-best actors over its seeds."""
     out = {}
     for g in groups:
-        files = sorted((study / 'eval').glob(f'{g.name}_s*_best.json'))
-        seeds = [int(SEEDED_LABEL.match(f.name.removesuffix('_best.json'))['seed'])
-                 for f in files]
+        by_seed = {int(SEEDED_LABEL.match(f.name.removesuffix('_best.json'))['seed']): f
+                   for f in (study / 'eval').glob(f'{g.name}_s*_best.json')}
+        seeds = sorted(by_seed)
+        files = [by_seed[s] for s in seeds]
         if files:
             out[g.name] = stats.seed_summary(
                 seeds, [success_of(json.loads(f.read_text())) for f in files])

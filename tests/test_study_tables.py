@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import re
 import shutil
 
 import pytest
@@ -55,6 +56,9 @@ def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study):
     assert r.returncode == 0, r.stderr
     committed = (REPO / 'results' / study / 'verdicts.md').read_text()
     assert r.stdout.strip() in committed, 'regenerate verdicts.md (its first lines say how)'
+    heldout = [line for line in r.stdout.splitlines() if line.startswith('- ') and ' (s1 ' in line]
+    assert heldout and all(re.search(r'\(s1 [\d.]+, s5 [\d.]+, s10 [\d.]+\)$', line)
+                           for line in heldout), heldout  # seeds in numeric order
 
 
 def test_study_verdicts_judge_a_test_only_on_three_seed_pairs(script, tmp_path):
