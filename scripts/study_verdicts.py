@@ -22,8 +22,7 @@ from typing import NamedTuple
 from gyre_trainer.experiments import stats
 from gyre_trainer.experiments.claims import (CLAIMS, LABELS, NOT_JUDGED, at_episodes, combine,
                                              display, estimate_text, judge_claims, metric_text)
-from gyre_trainer.experiments.results import success_of
-from gyre_trainer.jsonl import read_records
+from gyre_trainer.experiments.results import learning_curves, success_of
 from gyre_trainer.labels import SEEDED_LABEL, kind_label
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -70,16 +69,14 @@ def read_agents(folder: pathlib.Path, episodes: int) -> dict[Group, dict[int, di
         group = parse_group(m['group']) if m else None
         if group is None or not (d / 'evals.jsonl').exists():
             continue
-        val = {e['train_episodes']: e['success_rate'] for e in read_records(d / 'evals.jsonl')}
-        metrics = read_records(d / 'metrics.jsonl')
-        if episodes not in val or len(metrics) < episodes:
+        val, ma = learning_curves(d)
+        if episodes not in val or episodes not in ma:
             print(f'{d.name}: not trained to {episodes} episodes (validation at '
-                  f'{max(val, default=0)}, {len(metrics)} training episodes): left out',
+                  f'{max(val, default=0)}, {max(ma, default=0)} training episodes): left out',
                   file=sys.stderr)
             continue
         out.setdefault(group, {})[int(m['seed'])] = {
-            'validation': float(val[episodes]),
-            'training_ma200': float(metrics[episodes - 1]['success_ma200'])}
+            'validation': float(val[episodes]), 'training_ma200': float(ma[episodes])}
     return out
 
 

@@ -22,9 +22,8 @@ import sys
 
 from gyre_agent.policy import Policy
 from gyre_trainer.evaluation import evaluate
-from gyre_trainer.experiments.results import success_of
+from gyre_trainer.experiments.results import learning_curves, success_of
 from gyre_trainer.experiments.stats import mcnemar, t_interval
-from gyre_trainer.jsonl import read_records
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind'
@@ -33,13 +32,6 @@ BLIND = REPO / 'results' / 'paper-blind'
 def blind_label(agent: str) -> str:
     """The blind grid's agent of the same kind and seed (a history kind at its M = 10)."""
     return re.sub(r'_history_m\d+_', '_history_m10_', agent.replace('_params', ''))
-
-
-def curve(agent_dir: pathlib.Path) -> tuple[dict[int, float], dict[int, float]]:
-    """Validation success and the 200-episode training moving average, by episode count."""
-    val = {e['train_episodes']: e['success_rate'] for e in read_records(agent_dir / 'evals.jsonl')}
-    ma = {m['episode'] + 1: m['success_ma200'] for m in read_records(agent_dir / 'metrics.jsonl')}
-    return val, ma
 
 
 def evaluate_actors(part: pathlib.Path, agents: list[str], episodes: int) -> None:
@@ -68,7 +60,7 @@ def main() -> int:
         p.error(f'{part}: no agent folder with an evals.jsonl')
     if args.heldout:
         evaluate_actors(part, agents, args.heldout)
-    curves = {a: (curve(part / a), curve(BLIND / 'train' / blind_label(a)))
+    curves = {a: (learning_curves(part / a), learning_curves(BLIND / 'train' / blind_label(a)))
               for a in agents}
     diffs: dict[int, list[float]] = {n: [] for n in args.at}
     for title, k in (('Validation success (200 validation episodes, deterministic)', 0),

@@ -38,6 +38,15 @@ def success_of(record: dict) -> np.ndarray:
     return np.frombuffer(record['success_bits'].encode(), np.uint8) == ord('1')
 
 
+def learning_curves(agent_dir: pathlib.Path) -> tuple[dict[int, float], dict[int, float]]:
+    """An agent folder's validation success and the paper's metric (the training moving
+    average of 200 episodes), each by training-episode count, from evals.jsonl and
+    metrics.jsonl."""
+    val = {e['train_episodes']: e['success_rate'] for e in read_records(agent_dir / 'evals.jsonl')}
+    ma = {m['episode'] + 1: m['success_ma200'] for m in read_records(agent_dir / 'metrics.jsonl')}
+    return val, ma
+
+
 def collect_results(exp) -> dict:
     """results.json: per agent group the held-out statistics over seeds, the paper's
     training metric, learning speed; the comparisons the claims rest on; baselines."""
