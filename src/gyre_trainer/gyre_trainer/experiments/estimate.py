@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -27,35 +27,57 @@ def fleet_settings(run: RunConfig) -> dict:
             'separation_weight': run.separation_weight}
 
 
+WARMUP_UPDATES = 3
+"""Updates run before timing: the first ones allocate and (on CUDA) capture graphs."""
+BLOCK = 5
+"""Updates (env steps) per timed block: the median block is the figure, so that a few slow
+blocks (another process's burst on a shared machine) do not move the projection; a block,
+not one update, so that CUDA still queues its kernels as the trainer lets it."""
+
+
+def median_block_seconds(run_one: Callable[[int], object], count: int,
+                         sync: Callable[[], object]) -> float:
+    """Seconds per call of run_one(i), i = 0 .. count - 1, as the median over blocks of
+    BLOCK calls."""
+    per_block = []
+    for start in range(0, count, BLOCK):
+        n = min(BLOCK, count - start)
+        t0 = time.perf_counter()
+        for i in range(start, start + n):
+            run_one(i)
+        sync()
+        per_block.append((time.perf_counter() - t0) / n)
+    return float(np.median(per_block))
+
+
 def measure_batch(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, device: str,
-                  updates: int = 10, steps: int = 50,
+                  updates: int = 30, steps: int = 50,
                   fleet: dict | None = None) -> tuple[float, float]:
     """Seconds per batched update and per env step (action and step of every env) of
-    `agents` trained as one batch with `cfg` on `device`, as the trainer runs them."""
+    `agents` trained as one batch with `cfg` on `device`, as the trainer runs them (the
+    median over blocks of BLOCK)."""
     cfg = dataclasses.replace(cfg, buffer_size=max(cfg.batch_size, 10_000))
     tr = Trainer(agents, cfg, RunConfig(out='/nonexistent', preset=preset, eval_every=0,
                                         progress=False, device=device, **(fleet or {})))
     sync = torch.cuda.synchronize if tr.device.type == 'cuda' else (lambda: None)
     tr.buffer.size = tr.buffer.capacity  # zeros are as fast to learn from as data
-    idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, updates + 2)
-    noise = tr.td3.smoothing_noise(cfg.batch_size, updates + 2)
-    tr.update(idx[0], noise[0])  # warm-up of the kernels (and the captures of CUDA graphs)
-    tr.update(idx[1], noise[1])
-    sync()
-    t0 = time.perf_counter()
-    for u in range(2, updates + 2):
+    n = WARMUP_UPDATES + updates
+    idx = tr.buffer.sample_indices(tr.td3.generators, cfg.batch_size, n)
+    noise = tr.td3.smoothing_noise(cfg.batch_size, n)
+    for u in range(WARMUP_UPDATES):
         tr.update(idx[u], noise[u])
     sync()
-    per_update = (time.perf_counter() - t0) / updates
+    per_update = median_block_seconds(
+        lambda u: tr.update(idx[WARMUP_UPDATES + u], noise[WARMUP_UPDATES + u]), updates, sync)
     tr.envs.reset([[a.seed] * cfg.envs_per_agent for a in agents])
-    obs = tr._normalise(tr.envs.observe())
-    t0 = time.perf_counter()
-    for _ in range(steps):
+    obs = [tr._normalise(tr.envs.observe())]
+
+    def step(_: int) -> None:
         with torch.no_grad():
-            acts = tr.td3.act(obs).cpu().numpy()
-        obs = tr._normalise(tr.envs.step(acts * U_MAX)[0])
-    per_step = (time.perf_counter() - t0) / steps
-    return per_update, per_step
+            acts = tr.td3.act(obs[0]).cpu().numpy()
+        obs[0] = tr._normalise(tr.envs.step(acts * U_MAX)[0])
+
+    return per_update, median_block_seconds(step, steps, lambda: None)
 
 
 def training_hours(cfg: TD3Config, per_update: float, per_step: float) -> float:
@@ -121,7 +143,7 @@ def measure_slice(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, devi
 
 
 def estimate_run(agents: Sequence[AgentSpec], cfg: TD3Config, run: RunConfig,
-                 updates: int = 10, steps: int = 50, slice_episodes: int = 0) -> dict:
+                 updates: int = 30, steps: int = 50, slice_episodes: int = 0) -> dict:
     """The wall time of one `gyre train` run (these agents as one batch with cfg and run's
     preset, device and validation) on this machine, from a few timed updates and env steps
     (slice_episodes > 0: also from that many episodes trained for real)."""
@@ -147,7 +169,7 @@ def estimate_run(agents: Sequence[AgentSpec], cfg: TD3Config, run: RunConfig,
     return out
 
 
-def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 10,
+def estimate_wall_time(budget: str, preset: str = 'paper', updates: int = 30,
                        steps: int = 50, threads: int = 0, grid: str = 'paper',
                        devices: Sequence[str] | None = None,
                        workers: Sequence[int] | None = None,
