@@ -8,6 +8,7 @@ paired by seed, and the held-out figures of its evaluations.
         --at 200 400 600 800 1000 1200 [--heldout 5000]
 
 PART holds one folder per agent (a gyre train run folder, or a study's copy of its logs).
+--also DIR ... lists the curves of DIR's agent of the same label too (a control run).
 --heldout N (on a run folder) first evaluates each agent's validation-best (best.pt) and
 final (policy.pt) actor on the first N test episodes into PART/eval/ (summary and
 per-episode successes).
@@ -53,6 +54,9 @@ def main() -> int:
     p.add_argument('--at', type=int, nargs='+', default=[200, 400, 600, 800, 1000, 1200])
     p.add_argument('--heldout', type=int, default=0, metavar='N',
                    help='evaluate best.pt and policy.pt on the first N test episodes first')
+    p.add_argument('--also', type=pathlib.Path, nargs='*', default=[], metavar='DIR',
+                   help="more folders whose agent of the same label is listed beside (such "
+                        "as results/paper-params/control): curves only, not in the differences")
     args = p.parse_args()
     part = pathlib.Path(args.part)
     agents = sorted(d.name for d in part.iterdir() if (d / 'evals.jsonl').exists())
@@ -60,8 +64,13 @@ def main() -> int:
         p.error(f'{part}: no agent folder with an evals.jsonl')
     if args.heldout:
         evaluate_actors(part, agents, args.heldout)
+    for d in args.also:
+        if not d.is_dir():
+            p.error(f'--also {d}: not a folder')
     curves = {a: (learning_curves(part / a), learning_curves(BLIND / 'train' / blind_label(a)))
               for a in agents}
+    also = {a: [(d.name, learning_curves(d / a)) for d in args.also
+                if (d / a / 'evals.jsonl').exists()] for a in agents}
     diffs: dict[int, list[float]] = {n: [] for n in args.at}
     for title, k in (('Validation success (200 validation episodes, deterministic)', 0),
                      ('Training moving average (200 episodes, with exploration noise)', 1)):
@@ -70,7 +79,8 @@ def main() -> int:
         print('|---' * (len(args.at) + 1) + '|')
         for agent, (mine, blind) in curves.items():
             for label, c in ((f'{agent} {part.name}', mine[k]),
-                             (f'{blind_label(agent)} paper-blind', blind[k])):
+                             (f'{blind_label(agent)} paper-blind', blind[k]),
+                             *((f'{agent} {name}', other[k]) for name, other in also[agent])):
                 print(f'| {label} | ' + ' | '.join(
                     f'{c[n]:.3f}' if n in c else '-' for n in args.at) + ' |')
             if k == 0:

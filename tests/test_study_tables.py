@@ -30,6 +30,17 @@ def test_the_warm_start_table_is_the_one_its_readme_quotes(table):
     assert '| seed 1, warm start | 0.600 | 0.145 | 0.210 | 0.340 | 0.300 | 0.270 |' in readme
 
 
+def test_also_lists_another_folder_s_agent_of_the_same_label(table, tmp_path):
+    control = REPO / 'results' / 'paper-params' / 'control'
+    r = table(REPO / 'results' / 'velocity-study' / 'warm-start', '--also', control)
+    assert r.returncode == 0, r.stderr
+    # the control has velocity_s1 (its curve quoted in paper-params' README), not velocity_s10
+    assert '| velocity_s1 control | 0.000 | 0.045 | 0.060 | 0.115 | 0.165 | 0.225 |' in r.stdout
+    assert 'velocity_s10 control' not in r.stdout
+    r = table(REPO / 'results' / 'velocity-study' / 'warm-start', '--also', tmp_path / 'no')
+    assert r.returncode == 2 and f'--also {tmp_path / "no"}: not a folder' in r.stderr
+
+
 def test_a_folder_without_agents_is_refused_by_name(table, tmp_path):
     r = table(tmp_path)
     assert r.returncode == 2 and f'{tmp_path}: no agent folder with an evals.jsonl' in r.stderr
