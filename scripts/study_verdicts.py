@@ -93,6 +93,12 @@ def paired(a: dict[int, dict], b: dict[int, dict], metric: str) -> dict:
     return {**est.to_dict(), 'per_seed': {s: a[s][metric] - b[s][metric] for s in seeds}}
 
 
+def study_group(name: str) -> bool:
+    """A group the studies train, not the blind grid: with parameters or M other than 10."""
+    g = parse_group(name)
+    return g.with_params or g.memory not in (1, 10)
+
+
 def verdicts(study: pathlib.Path, episodes: int) -> dict:
     mine, blind = read_agents(study, episodes), read_agents(BLIND, episodes)
     if not mine:
@@ -111,17 +117,18 @@ def verdicts(study: pathlib.Path, episodes: int) -> dict:
     results = {'agents': [g.row() for g in groups], 'comparisons': comparisons,
                'equivalence_margin': stats.EQUIVALENCE_MARGIN}
     mentioned = {c['a'] for c in comparisons.values()} | {c['b'] for c in comparisons.values()}
-    chosen = [c for c in CLAIMS if all(t.a in mentioned and t.b in mentioned for t in c.tests)
-              and any(parse_group(t.a).with_params or parse_group(t.b).with_params or
-                      parse_group(t.a).memory not in (1, 10) or
-                      parse_group(t.b).memory not in (1, 10) for t in c.tests)]
+    studied = [c for c in CLAIMS if any(study_group(t.a) or study_group(t.b) for t in c.tests)]
+    chosen = [c for c in studied if all(t.a in mentioned and t.b in mentioned for t in c.tests)]
+    waiting = {c.text: sorted({g for t in c.tests for g in (t.a, t.b) if g not in mentioned})
+               for c in studied if c not in chosen
+               and any(g in mentioned and study_group(g) for t in c.tests for g in (t.a, t.b))}
     claims = {m: judge_claims(results, tuple(at_episodes(c, m, episodes) for c in chosen))
               + less_sensitive(comparisons, f'{m}@{episodes}') for m in METRICS}
     for m in METRICS:
         for c in claims[m]:
             require_seeds(c, comparisons)
     return {'study': study.name, 'episodes': episodes, 'comparisons': comparisons,
-            'claims': claims, 'heldout': heldout(study, list(mine))}
+            'claims': claims, 'waiting': waiting, 'heldout': heldout(study, list(mine))}
 
 
 def seed_differences(test: dict, comparisons: dict) -> list[float]:
@@ -203,6 +210,8 @@ def markdown(v: dict) -> list[str]:
         for c in v['claims'][m]:
             lines.append(f'- "{c["claim"]}": **{c["verdict"]}**')
             lines += [f'  - {t["evidence"]}: {t["verdict"]}' for t in c['tests']]
+        lines += [f'- "{claim}": not judged, no agent of {", ".join(groups)} at {n:,}'
+                  for claim, groups in v['waiting'].items()]
     if v['heldout']:
         lines += ['', 'Held-out success of the validation-best actors (test set, mean over '
                       'seeds [95% t]):', '']

@@ -61,15 +61,25 @@ def test_study_verdicts_pair_each_seed_with_the_blind_agent_at_the_same_count(sc
                for c in v['claims']['training_ma200'])
 
 
-@pytest.mark.parametrize('study', ['paper-params'])
-def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study):
+@pytest.mark.parametrize('study, seeds', [('paper-params', '1 5 10'), ('paper-memory', '1')])
+def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study, seeds):
     r = script('study_verdicts.py')(REPO / 'results' / study)
     assert r.returncode == 0, r.stderr
     committed = (REPO / 'results' / study / 'verdicts.md').read_text()
     assert r.stdout.strip() in committed, 'regenerate verdicts.md (its first lines say how)'
     heldout = [line for line in r.stdout.splitlines() if line.startswith('- ') and ' (s1 ' in line]
-    assert heldout and all(re.search(r'\(s1 [\d.]+, s5 [\d.]+, s10 [\d.]+\)$', line)
-                           for line in heldout), heldout  # seeds in numeric order
+    listed = [' '.join(re.findall(r's(\d+) [\d.]+', line.rsplit('(', 1)[1])) for line in heldout]
+    assert listed and set(listed) == {seeds}, listed  # the committed seeds, in numeric order
+
+
+def test_a_claim_with_an_untrained_group_is_named_as_waiting(script, tmp_path):
+    shutil.copytree(REPO / 'results' / 'paper-memory' / 'velocity_history_m5_s1',
+                    tmp_path / 'velocity_history_m5_s1')
+    r = script('study_verdicts.py')(tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert ('"M = 10 is the best memory of velocity history (against M = 5 and 15)": not '
+            'judged, no agent of velocity_history_m15 at 2,000') in r.stdout, r.stdout
+    assert 'memory of vorticity history' not in r.stdout  # no vorticity agent here
 
 
 def test_study_verdicts_judge_a_test_only_on_three_seed_pairs(script, tmp_path):
