@@ -62,11 +62,11 @@ def main() -> int:
     agents = sorted(d.name for d in part.iterdir() if (d / 'evals.jsonl').exists())
     if not agents:
         p.error(f'{part}: no agent folder with an evals.jsonl')
-    if args.heldout:
-        evaluate_actors(part, agents, args.heldout)
     for d in args.also:
         if not d.is_dir():
             p.error(f'--also {d}: not a folder')
+    if args.heldout:
+        evaluate_actors(part, agents, args.heldout)
     curves = {a: (learning_curves(part / a), learning_curves(BLIND / 'train' / blind_label(a)))
               for a in agents}
     also = {a: [(d.name, learning_curves(d / a)) for d in args.also

@@ -70,12 +70,13 @@ def measure_batch(agents: Sequence[AgentSpec], cfg: TD3Config, preset: str, devi
     per_update = median_block_seconds(
         lambda u: tr.update(idx[WARMUP_UPDATES + u], noise[WARMUP_UPDATES + u]), updates, sync)
     tr.envs.reset([[a.seed] * cfg.envs_per_agent for a in agents])
-    obs = [tr._normalise(tr.envs.observe())]
+    obs = tr._normalise(tr.envs.observe())
 
     def step(_: int) -> None:
+        nonlocal obs
         with torch.no_grad():
-            acts = tr.td3.act(obs[0]).cpu().numpy()
-        obs[0] = tr._normalise(tr.envs.step(acts * U_MAX)[0])
+            acts = tr.td3.act(obs).cpu().numpy()
+        obs = tr._normalise(tr.envs.step(acts * U_MAX)[0])
 
     return per_update, median_block_seconds(step, steps, lambda: None)
 
