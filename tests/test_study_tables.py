@@ -41,6 +41,27 @@ def test_also_lists_another_folder_s_agent_of_the_same_label(table, tmp_path):
     assert r.returncode == 2 and f'--also {tmp_path / "no"}: not a folder' in r.stderr
 
 
+def test_the_utd1_table_is_the_one_its_readme_quotes(table):
+    counts = [str(n) for n in range(200, 1601, 200)]
+    r = table(REPO / 'results' / 'velocity-study' / 'utd1', '--at', *counts,
+              '--also', REPO / 'results' / 'paper-params' / 'control')
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert ('| velocity_s1 utd1 | 0.000 | 0.050 | 0.035 | 0.135 | 0.155 | 0.235 | 0.250 | 0.240 |'
+            in out)
+    assert ('| velocity_s1 control | 0.000 | 0.045 | 0.060 | 0.115 | 0.165 | 0.225 | 0.215 '
+            '| 0.185 |' in out)
+    assert '| velocity_s1_best | 5000 | 0.264 | 0.387 | -0.123 | 2.27e-65 |' in out
+    assert '| velocity_s1_final | 5000 | 0.290 | 0.387 | -0.097 | 8.14e-40 |' in out
+    readme = (REPO / 'results' / 'velocity-study' / 'README.md').read_text()
+    assert ('| seed 1, UTD 1 | 0.000 | 0.050 | 0.035 | 0.135 | 0.155 | 0.235 | 0.250 | 0.240 |'
+            in readme)
+    # the run trained what it says: 1,600 episodes, one update per environment step
+    metrics = (REPO / 'results' / 'velocity-study' / 'utd1' / 'velocity_s1' / 'metrics.jsonl')
+    last = json.loads(metrics.read_text().splitlines()[-1])
+    assert last['episode'] == 1599 and last['updates'] == 1_120_000
+
+
 def test_a_folder_without_agents_is_refused_by_name(table, tmp_path):
     r = table(tmp_path)
     assert r.returncode == 2 and f'{tmp_path}: no agent folder with an evals.jsonl' in r.stderr
