@@ -189,18 +189,23 @@ def test_a_nan_policy_is_rejected_counted_and_times_out(tmp_path, ros_domain, li
     assert row['rejected_nonfinite'] >= 1 and 'aborted' in row and row['steps'] == 0
 
 
-# seen once (fresh-ci, 2026-12-24): 0 duplicates. An answer that comes two or more steps late
-# counts as stale, not duplicate, so a second policy starved of CPU is not named; not fixed
-@pytest.mark.flaky(reruns=2)
 def test_two_answering_policies_are_named(tmp_path, ros_domain):
+    """policy_2 is stalled in bursts (SIGSTOP / SIGCONT), so its answers come many steps late,
+    as a second policy starved of CPU does: they are still duplicates, and both are named."""
     _, env = ros_domain
     summary = tmp_path / 'summary.jsonl'
     pols = [node_command('gyre_agent.policy_node', ['--controller', 'straight'],
                          ros_args=['-r', f'__node:=policy_{i}']) for i in (1, 2)]
     sim = node_command('gyre_sim.sim_node', params={
-        'episodes': 1, 'horizon': 100, 'wait_subscribers': 2, 'summary_path': str(summary)})
+        'episodes': 1, 'horizon': 200, 'wait_subscribers': 2, 'summary_path': str(summary)})
     with processes([*pols, sim], env, tmp_path / 'logs') as procs:
-        assert wait_exit(procs[2], 90) == 0
+        deadline = time.monotonic() + 90
+        while procs[2].poll() is None and time.monotonic() < deadline:
+            procs[1].send_signal(signal.SIGSTOP)
+            time.sleep(0.05)
+            procs[1].send_signal(signal.SIGCONT)
+            time.sleep(0.02)
+        assert wait_exit(procs[2], 30) == 0
     (row,) = summaries(summary)
     assert row['command_publishers'] == ['/policy_1', '/policy_2']
     assert row['duplicate'] > 0

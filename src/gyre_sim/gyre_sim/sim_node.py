@@ -30,6 +30,7 @@ import math
 import os
 import sys
 import time
+from collections import deque
 from typing import Callable
 
 import numpy as np
@@ -181,6 +182,9 @@ def check_summary_path(path: str) -> None:
 EPISODE_COUNTS = ('rejected_nonfinite', 'stale', 'duplicate', 'resent')
 FLEET_COUNTS = ('timed_out',)
 """A fleet robot's steps without an answer within lockstep_timeout (held at zero)."""
+ANSWERED_MEMORY = 256
+"""How many of a robot's last answered stamps are kept: a second answer to any of them counts as
+duplicate (a second policy, however late), not stale."""
 
 
 class Robot:
@@ -197,7 +201,8 @@ class Robot:
         self.counts = dict.fromkeys(EPISODE_COUNTS + (FLEET_COUNTS if self.fleet else ()), 0)
         self.latencies: list[float] = []  # readings sent -> answer received, this episode
         self.waiting = False  # lockstep: the readings of the current step await its answer
-        self.last_answered = -1
+        self.last_answered = -1  # realtime: the newest stamp whose latency was measured
+        self.answered: deque[int] = deque(maxlen=ANSWERED_MEMORY)  # lockstep stamps answered
         self.latest_cmd = np.zeros(2)
         self.latest_cmd_time = -math.inf
         self.messages: list[tuple[str, bytes]] = []  # the current step's readings
@@ -646,7 +651,7 @@ class SimNode(GyreNode):
         if not self.started:
             return
         if not r.waiting or ns != self.sim.stamp_ns:
-            key = 'duplicate' if ns == r.last_answered else 'stale'
+            key = 'duplicate' if ns in r.answered else 'stale'
             r.counts[key] += 1
             if key == 'duplicate' and r.counts['duplicate'] > r.counts['resent'] + 1:
                 # more answers to a step than the step was sent: a second policy answers
@@ -678,7 +683,7 @@ class SimNode(GyreNode):
     def _answer(self, r: Robot, u: np.ndarray) -> None:
         r.latencies.append(time.monotonic() - self.last_sent)
         self._answered(r)
-        r.last_answered = self.sim.stamp_ns
+        r.answered.append(self.sim.stamp_ns)
         self.answers[r.index] = u
         if not self.waiting:
             self._step_fleet()
