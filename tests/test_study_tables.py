@@ -82,7 +82,10 @@ def test_study_verdicts_pair_each_seed_with_the_blind_agent_at_the_same_count(sc
                for c in v['claims']['training_ma200'])
 
 
-@pytest.mark.parametrize('study, seeds', [('paper-params', '1 5 10'), ('paper-memory', '1')])
+# the seeds each group's held-out line lists: paper-memory has M = 5 of seeds 1 and 5, M = 15
+# of seed 1 so far
+@pytest.mark.parametrize('study, seeds', [('paper-params', {'1 5 10'}),
+                                          ('paper-memory', {'1 5', '1'})])
 def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study, seeds):
     r = script('study_verdicts.py')(REPO / 'results' / study)
     assert r.returncode == 0, r.stderr
@@ -90,7 +93,7 @@ def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study, seed
     assert r.stdout.strip() in committed, 'regenerate verdicts.md (its first lines say how)'
     heldout = [line for line in r.stdout.splitlines() if line.startswith('- ') and ' (s1 ' in line]
     listed = [' '.join(re.findall(r's(\d+) [\d.]+', line.rsplit('(', 1)[1])) for line in heldout]
-    assert listed and set(listed) == {seeds}, listed  # the committed seeds, in numeric order
+    assert listed and set(listed) == seeds, listed  # the committed seeds, in numeric order
 
 
 def test_a_claim_with_an_untrained_group_is_named_as_waiting(script, tmp_path):
