@@ -184,7 +184,7 @@ FLEET_COUNTS = ('timed_out',)
 """A fleet robot's steps without an answer within lockstep_timeout (held at zero)."""
 ANSWERED_MEMORY = 256
 """How many of a robot's last answered stamps are kept: a second answer to any of them counts as
-duplicate (a second policy, however late), not stale."""
+duplicate (a second policy, up to this many steps late), not stale."""
 
 
 class Robot:
