@@ -82,10 +82,9 @@ def test_study_verdicts_pair_each_seed_with_the_blind_agent_at_the_same_count(sc
                for c in v['claims']['training_ma200'])
 
 
-# the seeds each group's held-out line lists: paper-memory has M = 5 of seeds 1, 5 and 10,
-# M = 15 of seeds 1 and 5 so far
+# the seeds each group's held-out line lists: every group has seeds 1, 5 and 10
 @pytest.mark.parametrize('study, seeds', [('paper-params', {'1 5 10'}),
-                                          ('paper-memory', {'1 5 10', '1 5'})])
+                                          ('paper-memory', {'1 5 10'})])
 def test_a_study_s_committed_verdicts_are_what_its_logs_give(script, study, seeds):
     r = script('study_verdicts.py')(REPO / 'results' / study)
     assert r.returncode == 0, r.stderr
