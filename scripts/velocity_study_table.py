@@ -2,7 +2,8 @@
 given episode counts beside the blind grid's agents of the same kind and seed
 (results/paper-blind/train; an agent with parameters, velocity_params_s1, beside velocity_s1;
 velocity_history_m5_s1 beside velocity_history_m10_s1),
-paired by seed, and the held-out figures of its evaluations.
+paired by seed (per count and metric the differences, their mean with a t interval over the
+seeds and, from three seeds, the verdicts), and the held-out figures of its evaluations.
 
     python scripts/velocity_study_table.py results/velocity-study/warm-start \
         --at 200 400 600 800 1000 1200 [--heldout 5000]
@@ -23,11 +24,15 @@ import sys
 
 from gyre_agent.policy import Policy
 from gyre_trainer.evaluation import evaluate
+from gyre_trainer.experiments.claims import estimate_text
 from gyre_trainer.experiments.results import learning_curves, success_of
-from gyre_trainer.experiments.stats import mcnemar, t_interval
+from gyre_trainer.experiments.stats import equivalence, mcnemar, superiority, t_interval
+from gyre_trainer.labels import SEEDED_LABEL
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind'
+MIN_SEEDS = 3
+"""Seed pairs a count needs before its difference is judged (as scripts/study_verdicts.py)."""
 
 
 def blind_label(agent: str) -> str:
@@ -48,6 +53,38 @@ def evaluate_actors(part: pathlib.Path, agents: list[str], episodes: int) -> Non
             print(f'{agent} {file}: {record["success_rate"]:.3f}', file=sys.stderr)
 
 
+def seed_of(agent: str) -> str:
+    """'s10' of velocity_s10."""
+    return agent.rsplit('_', 1)[-1]
+
+
+def agent_order(agent: str) -> tuple[str, int]:
+    """By group, then by seed as a number (velocity_s5 before velocity_s10)."""
+    m = SEEDED_LABEL.match(agent)
+    return (m['group'], int(m['seed'])) if m else (agent, 0)
+
+
+def print_differences(part: str, diffs: dict[int, list[dict[str, float]]]) -> None:
+    """Per count and metric: this part minus the blind grid per agent (seed), the mean with a
+    t interval over the seed pairs and, from MIN_SEEDS pairs, the verdicts (the report's
+    rules) on "this part beats the blind grid" and "they differ by no more than 0.05"."""
+    print(f'{part} minus the blind grid, paired by seed (mean [95% t over seeds]):\n')
+    print('| metric | episodes | per seed | mean | beats | within +-0.05 |')
+    print('|---|---|---|---|---|---|')
+    for k, metric in enumerate(('validation', 'training moving average')):
+        for n, by_metric in diffs.items():
+            d = by_metric[k]
+            if not d:
+                continue
+            est = t_interval(list(d.values())).to_dict()
+            judged = len(d) >= MIN_SEEDS
+            print(f'| {metric} | {n} | ' + ', '.join(f'{seed_of(a)} {x:+.3f}'
+                                                     for a, x in d.items()) +
+                  f' | {estimate_text(est)} | ' +
+                  (f'{superiority(est)} | {equivalence(est)} |' if judged else
+                   f'{len(d)} seed pair{"s" * (len(d) > 1)}, judged from {MIN_SEEDS} | |'))
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('part', help='a folder of gyre train agent folders (e.g. velocity_s1/)')
@@ -59,7 +96,8 @@ def main() -> int:
                         "as results/paper-params/control): curves only, not in the differences")
     args = p.parse_args()
     part = pathlib.Path(args.part)
-    agents = sorted(d.name for d in part.iterdir() if (d / 'evals.jsonl').exists())
+    agents = sorted((d.name for d in part.iterdir() if (d / 'evals.jsonl').exists()),
+                    key=agent_order)
     if not agents:
         p.error(f'{part}: no agent folder with an evals.jsonl')
     for d in args.also:
@@ -71,7 +109,7 @@ def main() -> int:
               for a in agents}
     also = {a: [(d.name, learning_curves(d / a)) for d in args.also
                 if (d / a / 'evals.jsonl').exists()] for a in agents}
-    diffs: dict[int, list[float]] = {n: [] for n in args.at}
+    diffs: dict[int, list[dict[str, float]]] = {n: [{}, {}] for n in args.at}
     for title, k in (('Validation success (200 validation episodes, deterministic)', 0),
                      ('Training moving average (200 episodes, with exploration noise)', 1)):
         print(f'{title}, this part and the blind grid, same seed:\n')
@@ -83,15 +121,11 @@ def main() -> int:
                              *((f'{agent} {name}', other[k]) for name, other in also[agent])):
                 print(f'| {label} | ' + ' | '.join(
                     f'{c[n]:.3f}' if n in c else '-' for n in args.at) + ' |')
-            if k == 0:
-                for n in args.at:
-                    if n in mine[0] and n in blind[0]:
-                        diffs[n].append(mine[0][n] - blind[0][n])
+            for n in args.at:
+                if n in mine[k] and n in blind[k]:
+                    diffs[n][k][agent] = mine[k][n] - blind[k][n]
         print()
-    rows = [f'{n}: ' + ', '.join(f'{d:+.3f}' for d in diffs[n]) +
-            (f' (mean {t_interval(diffs[n]).mean:+.3f})' if diffs[n] else '')
-            for n in args.at]
-    print('Validation, this part minus the blind grid, per seed: ' + '; '.join(rows))
+    print_differences(part.name, diffs)
     evals = sorted((part / 'eval').glob('*.json')) if (part / 'eval').exists() else []
     if evals:
         print('\nHeld-out (test set), each actor against the blind grid\'s validation-best '

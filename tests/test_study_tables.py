@@ -53,13 +53,45 @@ def test_the_utd1_table_is_the_one_its_readme_quotes(table):
             '| 0.185 |' in out)
     assert '| velocity_s1_best | 5000 | 0.264 | 0.387 | -0.123 | 2.27e-65 |' in out
     assert '| velocity_s1_final | 5000 | 0.290 | 0.387 | -0.097 | 8.14e-40 |' in out
+    assert ('| velocity_s5 utd1 | 0.000 | 0.030 | 0.075 | 0.180 | 0.190 | 0.205 | 0.175 | 0.135 |'
+            in out)
+    assert '| velocity_s5_best | 5000 | 0.270 | 0.314 | -0.044 | 7.38e-09 |' in out
+    assert '| validation | 1600 | s1 -0.105, s5 -0.105 | -0.105 [-0.105, -0.105] |' in out
     readme = (REPO / 'results' / 'velocity-study' / 'README.md').read_text()
     assert ('| seed 1, UTD 1 | 0.000 | 0.050 | 0.035 | 0.135 | 0.155 | 0.235 | 0.250 | 0.240 |'
             in readme)
-    # the run trained what it says: 1,600 episodes, one update per environment step
-    metrics = (REPO / 'results' / 'velocity-study' / 'utd1' / 'velocity_s1' / 'metrics.jsonl')
-    last = json.loads(metrics.read_text().splitlines()[-1])
-    assert last['episode'] == 1599 and last['updates'] == 1_120_000
+    assert ('| seed 5, UTD 1 | 0.000 | 0.030 | 0.075 | 0.180 | 0.190 | 0.205 | 0.175 | 0.135 |'
+            in readme)
+    # each run trained what it says: 1,600 episodes, one update per environment step
+    for agent in ('velocity_s1', 'velocity_s5'):
+        metrics = REPO / 'results' / 'velocity-study' / 'utd1' / agent / 'metrics.jsonl'
+        last = json.loads(metrics.read_text().splitlines()[-1])
+        assert last['episode'] == 1599 and last['updates'] == 1_120_000
+
+
+def test_from_three_seeds_the_differences_are_judged(table, tmp_path):
+    # a part whose agents are the blind grid's of seeds 1, 5, 10 with validation success raised
+    # by 0.10, 0.12, 0.14 and the training log unchanged
+    blind = REPO / 'results' / 'paper-blind' / 'train'
+    for seed, lift in ((1, 0.10), (5, 0.12), (10, 0.14)):
+        agent = tmp_path / f'velocity_s{seed}'
+        agent.mkdir()
+        shutil.copy(blind / agent.name / 'metrics.jsonl', agent)
+        rows = [json.loads(line) for line in
+                (blind / agent.name / 'evals.jsonl').read_text().splitlines()]
+        (agent / 'evals.jsonl').write_text(''.join(
+            json.dumps({**r, 'success_rate': r['success_rate'] + lift}) + '\n' for r in rows))
+    r = table(tmp_path, '--at', 1000)
+    assert r.returncode == 0, r.stderr
+    assert ('| validation | 1000 | s1 +0.100, s5 +0.120, s10 +0.140 | 0.120 [0.070, 0.170] '
+            '| confirmed | contradicted |') in r.stdout
+    assert ('| training moving average | 1000 | s1 +0.000, s5 +0.000, s10 +0.000 '
+            '| 0.000 [0.000, 0.000] | not resolved | confirmed |') in r.stdout
+    # two seeds: differences shown, not judged
+    shutil.rmtree(tmp_path / 'velocity_s10')
+    r = table(tmp_path, '--at', 1000)
+    assert '| validation | 1000 | s1 +0.100, s5 +0.120 | 0.110 [' in r.stdout
+    assert '2 seed pairs, judged from 3 | |' in r.stdout
 
 
 def test_a_folder_without_agents_is_refused_by_name(table, tmp_path):
