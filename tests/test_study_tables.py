@@ -56,14 +56,22 @@ def test_the_utd1_table_is_the_one_its_readme_quotes(table):
     assert ('| velocity_s5 utd1 | 0.000 | 0.030 | 0.075 | 0.180 | 0.190 | 0.205 | 0.175 | 0.135 |'
             in out)
     assert '| velocity_s5_best | 5000 | 0.270 | 0.314 | -0.044 | 7.38e-09 |' in out
-    assert '| validation | 1600 | s1 -0.105, s5 -0.105 | -0.105 [-0.105, -0.105] |' in out
+    assert '| velocity_s10_best | 5000 | 0.362 | 0.301 | +0.060 | 5.54e-16 |' in out
+    # three seed pairs: UTD 1 ahead at 1,200 in every seed, not resolved at 1,600
+    assert ('| validation | 1200 | s1 +0.145, s5 +0.110, s10 +0.150 | 0.135 [0.081, 0.189] '
+            '| confirmed | contradicted |') in out
+    assert ('| validation | 1600 | s1 -0.105, s5 -0.105, s10 +0.250 | 0.013 [-0.496, 0.522] '
+            '| not resolved | not resolved |') in out
     readme = (REPO / 'results' / 'velocity-study' / 'README.md').read_text()
     assert ('| seed 1, UTD 1 | 0.000 | 0.050 | 0.035 | 0.135 | 0.155 | 0.235 | 0.250 | 0.240 |'
             in readme)
     assert ('| seed 5, UTD 1 | 0.000 | 0.030 | 0.075 | 0.180 | 0.190 | 0.205 | 0.175 | 0.135 |'
             in readme)
+    assert ('| seed 10, UTD 1 | 0.000 | 0.010 | 0.075 | 0.085 | 0.120 | 0.260 | 0.350 | 0.320 |'
+            in readme)
+    assert '| 1,200 | +0.145 / +0.110 / +0.150 | **+0.135 [0.081, 0.189]** |' in readme
     # each run trained what it says: 1,600 episodes, one update per environment step
-    for agent in ('velocity_s1', 'velocity_s5'):
+    for agent in ('velocity_s1', 'velocity_s5', 'velocity_s10'):
         metrics = REPO / 'results' / 'velocity-study' / 'utd1' / agent / 'metrics.jsonl'
         last = json.loads(metrics.read_text().splitlines()[-1])
         assert last['episode'] == 1599 and last['updates'] == 1_120_000
