@@ -29,9 +29,6 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind' / 'train'
 GROUP = re.compile(r'^(?P<kind>[a-z_]+?)(?:_m(?P<memory>\d+))?(?P<params>_params)?$')
 METRICS = ('validation', 'training_ma200')
-MIN_SEEDS = 3
-"""Seed pairs a test needs before it is judged (the grid's three seeds; a t interval over two
-has one degree of freedom and, with validation rates on a 0.005 grid, often no width)."""
 LESS_SENSITIVE = (('velocity_history', 'velocity'), ('vorticity_history', 'vorticity'))
 """The paper: 'agents with memory are less sensitive to the presence of mu'."""
 
@@ -142,13 +139,13 @@ def seed_differences(test: dict, comparisons: dict) -> list[float]:
 
 
 def require_seeds(claim: dict, comparisons: dict) -> None:
-    """Tests on fewer than MIN_SEEDS seed pairs are not judged; a test whose seed pairs all
+    """Tests on fewer than stats.MIN_SEEDS seed pairs are not judged; a test whose seed pairs all
     differ by the same amount says so (its t interval has no width)."""
     for t in claim['tests']:
         diffs = seed_differences(t, comparisons)
-        if t['verdict'] != NOT_JUDGED and len(diffs) < MIN_SEEDS:
+        if t['verdict'] != NOT_JUDGED and len(diffs) < stats.MIN_SEEDS:
             t['verdict'] = NOT_JUDGED
-            t['evidence'] += f'; {len(diffs)} seed pairs, judged from {MIN_SEEDS}'
+            t['evidence'] += f'; {len(diffs)} seed pairs, judged from {stats.MIN_SEEDS}'
         elif len(diffs) > 1 and len(set(diffs)) == 1:
             t['evidence'] += '; every seed pair differs by the same amount: no spread'
     claim['verdict'] = combine([t['verdict'] for t in claim['tests']])

@@ -26,13 +26,12 @@ from gyre_agent.policy import Policy
 from gyre_trainer.evaluation import evaluate
 from gyre_trainer.experiments.claims import estimate_text
 from gyre_trainer.experiments.results import learning_curves, success_of
-from gyre_trainer.experiments.stats import equivalence, mcnemar, superiority, t_interval
+from gyre_trainer.experiments.stats import (MIN_SEEDS, equivalence, mcnemar, superiority,
+                                            t_interval)
 from gyre_trainer.labels import SEEDED_LABEL
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind'
-MIN_SEEDS = 3
-"""Seed pairs a count needs before its difference is judged (as scripts/study_verdicts.py)."""
 
 
 def blind_label(agent: str) -> str:

@@ -29,6 +29,10 @@ import numpy as np
 EQUIVALENCE_MARGIN = 0.05
 """Success-rate difference inside which two agents count as equivalent."""
 LEVEL = 0.95
+MIN_SEEDS = 3
+"""Seed pairs a study's difference needs before it is judged (the grid's three seeds; a t
+interval over two has one degree of freedom and, with validation rates on a 0.005 grid, often
+no width)."""
 
 CONFIRMED, CONTRADICTED, UNRESOLVED = 'confirmed', 'contradicted', 'not resolved'
 
