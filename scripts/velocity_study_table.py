@@ -28,7 +28,7 @@ from gyre_trainer.experiments.claims import estimate_text
 from gyre_trainer.experiments.results import learning_curves, success_of
 from gyre_trainer.experiments.stats import (MIN_SEEDS, equivalence, mcnemar, superiority,
                                             t_interval)
-from gyre_trainer.labels import SEEDED_LABEL
+from gyre_trainer.labels import group_label, seed_of
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 BLIND = REPO / 'results' / 'paper-blind'
@@ -52,17 +52,6 @@ def evaluate_actors(part: pathlib.Path, agents: list[str], episodes: int) -> Non
             print(f'{agent} {file}: {record["success_rate"]:.3f}', file=sys.stderr)
 
 
-def seed_of(agent: str) -> str:
-    """'s10' of velocity_s10."""
-    return agent.rsplit('_', 1)[-1]
-
-
-def agent_order(agent: str) -> tuple[str, int]:
-    """By group, then by seed as a number (velocity_s5 before velocity_s10)."""
-    m = SEEDED_LABEL.match(agent)
-    return (m['group'], int(m['seed'])) if m else (agent, 0)
-
-
 def print_differences(part: str, diffs: dict[int, list[dict[str, float]]]) -> None:
     """Per count and metric: this part minus the blind grid per agent (seed), the mean with a
     t interval over the seed pairs and, from MIN_SEEDS pairs, the verdicts (the report's
@@ -77,7 +66,7 @@ def print_differences(part: str, diffs: dict[int, list[dict[str, float]]]) -> No
                 continue
             est = t_interval(list(d.values())).to_dict()
             judged = len(d) >= MIN_SEEDS
-            print(f'| {metric} | {n} | ' + ', '.join(f'{seed_of(a)} {x:+.3f}'
+            print(f'| {metric} | {n} | ' + ', '.join(f's{seed_of(a)} {x:+.3f}'
                                                      for a, x in d.items()) +
                   f' | {estimate_text(est)} | ' +
                   (f'{superiority(est)} | {equivalence(est)} |' if judged else
@@ -96,7 +85,7 @@ def main() -> int:
     args = p.parse_args()
     part = pathlib.Path(args.part)
     agents = sorted((d.name for d in part.iterdir() if (d / 'evals.jsonl').exists()),
-                    key=agent_order)
+                    key=lambda a: (group_label(a), seed_of(a) or 0))  # s5 before s10
     if not agents:
         p.error(f'{part}: no agent folder with an evals.jsonl')
     for d in args.also:
